@@ -1,0 +1,1 @@
+"""The operator console (Textual): applications layer, a zenoh client of the driver."""

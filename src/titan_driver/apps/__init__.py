@@ -1,0 +1,1 @@
+"""Applications layer: the driver service, experiments, monitor and the ``titan`` CLI."""

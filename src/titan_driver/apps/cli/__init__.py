@@ -1,0 +1,1 @@
+"""The ``titan`` command line: one module per subcommand under ``subcommands/``."""

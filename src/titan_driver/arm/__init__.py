@@ -1,0 +1,1 @@
+"""Arm layer: Titan II kinematics (forward, inverse, Jacobian) and joint/Cartesian conversion."""

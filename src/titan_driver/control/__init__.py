@@ -1,0 +1,1 @@
+"""Control and safety layer: impedance control, TIRT, stiffness estimation, stability, FMA, loop."""

@@ -1,0 +1,1 @@
+"""Devices layer: one client per bus node (servo processors; the JR3 lives in the jr3 package)."""

@@ -1,0 +1,1 @@
+"""Protocol layer: the frames of config/titan.dbc, encoded and decoded."""
