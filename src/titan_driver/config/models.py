@@ -1,0 +1,322 @@
+"""Typed models of Titan's configuration, one class per section; every dimensional value in SI.
+
+Each field's docstring says what it is for. Values may be written with units in YAML; see
+``titan_driver.config.quantities``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from titan_driver.config.quantities import (
+    Angle,
+    AngularVelocity,
+    BitRate,
+    Damping,
+    Damping6,
+    Duration,
+    Force,
+    Force3,
+    Frequency,
+    Length,
+    Mass6,
+    Moment,
+    Moment3,
+    Position3,
+    Rate6,
+    Stiffness,
+    Stiffness6,
+    Vector3,
+    Velocity,
+    Wrench6,
+)
+
+JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
+DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
+
+
+class Section(BaseModel):
+    """Base of every section: unknown keys are errors, values are checked on assignment too."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+class BusConfig(Section):
+    """The CAN bus, named in python-can's terms."""
+
+    interface: str | None = None
+    """python-can interface (socketcan, virtual, ...); None: python-can's own config, else virtual."""
+    channel: str | None = None
+    """python-can channel (vcan0, can0, a virtual channel name)."""
+    bitrate: BitRate = Field(default=1_000_000, gt=0, le=1_000_000)
+    """Bit rate in bit/s; CAN 2.0 classic tops out at 1 Mbit/s."""
+
+
+class GeometryConfig(Section):
+    """Titan II link lengths (appendix A: reach 76.3 in)."""
+
+    base_height: Length = Field(0.35, gt=0)
+    shoulder_offset: Length = Field(0.15, ge=0)
+    upper_arm: Length = Field(0.75, gt=0)
+    forearm: Length = Field(0.70, gt=0)
+    wrist_link: Length = Field(0.12, ge=0)
+    tool_length: Length = Field(0.22, ge=0)
+
+
+class JointConfig(Section):
+    """One joint: its limits and the fastest it may be driven."""
+
+    name: str
+    lower: Angle
+    """Lower joint limit (rad)."""
+    upper: Angle
+    """Upper joint limit (rad)."""
+    max_velocity: AngularVelocity = Field(gt=0)
+    """Largest commanded joint rate (rad/s)."""
+    max_torque: Moment = Field(gt=0)
+    """Largest commanded joint torque in torque mode (N m)."""
+
+    @model_validator(mode="after")
+    def _limits_ordered(self) -> JointConfig:
+        if not self.lower < self.upper:
+            raise ValueError(
+                f"joint {self.name!r}: lower limit {self.lower} rad must be below upper {self.upper} rad"
+            )
+        return self
+
+
+class ServoNodeConfig(Section):
+    """One servo processor on the bus and the joints it drives, in frame order."""
+
+    node_id: int = Field(ge=1, le=127)
+    joints: list[str] = Field(min_length=1, max_length=3)
+
+
+class ArmConfig(Section):
+    """The manipulator: name, geometry, joints, and which servo processor drives which joint."""
+
+    name: str = Field("arm0", pattern=r"^[A-Za-z0-9_\-]+$")
+    """The arm's name, used in zenoh keys ``titan/<name>/...``."""
+    geometry: GeometryConfig = GeometryConfig()
+    joints: list[JointConfig]
+    nodes: list[ServoNodeConfig]
+    heartbeat_period: Duration = Field(0.1, gt=0)
+    """How often each servo processor sends its heartbeat (s)."""
+    heartbeat_timeout: Duration = Field(0.3, gt=0)
+    """The driver declares a node lost after this long without a heartbeat (s)."""
+    command_timeout: Duration = Field(0.1, gt=0)
+    """A servo processor closes its valves (hold) when commands stop for longer than this (s)."""
+    ready_position: list[Angle] | None = None
+    """Joint angles of the ready pose (rad); None: the kinematics' default ready pose."""
+
+    @model_validator(mode="after")
+    def _consistent(self) -> ArmConfig:
+        names = [j.name for j in self.joints]
+        if tuple(names) != JOINT_NAMES:
+            raise ValueError(f"joints must be {list(JOINT_NAMES)} in this order, got {names}")
+        assigned = [name for node in self.nodes for name in node.joints]
+        unknown = sorted(set(assigned) - set(names))
+        if unknown:
+            raise ValueError(f"nodes name unknown joints {unknown}; known: {names}")
+        twice = sorted({n for n in assigned if assigned.count(n) > 1})
+        if twice:
+            raise ValueError(f"joints {twice} are mapped to more than one node")
+        missing = [n for n in names if n not in assigned]
+        if missing:
+            raise ValueError(f"joints {missing} are mapped to no servo node")
+        ids = [n.node_id for n in self.nodes]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"servo node IDs must be unique, got {ids}")
+        if self.heartbeat_timeout <= self.heartbeat_period:
+            raise ValueError(
+                f"heartbeat_timeout ({self.heartbeat_timeout} s) must exceed heartbeat_period "
+                f"({self.heartbeat_period} s)"
+            )
+        if self.ready_position is not None and len(self.ready_position) != 6:
+            raise ValueError(f"ready_position needs 6 joint angles, got {len(self.ready_position)}")
+        return self
+
+    def joint_index(self, name: str) -> int:
+        return JOINT_NAMES.index(name)
+
+
+class Jr3Config(Section):
+    """The JR3 sensor on its jr3-mbed-firmware-can board."""
+
+    node_id: int = Field(8, ge=1, le=127)
+    force_full_scale: Force3 = [4448.2216, 4448.2216, 17792.887]
+    """Full scales of Fx, Fy, Fz (N): the ratings 1000, 1000, 4000 lbf."""
+    moment_full_scale: Moment3 = [451.93932, 451.93932, 451.93932]
+    """Full scales of Mx, My, Mz (N m): the rating 4000 in-lbf."""
+    force_resolution: Force = Field(3.2805634, gt=0)
+    """Rated force resolution (N): 11.8 oz."""
+    moment_resolution: Moment = Field(0.16947724, gt=0)
+    """Rated moment resolution (N m): 1.5 in-lbf."""
+    filter_cutoff: Frequency = Field(31.25, ge=0, le=655.35)
+    """Cutoff of the firmware's low-pass filter, sent with 'start' (Hz; 0.01 Hz steps; 0 = off)."""
+    stale_timeout: Duration = Field(0.1, gt=0)
+    """Wrench data older than this is stale (s)."""
+    zero_delay: Duration = Field(0.1, ge=0)
+    """Wait between start and zero-offsets in the start-up sequence (s)."""
+    mounting: Literal["tool"] = "tool"
+    """The sensor's frame: the tool frame at the tool point."""
+
+
+class ImpedanceConfig(Section):
+    """Target impedance per Cartesian DOF (X, Y, Z, roll, pitch, yaw), diagonal in the task frame."""
+
+    mass: Mass6
+    damping: Damping6
+    stiffness: Stiffness6
+
+    @field_validator("mass", "damping", "stiffness")
+    @classmethod
+    def _non_negative(cls, value: list[float]) -> list[float]:
+        for dof, v in zip(DOF_NAMES, value, strict=True):
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"DOF {dof}: {v} must be finite and >= 0")
+        return value
+
+
+class FmaConfig(Section):
+    """Force/moment accommodation thresholds per DOF; 0 leaves a DOF unsupervised."""
+
+    thresholds: Wrench6
+    actions: list[Literal["accommodate", "freeze"]] = Field(min_length=6, max_length=6)
+
+    @field_validator("thresholds")
+    @classmethod
+    def _non_negative(cls, value: list[float]) -> list[float]:
+        for dof, v in zip(DOF_NAMES, value, strict=True):
+            if not math.isfinite(v) or v < 0:
+                raise ValueError(f"DOF {dof}: threshold {v} must be finite and >= 0")
+        return value
+
+
+class JointLoopModel(Section):
+    """The servo processors' joint loop seen along one Cartesian DOF (k_m x_c = (m_c s^2 + b_m s + k_m) x)."""
+
+    km: Stiffness = Field(gt=0)
+    bm: Damping = Field(ge=0)
+    mc: float = Field(gt=0)
+    """Effective mass (kg)."""
+
+
+class StabilityConfig(Section):
+    """What the stability guard checks the impedance against (eqs. 3.24 and 3.30)."""
+
+    joint_loop: JointLoopModel
+    environment_stiffness: Stiffness = Field(gt=0)
+    delay: Duration | None = None
+    """Loop delay T_d (s); None: one control period."""
+    torque_loop_mass: float = Field(gt=0)
+    """m of the torque-based loop model f_c = m x'' (kg)."""
+    phase_margin_deg: float = Field(30.0, ge=0, lt=180)
+    """Required phase margin (deg)."""
+
+
+class ControlConfig(Section):
+    """The control loop, impedance, FMA, the operator's rate limits and the stability guard."""
+
+    rate: Frequency = Field(50.0, ge=1, le=2000)
+    """Control loop rate (Hz): 50 in the thesis; the driver holds 500 and more."""
+    approach: Literal["position", "torque"] = "position"
+    impedance: ImpedanceConfig
+    torque_impedance: ImpedanceConfig | None = None
+    """Impedance for the torque-based approach; None: the same as ``impedance``."""
+    fma: FmaConfig
+    stability: StabilityConfig
+    rate_limits: Rate6
+    """Largest hand-controller rate per DOF (m/s, rad/s)."""
+    joint_jog_limit: AngularVelocity = Field(0.2, gt=0)
+    """Largest joint jog rate (rad/s)."""
+    rate_expiry: Duration = Field(0.2, gt=0)
+    """A rate command older than this counts as zero (s)."""
+    parameter_ramp_time: Duration = Field(0.5, ge=0)
+    """Run-time changes of impedance, thresholds and targets ramp over this time (s)."""
+    deadline_slack: float = Field(0.1, ge=0, le=1)
+    """A cycle counts as a deadline miss when it ends later than (1 + slack) periods after it began."""
+
+
+class TelemetryConfig(Section):
+    """zenoh: where the driver listens and how often it publishes."""
+
+    listen: list[str] = ["tcp/127.0.0.1:7447"]
+    connect: list[str] = []
+    telemetry_rate: Frequency = Field(50.0, gt=0, le=1000)
+    status_rate: Frequency = Field(5.0, ge=5, le=10)
+    stale_timeout: Duration = Field(0.5, gt=0)
+    """The console freezes when telemetry is older than this (s)."""
+
+
+class PlateConfig(Section):
+    """The contact environment: a clamped 1/2-inch steel plate (thesis 4.4.1)."""
+
+    point: Position3
+    """A point on the plate's surface, base frame (m)."""
+    normal: Vector3 = [0.0, 0.0, 1.0]
+    """Outward normal of the surface, base frame (unit vector)."""
+    stiffness: Stiffness = Field(3432485.97, gt=0)
+    """Normal stiffness (N/m): 1.96e4 lbf/in by default."""
+    damping: Damping = Field(2000.0, ge=0)
+    friction: float = Field(0.005, ge=0, le=1)
+    """Ball-roller friction coefficient on the normal force."""
+
+    @field_validator("normal")
+    @classmethod
+    def _unit(cls, value: list[float]) -> list[float]:
+        norm = math.sqrt(sum(v * v for v in value))
+        if norm < 1e-9:
+            raise ValueError("normal must not be the zero vector")
+        return [v / norm for v in value]
+
+
+class SimConfig(Section):
+    """The simulated device."""
+
+    inner_rate: Frequency = Field(1000.0, ge=500, le=20000)
+    """Rate of the servo processors' joint loops (Hz)."""
+    seed: int = 0
+    plate: PlateConfig
+    jr3_noise: Force = Field(1.0, ge=0)
+    """Standard deviation of the JR3's white force noise (N); moment noise scales with the resolutions."""
+    jr3_offset: Force = Field(5.0, ge=0)
+    """Size of the JR3's power-on offset that zero-offsets removes (N)."""
+    boot_time: Duration = Field(0.05, ge=0)
+    """Time from power-on to the boot-up frames (s)."""
+
+
+class ExperimentConfig(Section):
+    """The thesis's contact experiment (4.4): approach along Z, contact, constant force while sliding on X."""
+
+    desired_force: Force = 88.964432
+    """F_d (N): 20 lbf."""
+    approach_speed: Velocity = Field(0.0127, gt=0)
+    """Free-motion speed toward the plate (m/s): 0.5 in/s."""
+    free_motion_time: Duration = Field(15.0, gt=0)
+    slide_speed: Velocity = Field(0.0127, ge=0)
+    slide_time: Duration = Field(8.0, ge=0)
+    alpha: float = Field(0.02, gt=0, lt=1)
+    """I_r / I_e: the target stiffness over the environment's."""
+
+
+class TitanConfig(Section):
+    """The whole configuration: one section per file in ``config/``."""
+
+    bus: BusConfig = BusConfig()
+    arm: ArmConfig
+    jr3: Jr3Config = Jr3Config()
+    control: ControlConfig
+    telemetry: TelemetryConfig = TelemetryConfig()
+    sim: SimConfig
+    experiment: ExperimentConfig = ExperimentConfig()
+
+    @model_validator(mode="after")
+    def _node_ids_distinct(self) -> TitanConfig:
+        servo_ids = [n.node_id for n in self.arm.nodes]
+        if self.jr3.node_id in servo_ids:
+            raise ValueError(f"JR3 node ID {self.jr3.node_id} is also a servo node ID {servo_ids}")
+        return self
