@@ -1,0 +1,129 @@
+"""Dispatch of received frames by CAN ID, one receive path for all nodes.
+
+As in canopen's ``Network.subscribe``: devices register a handler per CAN ID; a handler's exception
+is caught, counted and logged, never raised into the receive path ("exceptions in callbacks should
+not affect CAN processing"). Frames nobody subscribed to are counted as unknown IDs and dropped.
+
+The driver's loop calls :meth:`BusNetwork.poll` itself, so that handlers run in the loop's thread,
+in order, which keeps lockstep runs deterministic.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+
+import can
+
+from titan_driver.errors import ProtocolError
+from titan_driver.transport.drops import DropCounter, DropReason
+from titan_driver.transport.health import BusHealth
+
+log = logging.getLogger(__name__)
+
+Handler = Callable[[can.Message], None]
+
+
+def frame_bits_worst(dlc: int) -> int:
+    """Worst-case bits of a classic CAN frame with an 11-bit ID and ``dlc`` data bytes, with stuffing.
+
+    47 bits of framing plus 8 per data byte, and one stuff bit per 4 bits of the 34 + 8 n stuffable ones.
+    8 bytes: 111 + 24 = 135 bits; 0 bytes (SYNC): 47 + 8 = 55 bits.
+    """
+    return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
+
+
+class BusNetwork:
+    """The driver's (or the simulator's) view of one bus: send, and dispatch what arrives."""
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self._handlers: dict[int, list[Handler]] = {}
+        self.drops = DropCounter()
+        self.health = BusHealth()
+        self.frames_received = 0
+        self.frames_sent = 0
+        self.bits_received = 0
+        self.bits_sent = 0
+
+    # subscriptions -------------------------------------------------------------------------
+    def subscribe(self, can_id: int, handler: Handler) -> None:
+        self._handlers.setdefault(can_id, []).append(handler)
+
+    def unsubscribe(self, can_id: int, handler: Handler | None = None) -> None:
+        if handler is None:
+            self._handlers.pop(can_id, None)
+            return
+        handlers = self._handlers.get(can_id, [])
+        if handler in handlers:
+            handlers.remove(handler)
+        if not handlers:
+            self._handlers.pop(can_id, None)
+
+    def apply_kernel_filters(self) -> None:
+        """Let only subscribed IDs (and error frames) through: kernel filters on socketcan."""
+        filters = [{"can_id": cid, "can_mask": 0x7FF, "extended": False} for cid in sorted(self._handlers)]
+        self.bus.set_filters(filters or None)
+
+    # sending --------------------------------------------------------------------------------
+    def send(self, can_id: int, data: bytes = b"") -> None:
+        msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
+        self.bus.send(msg)
+        self.frames_sent += 1
+        self.bits_sent += frame_bits_worst(len(data))
+
+    # receiving ------------------------------------------------------------------------------
+    def dispatch(self, msg: can.Message) -> None:
+        """Hand one frame to its handlers; count and drop anything wrong with it."""
+        if msg.is_error_frame:
+            self.health.on_error_frame(msg)
+            return
+        self.frames_received += 1
+        self.bits_received += frame_bits_worst(msg.dlc)
+        if msg.is_extended_id:
+            self.drops.drop(msg.arbitration_id, DropReason.EXTENDED_ID)
+            return
+        if msg.is_remote_frame:
+            self.drops.drop(msg.arbitration_id, DropReason.REMOTE_FRAME)
+            return
+        handlers = self._handlers.get(msg.arbitration_id)
+        if not handlers:
+            self.drops.drop(msg.arbitration_id, DropReason.UNKNOWN_ID, f"0x{msg.arbitration_id:03X}")
+            return
+        for handler in handlers:
+            try:
+                handler(msg)
+            except ProtocolError as exc:
+                reason = DropReason.WRONG_LENGTH if "bytes" in str(exc) else DropReason.OUT_OF_RANGE
+                self.drops.drop(msg.arbitration_id, reason, str(exc))
+            except Exception as exc:  # a handler bug must not stop the receive path
+                log.exception("handler for 0x%03X failed", msg.arbitration_id)
+                self.drops.drop(msg.arbitration_id, DropReason.HANDLER_ERROR, repr(exc))
+
+    def poll(self, timeout: float = 0.0) -> int:
+        """Dispatch every frame that arrives within ``timeout`` seconds (0: only those waiting)."""
+        deadline = time.monotonic() + timeout
+        n = 0
+        while True:
+            remaining = max(0.0, deadline - time.monotonic())
+            msg = self.bus.recv(remaining)
+            if msg is None:
+                return n
+            self.dispatch(msg)
+            n += 1
+
+    def poll_until(self, done: Callable[[], bool], timeout: float) -> bool:
+        """Dispatch frames until ``done()`` is true or ``timeout`` passes; return ``done()``."""
+        deadline = time.monotonic() + timeout
+        while not done():
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return done()
+            msg = self.bus.recv(remaining)
+            if msg is not None:
+                self.dispatch(msg)
+        return True
+
+    def shutdown(self) -> None:
+        self.bus.shutdown()
