@@ -1,0 +1,250 @@
+"""Reduced rigid-body dynamics of the Titan II (the thesis's model, section 4.4).
+
+"The mass of each link is a point mass located at the mid-point of the links" (thesis 4.4.1), plus
+a constant reflected actuator (rotor) inertia per joint that also stands in for the links' own
+rotational inertias, which point masses lack. The equation of motion is
+
+    H(q) q'' = tau + J(q)^T f_ext - G(q)
+
+with tau the actuator torques, f_ext the wrench [F; M] (N, N m) the environment applies at the
+tool point in the base frame, and G = ``gravity_torque(q)`` = dV/dq the torque that holds the arm
+still against gravity (g = 9.80665 m/s^2 along base -z). Coriolis and centrifugal terms are
+neglected: hydraulic joints move slowly (tenths of rad/s), where they are orders of magnitude
+below gravity and the inertial terms. Joint friction belongs to the actuator model, not here.
+
+Point masses (``LINK_NAMES`` order) and where they sit (rows of ``TitanKinematics.joint_origins``):
+
+    shoulder_assembly  waist turret and shoulder housing   mid-point of rows 1-2, moved by joint 1
+    upper_arm          shoulder to elbow                    mid-point of rows 2-3, joints 1-2
+    forearm            elbow to wrist pitch                 mid-point of rows 3-4, joints 1-3
+    wrist              wrist pitch to wrist-yaw centre      mid-point of rows 4-5, joints 1-4
+    tool               wrist yaw/rotate, JR3, roller        mid-point of rows 5-6, joints 1-5
+    payload            held at the tool point               row 6, joints 1-6
+
+The default masses sum to 79.38 kg (the arm's 175 lb, appendix A); their split is our estimate.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from titan_driver.arm.kinematics import TitanKinematics
+from titan_driver.errors import ConfigError, KinematicsError
+
+GRAVITY = 9.80665
+"""Standard gravity (m/s^2), acting along base -z."""
+
+LINK_NAMES: tuple[str, ...] = ("shoulder_assembly", "upper_arm", "forearm", "wrist", "tool")
+
+DEFAULT_LINK_MASSES: tuple[float, ...] = (23.0, 23.0, 18.0, 9.0, 6.38)
+"""kg, in ``LINK_NAMES`` order; sum 79.38 kg = 175 lb."""
+
+DEFAULT_ROTOR_INERTIA: tuple[float, ...] = (1.0, 1.0, 0.5, 0.1, 0.05, 0.02)
+"""kg m^2 per joint: reflected actuator inertia plus the links' own inertia about the joint axis."""
+
+# Point i (links, then payload): the two joint_origins rows it is the mid-point of, and how many
+# joints (from the waist) move it.
+_ENDS_A = np.array([1, 2, 3, 4, 5, 6])
+_ENDS_B = np.array([2, 3, 4, 5, 6, 6])
+_MOVED_BY = np.array([1, 2, 3, 4, 5, 6])
+_MASK = (np.arange(6)[None, :] < _MOVED_BY[:, None]).astype(float)  # (point, joint)
+_AXIS_ROWS = np.array([1, 2, 3, 4, 5, 5])
+
+
+def _vector(name: str, values: object, n: int, positive: bool) -> np.ndarray:
+    try:
+        arr = np.array(values, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ConfigError(f'"{name}" must be {n} numbers, got {values!r}') from exc
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise ConfigError(f'"{name}" must be {n} finite numbers, got {values!r}')
+    if positive and not np.all(arr > 0.0):
+        raise ConfigError(
+            f'"{name}" must all be > 0 (they keep the mass matrix positive definite), got {values!r}'
+        )
+    if not np.all(arr >= 0.0):
+        raise ConfigError(f'"{name}" must all be >= 0, got {values!r}')
+    return arr
+
+
+class TitanDynamics:
+    """Mass matrix and gravity torque of the point-mass Titan II model."""
+
+    def __init__(
+        self,
+        kinematics: TitanKinematics | None = None,
+        link_masses: object = DEFAULT_LINK_MASSES,
+        payload_mass: float = 0.0,
+        rotor_inertia: object = DEFAULT_ROTOR_INERTIA,
+    ) -> None:
+        self.kinematics = kinematics if kinematics is not None else TitanKinematics()
+        self.link_masses = _vector("link_masses", link_masses, len(LINK_NAMES), positive=False)
+        self.rotor_inertia = _vector("rotor_inertia", rotor_inertia, 6, positive=True)
+        self._rotor_t = self.rotor_inertia.tolist()
+        self.payload_mass = payload_mass
+
+    @property
+    def payload_mass(self) -> float:
+        """Mass held at the tool point (kg); may be changed between calls."""
+        return self._payload
+
+    @payload_mass.setter
+    def payload_mass(self, value: float) -> None:
+        if not isinstance(value, int | float) or not math.isfinite(value) or value < 0.0:
+            raise ConfigError(f'"payload_mass" must be a finite number of kg >= 0, got {value!r}')
+        self._payload = float(value)
+        self._masses = np.append(self.link_masses, self._payload)
+        self._masses_t = self._masses.tolist()
+
+    @property
+    def total_mass(self) -> float:
+        """Links plus payload (kg)."""
+        return float(np.sum(self._masses))
+
+    def point_masses(self, q: object) -> tuple[np.ndarray, np.ndarray]:
+        """``(positions (6, 3), masses (6,))`` of the link mid-points and the payload, base frame."""
+        pts = self.kinematics.joint_origins(q)
+        return 0.5 * (pts[_ENDS_A] + pts[_ENDS_B]), self._masses.copy()
+
+    def _terms(self, q: object) -> tuple[np.ndarray, np.ndarray]:
+        """H(q) and G(q) in closed form from suffix sums over the point masses.
+
+        Both are independent of the waist angle, so they are built in arm-plane coordinates
+        (r radial, y normal to the plane, z up). The point Jacobian columns there are: waist
+        (-y, r, 0); pitch joint a at (r_a, z_a): (-(z - z_a), 0, r - r_a); wrist yaw, for a point t
+        beyond the wrist-yaw centre on the approach axis: t (-s5 c234, c5, -s5 s234); wrist rotate 0.
+        Pitch-pitch entries sum m (p - P_a).(p - P_b) over the points both joints move, which is
+        S2 - (P_a + P_b).S1 + S0 P_a.P_b with suffix sums S0 = sum m, S1 = sum m p, S2 = sum m |p|^2.
+        """
+        _, _, c234, s234, c5, s5, _, _, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6 = self.kinematics._chain(q)
+        m0, m1, m2, m3, m4, m5 = self._masses_t
+        l4 = self.kinematics.geometry.tool_length
+        # In-plane points (r, z) of upper arm, forearm, wrist, tool mid-point and payload.
+        pr = (0.5 * (r2 + r3), 0.5 * (r3 + r4), 0.5 * (r4 + r5), 0.5 * (r5 + r6), r6)
+        pz = (0.5 * (z2 + z3), 0.5 * (z3 + z4), 0.5 * (z4 + z5), 0.5 * (z5 + z6), z6)
+        pm = (m1, m2, m3, m4, m5)
+        # Suffix sums over points k..4 for k = 0 (upper arm on), 1 (forearm on), 2 (wrist on).
+        s0 = [0.0, 0.0, 0.0]
+        sr = [0.0, 0.0, 0.0]
+        sz = [0.0, 0.0, 0.0]
+        s2 = [0.0, 0.0, 0.0]
+        a0 = a_r = a_z = a2 = 0.0
+        for i in range(4, -1, -1):
+            m, r, z = pm[i], pr[i], pz[i]
+            a0 += m
+            a_r += m * r
+            a_z += m * z
+            a2 += m * (r * r + z * z)
+            if i <= 2:
+                s0[i], sr[i], sz[i], s2[i] = a0, a_r, a_z, a2
+        jr, jz = (r2, r3, r4), (z2, z3, z4)
+        H = [[0.0] * 6 for _ in range(6)]
+        for a in range(3):
+            for b in range(a, 3):
+                k = b  # points moved by both joints: index >= max(a, b)
+                v = (
+                    s2[k]
+                    - (jr[a] + jr[b]) * sr[k]
+                    - (jz[a] + jz[b]) * sz[k]
+                    + s0[k] * (jr[a] * jr[b] + jz[a] * jz[b])
+                )
+                H[1 + a][1 + b] = H[1 + b][1 + a] = v
+        # Out-of-plane points (tool mid-point at t = l4/2, payload at t = l4): waist and wrist yaw terms.
+        y4, y5, t4, t5 = 0.5 * y6, y6, 0.5 * l4, l4
+        h00 = m0 * (0.5 * r2) ** 2
+        for i in range(5):
+            h00 += pm[i] * pr[i] * pr[i]
+        h00 += m4 * y4 * y4 + m5 * y5 * y5
+        H[0][0] = h00
+        for a in range(3):
+            v = m4 * y4 * (pz[3] - jz[a]) + m5 * y5 * (pz[4] - jz[a])
+            w = m4 * t4 * ((pz[3] - jz[a]) * c234 - (pr[3] - jr[a]) * s234) + m5 * t5 * (
+                (pz[4] - jz[a]) * c234 - (pr[4] - jr[a]) * s234
+            )
+            H[0][1 + a] = H[1 + a][0] = v
+            H[1 + a][4] = H[4][1 + a] = s5 * w
+        h04 = m4 * t4 * (y4 * s5 * c234 + pr[3] * c5) + m5 * t5 * (y5 * s5 * c234 + pr[4] * c5)
+        H[0][4] = H[4][0] = h04
+        H[4][4] = m4 * t4 * t4 + m5 * t5 * t5
+        for j, rotor in enumerate(self._rotor_t):
+            H[j][j] += rotor
+        g = GRAVITY
+        G = np.array(
+            [
+                0.0,
+                g * (sr[0] - s0[0] * r2),
+                g * (sr[1] - s0[1] * r3),
+                g * (sr[2] - s0[2] * r4),
+                -g * s5 * s234 * (m4 * t4 + m5 * t5),
+                0.0,
+            ]
+        )
+        return np.array(H), G
+
+    def point_jacobians(self, q: object) -> np.ndarray:
+        """(6, 3, 6) linear Jacobians of the point masses (``point_masses`` order), base frame."""
+        kin = self.kinematics
+        pts = kin.joint_origins(q)
+        axes = kin.joint_axes(q)
+        mids = 0.5 * (pts[_ENDS_A] + pts[_ENDS_B])
+        d = mids[:, None, :] - pts[_AXIS_ROWS][None, :, :]  # (point, joint, 3)
+        cross = np.cross(np.broadcast_to(axes, d.shape), d) * _MASK[:, :, None]
+        return cross.transpose(0, 2, 1)
+
+    def mass_matrix(self, q: object) -> np.ndarray:
+        """(6, 6) joint-space inertia H(q) = sum m_i Jv_i^T Jv_i + diag(rotor_inertia); symmetric PD."""
+        return self._terms(q)[0]
+
+    def gravity_torque(self, q: object) -> np.ndarray:
+        """(6,) joint torques (N m) that hold the arm and payload still: dV/dq."""
+        return self._terms(q)[1]
+
+    def mass_and_gravity(self, q: object) -> tuple[np.ndarray, np.ndarray]:
+        """``(mass_matrix(q), gravity_torque(q))`` from one evaluation (the simulator's per-step call)."""
+        return self._terms(q)
+
+    def potential_energy(self, q: object) -> float:
+        """Gravitational potential energy (J) relative to the base origin's height."""
+        mids, m = self.point_masses(q)
+        return GRAVITY * float(m @ mids[:, 2])
+
+    def acceleration(self, q: object, tau: object, wrench: object | None = None) -> np.ndarray:
+        """Joint accelerations (rad/s^2) under actuator torques ``tau`` and an external tool wrench."""
+        H, G = self.mass_and_gravity(q)
+        rhs = np.asarray(tau, dtype=float) - G
+        if wrench is not None:
+            rhs = rhs + self.kinematics.jacobian(q).T @ np.asarray(wrench, dtype=float)
+        return np.linalg.solve(H, rhs)
+
+    def inverse_dynamics(self, q: object, qdd: object, wrench: object | None = None) -> np.ndarray:
+        """Actuator torques (N m) that give accelerations ``qdd`` under an external tool wrench."""
+        H, G = self.mass_and_gravity(q)
+        tau = H @ np.asarray(qdd, dtype=float) + G
+        if wrench is not None:
+            tau = tau - self.kinematics.jacobian(q).T @ np.asarray(wrench, dtype=float)
+        return tau
+
+    def cartesian_mass(self, q: object, singularity_threshold: float = 0.02) -> np.ndarray:
+        """(6, 6) task-space inertia Lambda = J^-T H J^-1 at the tool point (base frame, [v; w]).
+
+        Units mix: kg in the force block, kg m^2 in the moment block. Raises KinematicsError
+        within ``singularity_threshold`` of a singularity, where Lambda is ill-conditioned.
+        """
+        kin = self.kinematics
+        near = kin.near_singularity(q, singularity_threshold)
+        if near:
+            raise KinematicsError(f"cartesian mass undefined near a singularity: {near}")
+        j_inv = np.linalg.inv(kin.jacobian(q))
+        lam = j_inv.T @ self._terms(q)[0] @ j_inv
+        return 0.5 * (lam + lam.T)
+
+
+__all__ = [
+    "DEFAULT_LINK_MASSES",
+    "DEFAULT_ROTOR_INERTIA",
+    "GRAVITY",
+    "LINK_NAMES",
+    "TitanDynamics",
+]
