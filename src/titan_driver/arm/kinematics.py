@@ -304,7 +304,7 @@ class TitanKinematics:
             )
 
         base = math.atan2(cy, cx)
-        solutions: list[np.ndarray] = []
+        solutions: list[list[float]] = []
         reach_error: str | None = None
         for k, q1 in enumerate((base, _wrap(base + math.pi))):
             c1, s1 = math.cos(q1), math.sin(q1)
@@ -349,21 +349,28 @@ class TitanKinematics:
                 q2 = math.atan2(zp, xp) - math.atan2(l2 * math.sin(q3), l1 + l2 * c3)
                 q2 = _wrap(q2)
                 q4 = _wrap(p234 - q2 - q3)
-                solutions.append(np.array([q1, q2, q3, q4, q5, q6]))
+                solutions.append([q1, q2, q3, q4, q5, q6])
 
         lim = self.limits
+        lo, hi = lim.lower.tolist(), lim.upper.tolist()
         tol = 1e-9
-        valid = [lim.clip(q) for q in solutions if lim.contains(q, tol)]
+        valid = [
+            np.clip(q, lo, hi)
+            for q in solutions
+            if all(lo_i - tol <= v <= hi_i + tol for v, lo_i, hi_i in zip(q, lo, hi, strict=True))
+        ]
         if valid:
             return valid
         if reach_error is not None or not solutions:
             raise KinematicsError(reach_error or "pose out of reach on both waist branches")
 
-        def excess(q: np.ndarray) -> float:
-            return float(np.sum(np.maximum(lim.lower - q, 0.0) + np.maximum(q - lim.upper, 0.0)))
+        def excess(q: list[float]) -> float:
+            return sum(
+                max(lo_i - v, 0.0) + max(v - hi_i, 0.0) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)
+            )
 
         best = min(solutions, key=excess)
-        viol = lim.violations(best, tol)
+        viol = lim.violations(np.array(best), tol)
         raise KinematicsError(
             f"pose needs {'; '.join(viol)} (the closest of {len(solutions)} inverse-kinematics solutions; "
             f"the others exceed their limits further)"

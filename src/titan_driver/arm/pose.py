@@ -54,16 +54,20 @@ class Pose:
         """Raise KinematicsError unless position is 3 finite numbers and rotation a proper rotation."""
         p = np.asarray(self.position, dtype=float)
         R = np.asarray(self.rotation, dtype=float)
-        if p.shape != (3,) or not np.all(np.isfinite(p)):
+        if p.shape != (3,) or not all(map(math.isfinite, p.tolist())):
             raise KinematicsError(f"pose position must be 3 finite numbers (m), got {self.position!r}")
-        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+        if R.shape != (3, 3) or not all(map(math.isfinite, R.ravel().tolist())):
             raise KinematicsError(f"pose rotation must be a finite 3x3 matrix, got {self.rotation!r}")
-        err = float(np.max(np.abs(R.T @ R - np.eye(3))))
-        det = float(np.linalg.det(R))
+        err = float(np.abs(R.T @ R - _EYE3).max())
+        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
         if err > tol or det < 0.0:
             raise KinematicsError(
                 f"pose rotation is not a proper rotation matrix (|R^T R - I| = {err:.2e}, det = {det:.3f})"
             )
+
+
+_EYE3 = np.eye(3)
 
 
 def rpy_to_rotation(rpy: object) -> np.ndarray:
