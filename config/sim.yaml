@@ -3,7 +3,7 @@ sim:
   inner_rate: 1000 Hz
   seed: 0
   plate:                      # a clamped 1/2-inch steel plate below the ready pose
-    point: [1.2 m, 0.0 m, 0.45 m]
+    point: [1.2 m, 0.0 m, 0.288 m]  # 0.19 m (15 s at 0.5 in/s) below the ready tool point
     normal: [0, 0, 1]
     stiffness: 1.96e4 lbf/in
     damping: 2000 N*s/m

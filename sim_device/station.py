@@ -1,0 +1,170 @@
+"""The simulated station: plant, servo processors and JR3 on one bus, on wall time or in lockstep.
+
+Lockstep (``lockstep=True``): each SYNC first applies the latest commands, advances the physics by
+exactly one control period, then answers with the feedback of the new state. So a run gives the same
+result however slow the machine is. Real time: the physics follows the wall clock in inner-rate
+chunks, and a SYNC is answered with the state at that moment.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import can
+import numpy as np
+
+from sim_device.jr3_node import SimJr3Node
+from sim_device.jr3_sensor import Jr3Params, Jr3SensorModel
+from sim_device.plant import ArmPlant, JointCommands, PlantConfig
+from sim_device.environment import PlateParams
+from sim_device.servo_node import SimServoNode
+from titan_driver.arm import READY_Q, ArmGeometry, JointLimits
+from titan_driver.config.models import TitanConfig
+from titan_driver.protocol.ids import NMT_ID, SYNC_ID, Function, Jr3Op
+from titan_driver.transport.network import BusNetwork
+
+log = logging.getLogger(__name__)
+
+
+def plant_config_from(config: TitanConfig) -> PlantConfig:
+    g = config.arm.geometry
+    plate = config.sim.plate
+    return PlantConfig(
+        inner_rate_hz=config.sim.inner_rate,
+        geometry=ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
+        limits=JointLimits(np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])),
+        plate=PlateParams(tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction),
+    )
+
+
+@dataclass
+class SimStats:
+    sim_time: float = 0.0
+    wall_time: float = 0.0
+    syncs: int = 0
+
+    @property
+    def speed(self) -> float:
+        """Simulated seconds per wall second."""
+        return self.sim_time / self.wall_time if self.wall_time > 0 else float("nan")
+
+
+class SimulatedStation:
+    """Everything on the arm's side of the bus."""
+
+    def __init__(self, config: TitanConfig, bus: can.BusABC, *, lockstep: bool, rate: float | None = None,
+                 seed: int | None = None, q0: np.ndarray | None = None) -> None:
+        self.config = config
+        self.network = BusNetwork(bus)
+        self.lockstep = lockstep
+        self.period = 1.0 / (rate or config.control.rate)
+        seed = config.sim.seed if seed is None else seed
+        start_q = q0 if q0 is not None else (np.array(config.arm.ready_position) if config.arm.ready_position
+                                             else READY_Q)
+        self.plant = ArmPlant(plant_config_from(config), q0=start_q, seed=seed)
+        jr3_params = Jr3Params(
+            force_rating=tuple(config.jr3.force_full_scale),
+            moment_rating=tuple(config.jr3.moment_full_scale),
+            force_resolution=config.jr3.force_resolution,
+            moment_resolution=config.jr3.moment_resolution,
+        )
+        self.sensor = Jr3SensorModel(jr3_params, seed=seed + 1)
+        send = self.network.send
+        lower = [j.lower for j in config.arm.joints]
+        upper = [j.upper for j in config.arm.joints]
+        self.nodes = [
+            SimServoNode(n.node_id, [config.arm.joint_index(j) for j in n.joints], send=send,
+                         heartbeat_period=config.arm.heartbeat_period,
+                         command_timeout=config.arm.command_timeout, lower=lower, upper=upper)
+            for n in config.arm.nodes
+        ]
+        self.jr3 = SimJr3Node(config.jr3.node_id, self.sensor, send=send)
+        self.time = 0.0
+        self.stats = SimStats()
+        self._booted = False
+        self._subscribe()
+
+    def _subscribe(self) -> None:
+        net = self.network
+        net.subscribe(NMT_ID, lambda m: [node.on_nmt(bytes(m.data), self.time) for node in self.nodes])
+        net.subscribe(SYNC_ID, lambda m: self.on_sync())
+        for node in self.nodes:
+            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time))
+        for op in Jr3Op:
+            if op in (Jr3Op.SYNC, Jr3Op.ACK, Jr3Op.FORCES, Jr3Op.MOMENTS, Jr3Op.BOOTUP):
+                continue
+            net.subscribe(op + self.jr3.node_id, lambda m: self.jr3.on_command(m.arbitration_id, bytes(m.data),
+                                                                                self.time))
+
+    # power-on --------------------------------------------------------------------------------
+    def boot(self) -> None:
+        for node in self.nodes:
+            node.boot(self.time)
+        self.jr3.boot()
+        self._booted = True
+
+    # physics ---------------------------------------------------------------------------------
+    def _commands(self) -> JointCommands:
+        mode = np.zeros(6, dtype=int)
+        setpoint = np.zeros(6)
+        for node in self.nodes:
+            for k, i in enumerate(node.joint_indices):
+                mode[i] = int(node.mode)
+                setpoint[i] = node.setpoints[k]
+        return JointCommands(mode, setpoint)
+
+    def advance(self, duration: float) -> None:
+        """Advance the physics (and the JR3's electronics) by ``duration`` in inner-rate chunks."""
+        commands = self._commands()
+        chunk = self.plant.inner_dt
+        steps = max(1, round(duration / chunk))
+        for _ in range(steps):
+            self.plant.advance(chunk, commands)
+            self.sensor.update(chunk, self.plant.sensor_wrench())
+        self.time += steps * chunk
+        for node in self.nodes:
+            node.tick(self.time)
+        self.jr3.tick(self.time)
+
+    def on_sync(self) -> None:
+        if self.lockstep:
+            self.advance(self.period)
+        self.stats.syncs += 1
+        q, w = self.plant.q, self.plant.w
+        effort = self.plant.actuator_torque
+        lower = np.array([j.lower for j in self.config.arm.joints])
+        upper = np.array([j.upper for j in self.config.arm.joints])
+        at_limit = ((q <= lower + 1e-3) | (q >= upper - 1e-3)).tolist()
+        ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
+        for node in self.nodes:
+            node.on_sync(ql, wl, el, at_limit)
+        self.jr3.on_sync()
+
+    # running ---------------------------------------------------------------------------------
+    def run(self, duration: float | None = None, stop: object = None) -> SimStats:
+        """Serve the bus until ``duration`` simulated seconds passed or ``stop.is_set()``."""
+        wall0 = time.monotonic()
+        if not self._booted:
+            if not self.lockstep and self.config.sim.boot_time > 0:
+                time.sleep(self.config.sim.boot_time)
+            self.boot()
+        chunk = self.plant.inner_dt
+        try:
+            while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
+                if self.lockstep:
+                    self.network.poll(0.05)
+                else:
+                    due = wall0 + self.time + chunk
+                    self.network.poll(max(0.0, due - time.monotonic()))
+                    while time.monotonic() >= wall0 + self.time + chunk:
+                        self.advance(chunk)
+                self.stats.sim_time = self.time
+                self.stats.wall_time = time.monotonic() - wall0
+        finally:
+            self.stats.sim_time = self.time
+            self.stats.wall_time = time.monotonic() - wall0
+        return self.stats

@@ -1,0 +1,98 @@
+"""``titan driver``: owns the bus and the control loop; publishes on zenoh; takes the local console's commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, bus_spec_from_args, config_from_args
+from titan_driver.arm import JOINT_NAMES
+from titan_driver.errors import CommandRejected, TitanError
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("driver", help="run the driver: bus, control loop, zenoh service",
+                                   description=__doc__)
+    add_bus_arguments(parser)
+    add_config_argument(parser)
+    parser.add_argument("--sim", action="store_true",
+                        help="run the simulated device in-process on the embedded virtual bus")
+    parser.add_argument("--lockstep", action="store_true", help="the simulator advances one period per SYNC")
+    parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: configured, 50 Hz)")
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of driver time")
+    parser.add_argument("--move", action="append", default=[], metavar="JOINT=DEG",
+                        help="once ready, move JOINT to DEG degrees (repeatable; one joint move with all)")
+    parser.add_argument("--events", action="store_true", help="print every event as a JSON line on stdout")
+    parser.add_argument("--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON")
+    parser.add_argument("--no-zenoh", action="store_true", help="do not start the zenoh service")
+    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on")
+    parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to")
+    parser.set_defaults(func=_run)
+
+
+def _parse_moves(moves: list[str]) -> dict[int, float]:
+    targets: dict[int, float] = {}
+    for item in moves:
+        name, sep, value = item.partition("=")
+        if not sep or name not in JOINT_NAMES:
+            raise CommandRejected(f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}")
+        try:
+            targets[JOINT_NAMES.index(name)] = float(np.radians(float(value)))
+        except ValueError:
+            raise CommandRejected(f"--move {item!r}: {value!r} is not a number of degrees") from None
+    return targets
+
+
+def _run(args: argparse.Namespace) -> int:
+    from titan_driver.apps.station import Station
+
+    config = config_from_args(args)
+    moves = _parse_moves(args.move)
+    station = Station.create(config, bus_argument=args.bus, in_process_sim=args.sim, lockstep=args.lockstep,
+                             rate=args.rate, zenoh=not args.no_zenoh, listen=args.listen, connect=args.connect)
+    driver = station.driver
+    if args.events:
+        driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    pending = dict(moves)
+    last_report = [0.0]
+
+    def on_cycle(d: object) -> None:
+        if pending and driver.mode.value == "hold":
+            target = driver.q_command.copy()
+            for i, v in pending.items():
+                target[i] = v
+            pending.clear()
+            try:
+                driver.move_joints(target)
+            except TitanError as exc:
+                driver.emit("command_rejected", command="move", reason=str(exc))
+        if args.report and time.monotonic() - last_report[0] > 0.25:
+            last_report[0] = time.monotonic()
+            _write_report(args.report, driver.status())
+
+    print(f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
+          f"{'lockstep' if args.lockstep else 'real time'}, {driver.rate:g} Hz", file=sys.stderr, flush=True)
+    try:
+        station.run(args.duration, stop, on_cycle)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        if args.report:
+            _write_report(args.report, driver.status())
+        station.close()
+    return 0
+
+
+def _write_report(path: Path, status: dict[str, object]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(status, indent=1))
+    tmp.replace(path)

@@ -1,0 +1,340 @@
+"""The arm driver's cycle: SYNC, feedback, watchdogs, the active motion mode, commands.
+
+One ``cycle()`` is one control period. The same code runs on wall time (paced by ``run()``) and in
+lockstep (the simulator advances one period per SYNC; ``run()`` then goes as fast as replies come).
+
+Fail-safe rules, applied every cycle before any motion is computed:
+
+* a servo node without heartbeat for ``heartbeat_timeout`` -> FAULT: every node is told to hold
+  (valves closed, ``enable = 0``), nothing moves until the operator releases;
+* a node that boots again (boot-up heartbeat) is restarted (NMT start) and the JR3 is re-initialised
+  on its boot-up frame; after recovery the arm stays FROZEN until released;
+* stale or saturated JR3 data in a force-controlled mode -> FROZEN (hold position).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from jr3.client import Jr3Client
+from titan_driver.arm import JOINT_NAMES, TitanKinematics
+from titan_driver.clock import Clock, LockstepClock, WallClock
+from titan_driver.config.models import TitanConfig
+from titan_driver.control.loop import LoopStats, sleep_until
+from titan_driver.devices.servo import ServoProcessorClient
+from titan_driver.errors import CommandRejected
+from titan_driver.protocol.ids import SYNC_ID
+from titan_driver.protocol.nmt import NodeState
+from titan_driver.transport.network import BusNetwork, frame_bits_worst
+
+log = logging.getLogger(__name__)
+
+
+class Mode(Enum):
+    STARTING = "starting"
+    HOLD = "hold"  # operational, holding the last commanded joint position
+    JOINT = "joint"  # joint moves and jogs
+    CARTESIAN = "cartesian"  # hand controller through impedance control
+    FROZEN = "frozen"  # freeze: hold position until released
+    FAULT = "fault"  # valves closed until released
+
+
+@dataclass
+class Event:
+    stamp: float
+    kind: str
+    info: dict[str, Any] = field(default_factory=dict)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"stamp": round(self.stamp, 6), "kind": self.kind, **self.info}
+
+
+class JointMove:
+    """A straight-line joint move at a bounded joint speed."""
+
+    def __init__(self, start: np.ndarray, target: np.ndarray, speed: np.ndarray) -> None:
+        self.start = start.copy()
+        self.target = target.copy()
+        span = np.abs(target - start)
+        self.duration = float(np.max(span / speed)) if span.any() else 0.0
+        self.elapsed = 0.0
+
+    def step(self, dt: float) -> np.ndarray:
+        self.elapsed = min(self.duration, self.elapsed + dt)
+        s = 1.0 if self.duration == 0 else self.elapsed / self.duration
+        return self.start + s * (self.target - self.start)
+
+    @property
+    def done(self) -> bool:
+        return self.elapsed >= self.duration
+
+
+class ArmDriver:
+    """Owns the devices on one bus and runs the control cycle."""
+
+    def __init__(self, config: TitanConfig, network: BusNetwork, *, lockstep: bool,
+                 rate: float | None = None, reply_timeout: float | None = None) -> None:
+        self.config = config
+        self.network = network
+        self.lockstep = lockstep
+        self.rate = rate or config.control.rate
+        self.period = 1.0 / self.rate
+        self.clock: Clock = LockstepClock(self.period) if lockstep else WallClock()
+        # How long a cycle waits for its feedback: in lockstep the simulator may be slow (a VM).
+        self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
+        self.stats = LoopStats(self.period, config.control.deadline_slack)
+        self.events: list[Event] = []
+        self.event_listeners: list[Callable[[Event], None]] = []
+        g = config.arm.geometry
+        from titan_driver.arm import ArmGeometry, JointLimits
+
+        self.limits = JointLimits(np.array([j.lower for j in config.arm.joints]),
+                                  np.array([j.upper for j in config.arm.joints]))
+        self.kinematics = TitanKinematics(
+            ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
+            self.limits,
+        )
+        self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
+        self.nodes = [
+            ServoProcessorClient(
+                network, n.node_id, [config.arm.joint_index(j) for j in n.joints],
+                heartbeat_timeout=config.arm.heartbeat_timeout, clock=self.clock,
+                position_limits=[(config.arm.joints[config.arm.joint_index(j)].lower,
+                                  config.arm.joints[config.arm.joint_index(j)].upper) for j in n.joints],
+                on_event=self._device_event,
+            )
+            for n in config.arm.nodes
+        ]
+        self.jr3 = Jr3Client(
+            network, node_id=config.jr3.node_id, clock=self.clock, filter_cutoff=config.jr3.filter_cutoff,
+            zero_delay=config.jr3.zero_delay, stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
+            on_event=self._device_event,
+        )
+        self.mode = Mode.STARTING
+        self.q = np.zeros(6)
+        self.qd = np.zeros(6)
+        self.effort = np.zeros(6)
+        self.q_command = np.zeros(6)
+        self._have_feedback = False
+        self._replies_ok = True
+        self.missed_replies = 0
+        self._move: JointMove | None = None
+        self._jog = np.zeros(6)
+        self._jog_stamp = -1.0
+        self._fault_reason = ""
+        self._bits_cycle_start = 0
+        self.bus_load = 0.0
+        self.cartesian_controller: Any = None  # set by the impedance layer (see control.cartesian)
+        network.apply_kernel_filters()
+
+    # events ----------------------------------------------------------------------------------
+    def emit(self, kind: str, **info: Any) -> None:
+        event = Event(self.clock.now(), kind, info)
+        self.events.append(event)
+        del self.events[:-1000]
+        for listener in self.event_listeners:
+            listener(event)
+
+    def _device_event(self, kind: str, info: dict[str, Any]) -> None:
+        self.emit(kind, **info)
+        if kind == "node_boot" and self.mode not in (Mode.STARTING,):
+            self._set_mode(Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted")
+
+    def _set_mode(self, mode: Mode, reason: str = "") -> None:
+        if mode != self.mode:
+            old, self.mode = self.mode, mode
+            self.emit("mode", old=old.value, new=mode.value, reason=reason)
+
+    # operator API ----------------------------------------------------------------------------
+    def move_joints(self, target: np.ndarray, speed_fraction: float = 0.5) -> None:
+        """Move to ``target`` (rad) along a straight joint-space line; rejected beyond limits."""
+        target = np.asarray(target, dtype=float)
+        if target.shape != (6,) or not np.isfinite(target).all():
+            raise CommandRejected(f"a joint target needs 6 finite angles, got {target!r}")
+        for i, name in enumerate(JOINT_NAMES):
+            if not self.limits.lower[i] <= target[i] <= self.limits.upper[i]:
+                raise CommandRejected(
+                    f"joint {name}: target {np.degrees(target[i]):.2f} deg is beyond its limits "
+                    f"[{np.degrees(self.limits.lower[i]):.1f}, {np.degrees(self.limits.upper[i]):.1f}] deg"
+                )
+        if self.mode in (Mode.FAULT, Mode.FROZEN, Mode.STARTING):
+            raise CommandRejected(f"the arm is {self.mode.value}: release it first")
+        self._move = JointMove(self.q_command, target, self.max_joint_speed * speed_fraction)
+        self._set_mode(Mode.JOINT, "joint move")
+        self.emit("command_accepted", command="move_joints", target=[round(float(t), 6) for t in target])
+
+    def jog_joints(self, rates: np.ndarray) -> None:
+        rates = np.asarray(rates, dtype=float)
+        limit = self.config.control.joint_jog_limit
+        if rates.shape != (6,) or not np.isfinite(rates).all() or np.abs(rates).max() > limit:
+            raise CommandRejected(f"joint jog rates must be 6 values within ±{limit:.3f} rad/s")
+        if self.mode in (Mode.FAULT, Mode.FROZEN, Mode.STARTING):
+            raise CommandRejected(f"the arm is {self.mode.value}: release it first")
+        self._move = None
+        self._jog = rates
+        self._jog_stamp = self.clock.now()
+        self._set_mode(Mode.JOINT, "joint jog")
+
+    def freeze(self, reason: str = "operator") -> None:
+        """Hold position now; works in every mode, even during a fault (it then stays closed)."""
+        self._move = None
+        self._jog[:] = 0
+        if self.mode != Mode.FAULT:
+            self.q_command = self.q.copy() if self._have_feedback else self.q_command
+            self._set_mode(Mode.FROZEN, reason)
+        self.emit("freeze", reason=reason)
+
+    def release(self) -> None:
+        if self.mode == Mode.FAULT and not self.devices_healthy():
+            raise CommandRejected(f"cannot release: {self._fault_reason}")
+        if self.mode in (Mode.FROZEN, Mode.FAULT):
+            self.q_command = self.q.copy()
+            self._set_mode(Mode.HOLD, "released")
+            self.emit("release")
+
+    # health ----------------------------------------------------------------------------------
+    def devices_healthy(self) -> bool:
+        return all(n.operational for n in self.nodes) and self.jr3.ready
+
+    def _check_watchdogs(self) -> None:
+        for node in self.nodes:
+            alive = node.watchdog.check()
+            if not alive and node.watchdog.lost_at is not None and node.state is not None:
+                if self.mode != Mode.FAULT:
+                    self._fault_reason = f"servo node {node.node_id} lost (no heartbeat)"
+                    self.emit("heartbeat_lost", node=node.node_id,
+                              silent_for=round(self.clock.now() - (node.watchdog.last_seen or 0.0), 6))
+                    self._set_mode(Mode.FAULT, self._fault_reason)
+                node.state = None  # so that a fresh boot-up or heartbeat brings it back
+
+    # the cycle -------------------------------------------------------------------------------
+    def _start_nodes(self) -> None:
+        for node in self.nodes:
+            if node.state in (NodeState.PRE_OPERATIONAL, NodeState.BOOT_UP, NodeState.STOPPED):
+                node.start()
+        self.jr3.step()
+
+    def _collect_feedback(self, fresh_before: list[int]) -> bool:
+        """Wait until every operational node sent its positions for this cycle (or the timeout)."""
+        def complete() -> bool:
+            return all(n.cycles_fresh > f for n, f in zip(self.nodes, fresh_before, strict=True)
+                       if n.state == NodeState.OPERATIONAL)
+        waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
+        if not waiting:
+            self.network.poll(self.reply_timeout if self.lockstep else 0.0)
+            return False
+        # After a cycle without replies wait less, so a dead node is detected in few wall seconds.
+        timeout = self.reply_timeout if self._replies_ok else min(self.reply_timeout, 0.2)
+        self._replies_ok = self.network.poll_until(complete, timeout)
+        self.network.poll(0.0)
+        if not self._replies_ok:
+            self.missed_replies += 1
+        return self._replies_ok
+
+    def _read_state(self) -> None:
+        for node in self.nodes:
+            fb = node.feedback
+            for k, i in enumerate(node.joint_indices):
+                self.q[i] = fb.positions[k]
+                self.qd[i] = fb.velocities[k]
+                self.effort[i] = fb.efforts[k]
+        if not self._have_feedback and all(n.feedback.position_stamp is not None for n in self.nodes):
+            self._have_feedback = True
+            self.q_command = self.q.copy()
+
+    def cycle(self) -> None:
+        start = time.monotonic()
+        fresh_before = [n.cycles_fresh for n in self.nodes]
+        bits0 = self.network.bits_sent + self.network.bits_received
+        self.network.send(SYNC_ID)
+        if isinstance(self.clock, LockstepClock):
+            self.clock.tick()
+        self._collect_feedback(fresh_before)
+        work_start = time.monotonic()
+        self._read_state()
+        self._check_watchdogs()
+        self._start_nodes()
+        if self.mode == Mode.STARTING and self.devices_healthy() and self._have_feedback:
+            self._set_mode(Mode.HOLD, "all nodes operational, JR3 ready")
+        elif self.mode == Mode.FAULT and self.devices_healthy() and self._have_feedback:
+            self.emit("recovered", reason=self._fault_reason)
+            self.q_command = self.q.copy()
+            self._set_mode(Mode.FROZEN, "recovered from fault: release to move")
+        self._compute_and_send()
+        end = time.monotonic()
+        self.stats.record(start, end - work_start, end, lockstep=self.lockstep)
+        bits = self.network.bits_sent + self.network.bits_received - bits0
+        self.bus_load = bits / (self.period * self.config.bus.bitrate)
+
+    def _compute_and_send(self) -> None:
+        enable = True
+        if self.mode in (Mode.STARTING, Mode.FAULT) or not self._have_feedback:
+            enable = False
+        elif self.mode == Mode.JOINT:
+            if self._move is not None:
+                self.q_command = self._move.step(self.period)
+                if self._move.done:
+                    self._move = None
+                    self.emit("move_done", error_max=float(np.max(np.abs(self.q - self.q_command))))
+            elif self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry:
+                self.q_command = self.limits.clip(self.q_command + self._jog * self.period)
+        elif self.mode == Mode.CARTESIAN and self.cartesian_controller is not None:
+            self.cartesian_controller.cycle(self)
+            return
+        self.send_positions(self.q_command, enable)
+
+    def send_positions(self, q: np.ndarray, enable: bool = True) -> None:
+        for node in self.nodes:
+            if node.state == NodeState.OPERATIONAL:
+                node.send_positions([float(q[i]) for i in node.joint_indices], enable)
+
+    def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
+        for node in self.nodes:
+            if node.state == NodeState.OPERATIONAL:
+                node.send_torques([float(tau[i]) for i in node.joint_indices], enable)
+
+    # running ---------------------------------------------------------------------------------
+    def run(self, duration: float | None = None, stop: Any = None,
+            on_cycle: Callable[[ArmDriver], None] | None = None) -> None:
+        """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``."""
+        t0 = self.clock.now()
+        next_start = time.monotonic()
+        while duration is None or self.clock.now() - t0 < duration - 1e-9:
+            if stop is not None and stop.is_set():
+                break
+            self.cycle()
+            if on_cycle is not None:
+                on_cycle(self)
+            if not self.lockstep:
+                next_start += self.period
+                if time.monotonic() > next_start + self.period:
+                    next_start = time.monotonic()  # overran badly: do not try to catch up in a burst
+                sleep_until(next_start)
+
+    def status(self) -> dict[str, Any]:
+        pct = self.stats.work_percentiles()
+        return {
+            "time": round(self.clock.now(), 6),
+            "mode": self.mode.value,
+            "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
+            "jr3": self.jr3.phase.value,
+            "fault": self._fault_reason if self.mode == Mode.FAULT else "",
+            "joints": {"name": list(JOINT_NAMES), "position": self.q.tolist(), "command": self.q_command.tolist()},
+            "wrench": None if self.jr3.wrench is None else {"force": list(self.jr3.wrench.force),
+                                                             "torque": list(self.jr3.wrench.torque)},
+            "loop": {"rate_hz": self.rate, "cycles": self.stats.cycles, "deadline_misses": self.stats.deadline_misses,
+                     "worst_work_s": self.stats.worst_work, "work_median_s": pct["median"], "work_p99_s": pct["p99"]},
+            "bus": {"load": self.bus_load, "drops": self.network.drops.as_dict(),
+                    "error_frames": self.network.health.error_frames, "state": self.network.health.state.value},
+        }
+
+
+def cyclic_bits(dlc: int) -> int:
+    return frame_bits_worst(dlc)
