@@ -88,7 +88,7 @@ def test_gravity_torque_is_gradient_of_potential_energy() -> None:
 
 def test_gravity_torque_at_full_extension_by_hand() -> None:
     dyn = TitanDynamics(KIN, payload_mass=5.0)
-    m_sh, m_up, m_fo, m_wr, m_to = dyn.link_masses
+    _, m_up, m_fo, m_wr, m_to = dyn.link_masses
     a = G.upper_arm
     b = a + G.forearm
     c = b + G.wrist_link
@@ -145,7 +145,7 @@ def test_cartesian_mass() -> None:
 
 def test_cartesian_mass_raises_near_singularity() -> None:
     q = np.array([0.2, 0.3, 0.005, -0.4, 0.1, 0.5])
-    with pytest.raises(KinematicsError, match="cartesian mass.*fully stretched"):
+    with pytest.raises(KinematicsError, match=r"cartesian mass.*fully stretched"):
         DYN.cartesian_mass(q)
 
 

@@ -98,9 +98,8 @@ def test_orientation_error_is_base_frame_displacement() -> None:
     np.testing.assert_allclose(orientation_error(Rd, Ra), e, atol=1e-14)
     np.testing.assert_allclose(orientation_error(Ra, Ra), 0.0, atol=1e-15)
     # a tool-down pose at roll +pi and at roll -pi is the same orientation: zero error, no wrap
-    np.testing.assert_allclose(
-        orientation_error(rpy_to_rotation([math.pi, 0, 0]), rpy_to_rotation([-math.pi, 0, 0])), 0.0, atol=1e-15
-    )
+    down_plus, down_minus = rpy_to_rotation([math.pi, 0, 0]), rpy_to_rotation([-math.pi, 0, 0])
+    np.testing.assert_allclose(orientation_error(down_plus, down_minus), 0.0, atol=1e-15)
 
 
 def test_pose_vector_round_trip_and_matrix() -> None:
