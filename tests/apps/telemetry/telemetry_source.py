@@ -38,7 +38,7 @@ def demo_snapshot(t: float = 0.0, stamp: float = 1_700_000_000.25) -> StationSna
     """Deterministic station data; ``t`` only moves the force along Z."""
     return StationSnapshot(
         stamp=stamp,
-        joint_position=[0.1, -0.5, 1.2, -0.7, 0.0, 0.3],
+        joint_position=[0.1, 0.5, 1.2, -0.7, 0.0, 0.3],
         joint_velocity=[0.0, 0.01, -0.02, 0.0, 0.0, 0.0],
         joint_effort=[10.0, 250.0, 120.0, 15.0, 2.0, 0.5],
         joint_lower=[-2.356, -0.349, -2.356, -1.571, -1.571, -2.356],
