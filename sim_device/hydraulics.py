@@ -1,0 +1,258 @@
+"""Valve-controlled rotary hydraulic actuators of the six Titan II joints, vectorised over the joints.
+
+Per joint: a servo valve whose normalised spool position ``x_v`` in [-1, 1] follows the command
+through a second-order lag (natural frequency ``valve_natural_freq_hz``, damping
+``valve_damping``) with a hard stroke limit; four metering edges (P->A, A->T, P->B, B->T) with
+turbulent orifice flow ``Q = Cv * x_v * sqrt(dp)`` (sign-aware); two chambers with
+``p' = beta / V * (Q - D * w - Q_leak)``; and the actuator torque ``D * (p_A - p_B)``.
+
+Integration (one call of :meth:`HydraulicJoints.step` is one sub-step ``dt``):
+
+- spool: exact zero-order-hold discretisation of the linear second-order lag (precomputed), then
+  the stroke limit (position clipped, velocity into the stop zeroed);
+- chambers: linearly implicit Euler on each chamber's own pressure (the flow's derivative with
+  respect to the chamber pressure is put in the denominator), so the stiff orifice/compressibility
+  time constant near ``dp -> 0`` cannot destabilise the step; the orifice law is regularised to a
+  laminar slope below ``transition_pressure`` so that derivative stays finite;
+- the caller (the plant) then updates the joint velocity from the new torque and the position from
+  the new velocity: a symplectic (semi-implicit) Euler of the hydraulic spring and the link inertia,
+  stable while ``omega_h * dt < 2``.
+
+Pressures are clamped to [0, supply + margin]: cavitation below, the relief valve above.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from titan_driver.errors import ConfigError
+
+JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
+
+SUPPLY_PRESSURE = 207e5
+"""Titan II hydraulic supply, Pa (about 3000 psi)."""
+
+
+@dataclass(frozen=True)
+class HydraulicParams:
+    """One joint's servo valve and rotary actuator (SI units)."""
+
+    name: str
+    displacement: float
+    """Actuator displacement D, m^3/rad: torque = D * (p_A - p_B), flow = D * w."""
+    chamber_volume: float
+    """Oil volume V of each chamber, including the line to the valve, m^3 (taken constant)."""
+    valve_cv: float
+    """Orifice coefficient of each metering edge at full stroke, m^3/s per sqrt(Pa)."""
+    leakage: float = 2e-16
+    """Cross-port leakage coefficient, m^3/s per Pa of p_A - p_B (piston seals plus valve null)."""
+    valve_natural_freq_hz: float = 40.0
+    """Natural frequency of the spool's second-order response, Hz."""
+    valve_damping: float = 0.7
+    """Damping ratio of the spool's second-order response."""
+    bulk_modulus: float = 1e9
+    """Effective bulk modulus of oil plus hose, Pa."""
+    supply_pressure: float = SUPPLY_PRESSURE
+    """Supply pressure, Pa."""
+    tank_pressure: float = 0.0
+    """Return (tank) pressure, Pa."""
+    pressure_margin: float = 10e5
+    """Relief setting above supply, Pa: chamber pressures stay in [0, supply + margin]."""
+    transition_pressure: float = 1e5
+    """Pressure drop below which the orifice law turns laminar (keeps dQ/dp finite), Pa."""
+
+    def __post_init__(self) -> None:
+        positive = {
+            "displacement": self.displacement,
+            "chamber_volume": self.chamber_volume,
+            "valve_cv": self.valve_cv,
+            "valve_natural_freq_hz": self.valve_natural_freq_hz,
+            "valve_damping": self.valve_damping,
+            "bulk_modulus": self.bulk_modulus,
+            "supply_pressure": self.supply_pressure,
+            "transition_pressure": self.transition_pressure,
+        }
+        for key, value in positive.items():
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f'hydraulics of joint "{self.name}": {key} must be > 0, got {value!r}')
+        for key, value in {"leakage": self.leakage, "pressure_margin": self.pressure_margin}.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f'hydraulics of joint "{self.name}": {key} must be >= 0, got {value!r}')
+        if not (0 <= self.tank_pressure < self.supply_pressure):
+            raise ConfigError(
+                f'hydraulics of joint "{self.name}": tank_pressure must be in [0, supply_pressure), '
+                f"got {self.tank_pressure!r}"
+            )
+
+    @property
+    def stall_torque(self) -> float:
+        """Torque at full supply across the actuator, N m."""
+        return self.displacement * (self.supply_pressure - self.tank_pressure)
+
+    @property
+    def no_load_speed(self) -> float:
+        """Joint speed at full stroke without load (each edge drops half the supply), rad/s."""
+        return (
+            self.valve_cv * math.sqrt(0.5 * (self.supply_pressure - self.tank_pressure)) / self.displacement
+        )
+
+    def hydraulic_stiffness(self) -> float:
+        """Oil-column stiffness of the actuator at mid stroke, 2 * beta * D^2 / V, N m/rad."""
+        return 2.0 * self.bulk_modulus * self.displacement**2 / self.chamber_volume
+
+
+def _cv_for_speed(displacement: float, speed: float, supply: float = SUPPLY_PRESSURE) -> float:
+    return displacement * speed / math.sqrt(0.5 * supply)
+
+
+def titan_hydraulic_params() -> tuple[HydraulicParams, ...]:
+    """Defaults for the Titan II's six joints.
+
+    Sizing: the shoulder's D = 1.5e-4 m^3/rad gives 3.1 kN m at 207 bar (lift 240 lb at 76 in
+    plus the arm's own 175 lb); the wrist's 5e-6 m^3/rad gives about 100 N m (75 ft-lb peak).
+    Chamber volumes are half the swept volume plus a short line to a valve mounted near the
+    actuator. Valve sizes give no-load speeds of about 0.8-1.5 rad/s (wrist rotate 55 rpm).
+    """
+    table = (
+        # name, D (m^3/rad), V per chamber (m^3), no-load speed (rad/s), leakage (m^3/s/Pa)
+        ("waist_yaw", 1.0e-4, 2.6e-4, 1.0, 2e-16),
+        ("shoulder_pitch", 1.5e-4, 2.0e-4, 0.8, 2e-16),
+        ("elbow_pitch", 1.0e-4, 2.6e-4, 1.0, 2e-16),
+        ("wrist_pitch", 5.0e-6, 1.2e-5, 1.5, 1e-15),
+        ("wrist_yaw", 5.0e-6, 1.2e-5, 1.5, 1e-15),
+        ("wrist_rotate", 3.0e-6, 1.5e-5, 5.76, 1e-15),
+    )
+    return tuple(
+        HydraulicParams(name=name, displacement=d, chamber_volume=v, valve_cv=_cv_for_speed(d, s), leakage=c)
+        for name, d, v, s, c in table
+    )
+
+
+def spool_zoh(wn: np.ndarray, zeta: np.ndarray, dt: float) -> tuple[np.ndarray, ...]:
+    """Exact ZOH discretisation of x'' = wn^2 (u - x) - 2 zeta wn x', elementwise over joints.
+
+    Returns (a11, a12, a21, a22, b1, b2) with x+ = a11 x + a12 v + b1 u, v+ = a21 x + a22 v + b2 u.
+    """
+    a11 = np.empty_like(wn)
+    a12 = np.empty_like(wn)
+    a21 = np.empty_like(wn)
+    a22 = np.empty_like(wn)
+    for i, (w, z) in enumerate(zip(wn, zeta, strict=True)):
+        a = np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]])
+        phi = _expm2(a * dt)
+        a11[i], a12[i], a21[i], a22[i] = phi[0, 0], phi[0, 1], phi[1, 0], phi[1, 1]
+    # Unit DC gain: a constant u is an equilibrium x = u, v = 0, so b = (1 - a11, -a21).
+    return a11, a12, a21, a22, 1.0 - a11, -a21
+
+
+def _expm2(a: np.ndarray) -> np.ndarray:
+    """Matrix exponential of a small matrix by scaling and squaring with a Taylor series."""
+    norm = float(np.abs(a).sum(axis=1).max())
+    squarings = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0.5 else 0
+    m = a / (2.0**squarings)
+    result = np.eye(a.shape[0])
+    term = np.eye(a.shape[0])
+    for k in range(1, 20):
+        term = term @ m / k
+        result = result + term
+    for _ in range(squarings):
+        result = result @ result
+    return result
+
+
+class HydraulicJoints:
+    """Six (or n) valve-controlled actuators advanced together in fixed sub-steps of ``dt``."""
+
+    def __init__(self, params: Sequence[HydraulicParams], dt: float) -> None:
+        if not params:
+            raise ConfigError("hydraulics: at least one joint is needed")
+        if not (math.isfinite(dt) and 0 < dt <= 0.01):
+            raise ConfigError(f"hydraulics: sub-step dt must be in (0, 0.01] s, got {dt!r}")
+        self.params = tuple(params)
+        self.dt = float(dt)
+        n = len(self.params)
+
+        def col(field: str) -> np.ndarray:
+            return np.array([getattr(p, field) for p in self.params], dtype=float)
+
+        self.displacement = col("displacement")
+        self.ps = col("supply_pressure")
+        self.pt = col("tank_pressure")
+        self.p_max = self.ps + col("pressure_margin")
+        self._dpt = np.tile(col("transition_pressure"), 2)
+        self._cv2 = np.tile(col("valve_cv"), 2)
+        self._k2 = np.tile(col("bulk_modulus") / col("chamber_volume"), 2) * self.dt
+        self._leak = col("leakage")
+        self._leak2 = np.tile(self._leak, 2)
+        self._ps2 = np.tile(self.ps, 2)
+        self._pt2 = np.tile(self.pt, 2)
+        self._pmax2 = np.tile(self.p_max, 2)
+        self._dsign = np.concatenate([-self.displacement, self.displacement])
+        wn = 2.0 * math.pi * col("valve_natural_freq_hz")
+        self._a11, self._a12, self._a21, self._a22, self._b1, self._b2 = spool_zoh(
+            wn, col("valve_damping"), self.dt
+        )
+        self.n = n
+        self.spool = np.zeros(n)
+        """Normalised spool positions, [-1, 1]."""
+        self.spool_rate = np.zeros(n)
+        self.p = np.empty(2 * n)
+        """Chamber pressures, Pa: [p_A of every joint, then p_B of every joint]."""
+        self.set_balanced_pressures(np.zeros(n))
+
+    @property
+    def p_a(self) -> np.ndarray:
+        return self.p[: self.n]
+
+    @property
+    def p_b(self) -> np.ndarray:
+        return self.p[self.n :]
+
+    def torque(self) -> np.ndarray:
+        """Actuator torque D * (p_A - p_B) of every joint, N m."""
+        return self.displacement * (self.p[: self.n] - self.p[self.n :])
+
+    def set_balanced_pressures(self, torque: np.ndarray) -> None:
+        """Set chamber pressures that produce ``torque`` around half supply (a warmed-up hold)."""
+        dp = np.asarray(torque, dtype=float) / self.displacement
+        mid = 0.5 * (self.ps + self.pt)
+        self.p[: self.n] = np.clip(mid + 0.5 * dp, 0.0, self.p_max)
+        self.p[self.n :] = np.clip(mid - 0.5 * dp, 0.0, self.p_max)
+
+    def step(self, command: np.ndarray, w: np.ndarray) -> None:
+        """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``."""
+        # Spool: exact second-order lag, then the stroke limit.
+        x, v = self.spool, self.spool_rate
+        x_new = self._a11 * x + self._a12 * v + self._b1 * command
+        v_new = self._a21 * x + self._a22 * v + self._b2 * command
+        if np.abs(x_new).max() > 1.0:
+            over = np.abs(x_new) > 1.0
+            x_new = np.minimum(np.maximum(x_new, -1.0), 1.0)
+            v_new = np.where(over, 0.0, v_new)
+        self.spool, self.spool_rate = x_new, v_new
+
+        # Metering: for x > 0, P->A and B->T open; for x < 0, A->T and P->B.
+        xp = np.maximum(x_new, 0.0)
+        xn = xp - x_new
+        open_s = np.concatenate([xp, xn]) * self._cv2
+        open_t = np.concatenate([xn, xp]) * self._cv2
+        p = self.p
+        dps = self._ps2 - p
+        dpt = p - self._pt2
+        # Regularised orifice: f(dp) = dp / sqrt(|dp| + dp_t), f' = (|dp|/2 + dp_t) / (|dp| + dp_t)^1.5.
+        ads = np.abs(dps) + self._dpt
+        adt = np.abs(dpt) + self._dpt
+        rs = 1.0 / np.sqrt(ads)
+        rt = 1.0 / np.sqrt(adt)
+        q = open_s * dps * rs - open_t * dpt * rt
+        dq = open_s * (ads - 0.5 * np.abs(dps)) * rs / ads + open_t * (adt - 0.5 * np.abs(dpt)) * rt / adt
+        # Actuator flow and cross-port leakage: chamber A loses D w, B gains it.
+        leak = self._leak * (p[: self.n] - p[self.n :])
+        q = q + np.concatenate((w, w)) * self._dsign - np.concatenate((leak, -leak))
+        # Linearly implicit Euler on each chamber's own pressure (dq is -dQ/dp >= 0).
+        p_new = p + self._k2 * q / (1.0 + self._k2 * (dq + self._leak2))
+        self.p = np.minimum(np.maximum(p_new, 0.0), self._pmax2)

@@ -1,0 +1,207 @@
+"""The servo processors' inner joint loops: position, torque and hold, vectorised over the joints.
+
+Each tick (fixed inner rate, 1 kHz by default) turns the measured joint angle, speed and actuator
+torque ``D (p_A - p_B)`` into a normalised valve command in [-1, 1]:
+
+- POSITION: ``u = kp e + ki int(e) - kv w - kpf tau_hp``: proportional position error (a valve-
+  controlled actuator is itself an integrator, so P alone gives a type-1 loop), a small integral
+  against leakage and friction, velocity feedback, and dynamic pressure feedback on the high-passed
+  actuator torque ``tau_hp`` (the classic way to damp the oil-column resonance without making the
+  static stiffness soft under a constant load such as gravity);
+- TORQUE: ``u = kt (tau_d - tau) + kti int(tau_d - tau) + kw w sqrt(p_s / (p_s - sign(w) p_L))``:
+  the inner torque loop of the torque-based impedance scheme, with flow compensation for the
+  actuator's own motion (without it the motion "steals" the pressure the loop builds), corrected
+  for the load pressure ``p_L = tau / D`` when the hydraulics are known;
+- HOLD: valve closed (``u = 0``); the integrators are cleared.
+
+The integrators are cleared whenever a joint changes mode, and stop integrating while the command
+is saturated (anti-windup).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from sim_device.hydraulics import HydraulicParams
+from titan_driver.errors import ConfigError
+
+
+class ServoMode(IntEnum):
+    """Per-joint mode of the inner loop (the value is what a command frame carries)."""
+
+    HOLD = 0
+    POSITION = 1
+    TORQUE = 2
+
+
+@dataclass(frozen=True)
+class ServoGains:
+    """One joint's inner-loop gains. The valve command is normalised (1 = full stroke)."""
+
+    kp: float
+    """Position gain, per rad."""
+    ki: float
+    """Position integral gain, per rad s."""
+    kv: float
+    """Velocity feedback, per rad/s."""
+    kpf: float
+    """Dynamic pressure feedback on the high-passed actuator torque, per N m."""
+    pf_corner_hz: float
+    """Corner of the pressure feedback's high-pass, Hz (below it a steady load is not fed back)."""
+    kt: float
+    """Torque gain, per N m."""
+    kti: float
+    """Torque integral gain, per N m s."""
+    kw: float
+    """Torque-mode flow compensation, per rad/s (about 1 / no-load speed)."""
+    integral_limit: float = 0.3
+    """Largest share of the valve the integrators may hold."""
+
+    def __post_init__(self) -> None:
+        for key in ("kp", "ki", "kv", "kpf", "pf_corner_hz", "kt", "kti", "kw", "integral_limit"):
+            value = getattr(self, key)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"servo gains: {key} must be >= 0, got {value!r}")
+        if self.pf_corner_hz <= 0:
+            raise ConfigError(f"servo gains: pf_corner_hz must be > 0, got {self.pf_corner_hz!r}")
+
+
+# Per-joint design numbers, turned into gains for each joint's hydraulics by default_servo_gains.
+# Tuned on the default Titan II plant at READY_Q: position steps of 0.5 mrad to 0.1 rad on every
+# joint overshoot less than 5 % and settle (2 %) within about 0.2-0.5 s. The waist's oil column
+# is the softest (about 44 rad/s on 39 kg m^2), so its position loop is slower.
+_DESIGN = {
+    # name: (position crossover rad/s, pressure feedback share, pf corner Hz, torque bandwidth rad/s)
+    "waist_yaw": (10.0, 0.5, 5.0, 80.0),
+    "shoulder_pitch": (18.0, 0.5, 5.0, 80.0),
+    "elbow_pitch": (18.0, 0.3, 5.0, 80.0),
+    "wrist_pitch": (22.0, 0.5, 5.0, 80.0),
+    "wrist_yaw": (22.0, 0.5, 5.0, 80.0),
+    "wrist_rotate": (22.0, 0.5, 5.0, 80.0),
+}
+
+
+def default_servo_gains(params: Sequence[HydraulicParams]) -> tuple[ServoGains, ...]:
+    """Gains scaled to each joint's valve and actuator so that every joint has similar dynamics.
+
+    Position: ``kp = wc / Kq`` with ``Kq`` the no-load speed per unit valve, so the position loop's
+    crossover is ``wc``; no integral action (the valve-controlled actuator already integrates, and
+    a critically lapped valve holds any load at zero opening). Torque: the pressure builds at
+    ``2 beta D Q_max / V`` N m/s per unit valve into a blocked actuator, so ``kt = wt / that``
+    gives a torque bandwidth ``wt``; the pressure feedback gain is a share of ``kt``.
+    """
+    gains = []
+    for p in params:
+        wc, pf_share, pf_corner, wt = _DESIGN.get(p.name, (18.0, 0.5, 5.0, 120.0))
+        kq = p.no_load_speed
+        q_max = p.valve_cv * math.sqrt(0.5 * p.supply_pressure)
+        torque_rate = 2.0 * p.bulk_modulus * p.displacement * q_max / p.chamber_volume
+        kt = wt / torque_rate
+        gains.append(
+            ServoGains(
+                kp=wc / kq,
+                ki=0.0,
+                kv=0.0,
+                kpf=pf_share * kt,
+                pf_corner_hz=pf_corner,
+                kt=kt,
+                kti=0.05 * wt * kt,
+                kw=1.0 / kq,
+            )
+        )
+    return tuple(gains)
+
+
+class JointServo:
+    """The inner loops of all joints, stepped at a fixed rate."""
+
+    def __init__(
+        self,
+        gains: Sequence[ServoGains],
+        rate_hz: float = 1000.0,
+        hydraulics: Sequence[HydraulicParams] | None = None,
+    ) -> None:
+        if not gains:
+            raise ConfigError("servo: at least one joint is needed")
+        if not (math.isfinite(rate_hz) and 100.0 <= rate_hz <= 100_000.0):
+            raise ConfigError(f"servo: inner rate must be in [100, 100000] Hz, got {rate_hz!r}")
+        self.gains = tuple(gains)
+        self.rate_hz = float(rate_hz)
+        self.dt = 1.0 / self.rate_hz
+        n = len(self.gains)
+        self.n = n
+
+        def col(field: str) -> np.ndarray:
+            return np.array([getattr(g, field) for g in self.gains], dtype=float)
+
+        self._kp, self._ki, self._kv = col("kp"), col("ki"), col("kv")
+        self._kpf, self._kt, self._kti, self._kw = col("kpf"), col("kt"), col("kti"), col("kw")
+        self._ilim = col("integral_limit")
+        self._hp_b = 1.0 - np.exp(-2.0 * math.pi * col("pf_corner_hz") * self.dt)
+        self._int_pos = np.zeros(n)
+        self._int_tau = np.zeros(n)
+        self._tau_lp = np.zeros(n)
+        if hydraulics is not None and len(hydraulics) != n:
+            raise ConfigError(f"servo: {n} joints of gains but {len(hydraulics)} of hydraulics")
+        # Load-pressure correction of the flow compensation needs D and the supply (None: off).
+        self._inv_d = None if hydraulics is None else np.array([1.0 / h.displacement for h in hydraulics])
+        self._ps = None if hydraulics is None else np.array([h.supply_pressure for h in hydraulics])
+        self._mode = np.zeros(n, dtype=int)
+        self._mode_ref: np.ndarray | None = None
+        self._pos_f = np.zeros(n)
+        self._trq_f = np.zeros(n)
+        self.command = np.zeros(n)
+        """Last valve command, [-1, 1]."""
+
+    def reset(self, tau: np.ndarray | None = None) -> None:
+        """Clear the integrators; seed the pressure-feedback filter with the current torque."""
+        self._int_pos[:] = 0.0
+        self._int_tau[:] = 0.0
+        self._tau_lp[:] = 0.0 if tau is None else tau
+        self.command[:] = 0.0
+
+    def update(
+        self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray
+    ) -> np.ndarray:
+        """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m)."""
+        if mode is not self._mode_ref and not np.array_equal(mode, self._mode):
+            changed = mode != self._mode
+            self._int_pos[changed] = 0.0
+            self._int_tau[changed] = 0.0
+            self._mode = np.array(mode, dtype=int)
+            self._pos_f = (self._mode == ServoMode.POSITION).astype(float)
+            self._trq_f = (self._mode == ServoMode.TORQUE).astype(float)
+        self._mode_ref = mode
+        dt = self.dt
+        # Dynamic pressure feedback: high-pass of the actuator torque.
+        self._tau_lp += self._hp_b * (tau - self._tau_lp)
+        tau_hp = tau - self._tau_lp
+
+        e = setpoint - q
+        et = setpoint - tau
+        u_pos = self._kp * e + self._int_pos - self._kv * w - self._kpf * tau_hp
+        ff = self._kw * w
+        if self._inv_d is not None:
+            # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
+            p_load = tau * self._inv_d
+            edge = np.maximum(self._ps - np.where(w >= 0.0, p_load, -p_load), 0.05 * self._ps)
+            ff = ff * np.sqrt(self._ps / edge)
+        u_tau = self._kt * et + self._int_tau + ff
+        u = self._pos_f * u_pos + self._trq_f * u_tau
+        # Integrate only where the joint is in that mode and the valve is not saturated.
+        free = np.abs(u) < 1.0
+        lim = self._ilim
+        self._int_pos = np.minimum(
+            np.maximum(self._int_pos + (self._ki * dt) * e * (self._pos_f * free), -lim), lim
+        )
+        self._int_tau = np.minimum(
+            np.maximum(self._int_tau + (self._kti * dt) * et * (self._trq_f * free), -lim), lim
+        )
+        u = np.minimum(np.maximum(u, -1.0), 1.0)
+        self.command = u
+        return u
