@@ -10,17 +10,10 @@ import argparse
 import json
 import math
 import sys
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from titan_driver.control.stability import (
-    BoundaryPoint,
-    LoopModel,
-    PointVerdict,
-    PositionLoopModel,
-    TorqueLoopModel,
-    boundary,
-    classify,
-)
+if TYPE_CHECKING:  # the analysis (numpy, scipy) is imported when the subcommand runs, not at start-up
+    from titan_driver.control.stability import BoundaryPoint, LoopModel, PointVerdict
 
 PLOT_DELAY_FACTORS = (0.5, 1.0, 2.0, 4.0)
 """Delays drawn by ``--plot``, as multiples of the given T_d (as in Lawrence 1988's figures)."""
@@ -48,7 +41,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--b", type=_finite, help="target damping of a point to classify (N s/m); needs --k")
     p.add_argument("--points", type=int, default=20, help="boundary points to list (default 20)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.add_argument("--plot", metavar="FILE.png", help="draw b over k (log-log) for several delays into FILE.png")
+    p.add_argument(
+        "--plot", metavar="FILE.png", help="draw b over k (log-log) for several delays into FILE.png"
+    )
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -76,6 +71,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _model(args: argparse.Namespace, td: float | None = None) -> LoopModel:
+    from titan_driver.control.stability import PositionLoopModel, TorqueLoopModel
+
     td = args.td if td is None else td
     if args.approach == "position":
         return PositionLoopModel(args.km, args.bm, args.mc, args.ke, td)
@@ -83,9 +80,13 @@ def _model(args: argparse.Namespace, td: float | None = None) -> LoopModel:
 
 
 def _params(model: LoopModel, j: float) -> dict[str, float]:
-    if isinstance(model, PositionLoopModel):
+    if _is_position(model):
         return {"km": model.km, "bm": model.bm, "mc": model.mc, "ke": model.ke, "td": model.td, "j": j}
     return {"m": model.m, "td": model.td, "j": j}
+
+
+def _is_position(model: LoopModel) -> bool:
+    return hasattr(model, "km")
 
 
 _PARAM_UNITS = {"km": "N/m", "bm": "N s/m", "mc": "kg", "ke": "N/m", "m": "kg", "td": "s", "j": "kg"}
@@ -97,6 +98,8 @@ def _run(args: argparse.Namespace) -> int:
         parser.error("--k and --b go together")
     if args.points < 2:
         parser.error(f"--points {args.points}: must be >= 2")
+    from titan_driver.control.stability import boundary, classify
+
     model = _model(args)
     pts = boundary(model, args.j, points=args.points)
     verdict = classify(model, args.j, args.k, args.b) if args.k is not None else None
@@ -153,6 +156,8 @@ def _plot(args: argparse.Namespace, verdict: PointVerdict | None) -> None:
         raise SystemExit(1) from None
     import numpy as np
 
+    from titan_driver.control.stability import BoundaryPoint, boundary
+
     delays = [args.td * f for f in PLOT_DELAY_FACTORS] if args.td > 0 else [0.0]
     curves = [(td, boundary(_model(args, td), args.j, points=400)) for td in delays]
     fig = Figure(figsize=(7.5, 5.5), dpi=120)
@@ -166,25 +171,39 @@ def _plot(args: argparse.Namespace, verdict: PointVerdict | None) -> None:
     if args.k is not None and args.k > 0 and args.b > 0:
         drawn.append(BoundaryPoint(0.0, args.k, args.b))
     if not drawn:
-        ax.text(0.5, 0.5, "no boundary: without delay every k >= 0, b > 0 is stable", ha="center",
-                transform=ax.transAxes)
+        ax.text(
+            0.5,
+            0.5,
+            "no boundary: without delay every k >= 0, b > 0 is stable",
+            ha="center",
+            transform=ax.transAxes,
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
     else:
+        # The curves run to k -> 0 or b -> 0 at their ends; show the few decades where they bend.
         ks, bs = np.array([p.k for p in drawn]), np.array([p.b for p in drawn])
-        klim = (ks.min() / 10, ks.max() * 10)
-        blim = (bs.min() / 10, bs.max() * 10)
+        blim = (max(bs.min() / 3, bs.max() * 1e-4), bs.max() * 5)
+        ks = ks[bs >= blim[0]]  # without delay the position curve runs off to k -> inf as b -> 0
+        klim = (max(ks.min() / 3, ks.max() * 1e-5), ks.max() * 5)
+        if args.k is not None and args.k > 0 and args.b > 0:
+            klim = (min(klim[0], args.k / 3), max(klim[1], args.k * 3))
+            blim = (min(blim[0], args.b / 3), max(blim[1], args.b * 3))
         ax.set_xlim(*klim)
         ax.set_ylim(*blim)
         _label_sides(ax, args, curves, klim, blim)
     if verdict is not None and args.k > 0 and args.b > 0:
-        margin = "no crossover" if verdict.phase_margin_deg is None else f"PM {verdict.phase_margin_deg:.1f} deg"
+        margin = (
+            "no crossover" if verdict.phase_margin_deg is None else f"PM {verdict.phase_margin_deg:.1f} deg"
+        )
         state = "stable" if verdict.stable else "unstable"
         ax.plot([args.k], [args.b], "ko", ms=7, zorder=5)
         ax.annotate(f"  point: {state}, {margin}", (args.k, args.b), fontsize=9, va="center")
     j = f", j = {args.j:g} kg" if args.j else ""
     if args.approach == "position":
-        title = f"position based: $k_m$ = {args.km:g} N/m, $b_m$ = {args.bm:g} N s/m, $m_c$ = {args.mc:g} kg,\n"
+        title = (
+            f"position based: $k_m$ = {args.km:g} N/m, $b_m$ = {args.bm:g} N s/m, $m_c$ = {args.mc:g} kg,\n"
+        )
         title += f"$k_e$ = {args.ke:g} N/m{j}"
     else:
         title = f"torque based: m = {args.m:g} kg{j}"
@@ -193,7 +212,7 @@ def _plot(args: argparse.Namespace, verdict: PointVerdict | None) -> None:
     ax.set_ylabel("target damping b (N s/m)")
     ax.grid(True, which="both", alpha=0.25)
     if any(pts for _, pts in curves):
-        ax.legend(title="marginal stability", fontsize=9)
+        ax.legend(title="marginal stability", fontsize=9, loc="best")
     fig.tight_layout()
     fig.savefig(args.plot)
 
@@ -203,16 +222,26 @@ def _label_sides(ax: Any, args: argparse.Namespace, curves: list, klim: tuple, b
     is unstable, each at the candidate spot farthest (in log distance) from every curve."""
     import numpy as np
 
+    from titan_driver.control.stability import classify
+
     pts = [p for _, c in curves for p in c]
     if not pts:
         return
     logs = np.log10([[p.k, p.b] for p in pts])
-    grid_k = np.geomspace(klim[0] * 2, klim[1] / 2, 12)
-    grid_b = np.geomspace(blim[0] * 2, blim[1] / 2, 12)
+    # candidate spots inside the axes (away from the edges so the text is not clipped)
+    lk, lb = np.log10(klim), np.log10(blim)
+    grid_k = np.logspace(lk[0] + 0.15 * (lk[1] - lk[0]), lk[1] - 0.15 * (lk[1] - lk[0]), 14)
+    grid_b = np.logspace(lb[0] + 0.08 * (lb[1] - lb[0]), lb[1] - 0.08 * (lb[1] - lb[0]), 14)
     spots = [(k, b) for k in grid_k for b in grid_b]
+    scale = np.array([lk[1] - lk[0], lb[1] - lb[0]])
 
     def clearance(k: float, b: float) -> float:
-        return float(np.min(np.hypot(*(logs - np.log10([k, b])).T)))
+        """Distance to the nearest curve point, in fractions of the axes."""
+        return float(np.min(np.hypot(*((logs - np.log10([k, b])) / scale).T)))
+
+    def rank(spot: tuple[float, float]) -> float:
+        """Prefer spots near the curves, but clear of them by about a tenth of the axes."""
+        return -abs(clearance(*spot) - 0.12)
 
     for text, td, want, colour in (
         ("stable", max(delays for delays, _ in curves), True, "tab:green"),
@@ -221,7 +250,7 @@ def _label_sides(ax: Any, args: argparse.Namespace, curves: list, klim: tuple, b
         model = _model(args, td)
         best = max(
             (s for s in spots if classify(model, args.j, s[0], s[1]).stable is want),
-            key=lambda s: clearance(*s),
+            key=rank,
             default=None,
         )
         if best is not None:
