@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import can
 import numpy as np
@@ -33,9 +35,15 @@ def plant_config_from(config: TitanConfig) -> PlantConfig:
     plate = config.sim.plate
     return PlantConfig(
         inner_rate_hz=config.sim.inner_rate,
-        geometry=ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
-        limits=JointLimits(np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])),
-        plate=PlateParams(tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction),
+        geometry=ArmGeometry(
+            g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length
+        ),
+        limits=JointLimits(
+            np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
+        ),
+        plate=PlateParams(
+            tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction
+        ),
     )
 
 
@@ -54,15 +62,26 @@ class SimStats:
 class SimulatedStation:
     """Everything on the arm's side of the bus."""
 
-    def __init__(self, config: TitanConfig, bus: can.BusABC, *, lockstep: bool, rate: float | None = None,
-                 seed: int | None = None, q0: np.ndarray | None = None) -> None:
+    def __init__(
+        self,
+        config: TitanConfig,
+        bus: can.BusABC,
+        *,
+        lockstep: bool,
+        rate: float | None = None,
+        seed: int | None = None,
+        q0: np.ndarray | None = None,
+    ) -> None:
         self.config = config
         self.network = BusNetwork(bus)
         self.lockstep = lockstep
         self.period = 1.0 / (rate or config.control.rate)
         seed = config.sim.seed if seed is None else seed
-        start_q = q0 if q0 is not None else (np.array(config.arm.ready_position) if config.arm.ready_position
-                                             else READY_Q)
+        start_q = (
+            q0
+            if q0 is not None
+            else (np.array(config.arm.ready_position) if config.arm.ready_position else READY_Q)
+        )
         self.plant = ArmPlant(plant_config_from(config), q0=start_q, seed=seed)
         jr3_params = Jr3Params(
             force_rating=tuple(config.jr3.force_full_scale),
@@ -75,15 +94,22 @@ class SimulatedStation:
         lower = [j.lower for j in config.arm.joints]
         upper = [j.upper for j in config.arm.joints]
         self.nodes = [
-            SimServoNode(n.node_id, [config.arm.joint_index(j) for j in n.joints], send=send,
-                         heartbeat_period=config.arm.heartbeat_period,
-                         command_timeout=config.arm.command_timeout, lower=lower, upper=upper)
+            SimServoNode(
+                n.node_id,
+                [config.arm.joint_index(j) for j in n.joints],
+                send=send,
+                heartbeat_period=config.arm.heartbeat_period,
+                command_timeout=config.arm.command_timeout,
+                lower=lower,
+                upper=upper,
+            )
             for n in config.arm.nodes
         ]
         self.jr3 = SimJr3Node(config.jr3.node_id, self.sensor, send=send)
         self.time = 0.0
         self.stats = SimStats()
         self._booted = False
+        self.after_sync: Callable[[], None] | None = None
         self._subscribe()
 
     def _subscribe(self) -> None:
@@ -91,14 +117,22 @@ class SimulatedStation:
         net.subscribe(NMT_ID, lambda m: [node.on_nmt(bytes(m.data), self.time) for node in self.nodes])
         net.subscribe(SYNC_ID, lambda m: self.on_sync())
         for node in self.nodes:
-            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time))
-            net.subscribe(Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time))
-            net.subscribe(Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time))
+            net.subscribe(
+                Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time)
+            )
+            net.subscribe(
+                Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time)
+            )
+            net.subscribe(
+                Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time)
+            )
         for op in Jr3Op:
             if op in (Jr3Op.SYNC, Jr3Op.ACK, Jr3Op.FORCES, Jr3Op.MOMENTS, Jr3Op.BOOTUP):
                 continue
-            net.subscribe(op + self.jr3.node_id, lambda m: self.jr3.on_command(m.arbitration_id, bytes(m.data),
-                                                                                self.time))
+            net.subscribe(
+                op + self.jr3.node_id,
+                lambda m: self.jr3.on_command(m.arbitration_id, bytes(m.data), self.time),
+            )
 
     # power-on --------------------------------------------------------------------------------
     def boot(self) -> None:
@@ -143,6 +177,22 @@ class SimulatedStation:
         for node in self.nodes:
             node.on_sync(ql, wl, el, at_limit)
         self.jr3.on_sync()
+        if self.after_sync is not None:
+            self.after_sync()
+
+    def truth(self) -> dict[str, Any]:
+        """The simulator's true state, for tests and experiments (never sent on the bus)."""
+        pose = self.plant.tool_pose()
+        return {
+            "time": round(self.time, 6),
+            "syncs": self.stats.syncs,
+            "q": self.plant.q.tolist(),
+            "tool_position": pose.position.tolist(),
+            "contact_wrench_tool": self.plant.sensor_wrench().tolist(),
+            "contact_wrench_base": self.plant.contact_wrench_base.tolist(),
+            "penetration": self.plant.penetration,
+            "modes": [int(n.mode) for n in self.nodes],
+        }
 
     # running ---------------------------------------------------------------------------------
     def run(self, duration: float | None = None, stop: object = None) -> SimStats:

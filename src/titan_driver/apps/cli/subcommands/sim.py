@@ -7,6 +7,8 @@ import json
 import signal
 import sys
 import threading
+import time
+from pathlib import Path
 
 from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, bus_spec_from_args, config_from_args
 
@@ -21,6 +23,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate for lockstep (default: configured)")
     parser.add_argument("--seed", type=int, help="random seed (default: configured)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
+    parser.add_argument("--report", type=Path, metavar="FILE",
+                        help="keep FILE updated with the true state (joints, contact wrench) as JSON")
     parser.set_defaults(func=_run)
 
 
@@ -37,12 +41,29 @@ def _run(args: argparse.Namespace) -> int:
     clock = "lockstep" if args.lockstep else "real time"
     print(f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
           f"{args.seed if args.seed is not None else config.sim.seed}", file=sys.stderr, flush=True)
+    if args.report:
+        last = [0.0]
+
+        def report() -> None:
+            if time.monotonic() - last[0] > 0.25:
+                last[0] = time.monotonic()
+                _write(args.report, station.truth())
+
+        station.after_sync = report
     try:
         stats = station.run(args.duration, stop)
     except KeyboardInterrupt:
         stats = station.stats
     finally:
+        if args.report:
+            _write(args.report, station.truth())
         bus.shutdown()
     print(json.dumps({"sim_time_s": round(stats.sim_time, 6), "wall_time_s": round(stats.wall_time, 3),
                       "syncs": stats.syncs, "speed": round(stats.speed, 3)}), flush=True)
     return 0
+
+
+def _write(path: Path, data: dict[str, object]) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data))
+    tmp.replace(path)
