@@ -1,0 +1,173 @@
+"""The hand controller's Cartesian rate command, integrated into the virtual trajectory ``x_v``.
+
+The operator commands a rate per DOF (m/s along X, Y, Z; rad/s about roll, pitch, yaw, base frame). A
+rate beyond the configured maximum is rejected (CommandRejected naming the DOF, value and limit): the arm
+keeps its previous command rather than moving at a clamped rate the operator did not ask for. A command
+older than ``expiry`` (default 200 ms) counts for nothing: the rate is zero until a fresh one arrives, so a
+lost console stops the arm. The rate integrates into ``x_v`` (position, velocity, acceleration) at the loop
+period; ``max_accel`` optionally slews the velocity so ``x_v''`` stays bounded. ``freeze`` forces the rate
+of some or all DOFs to zero and holds their ``x_v`` until :meth:`release`. Per-DOF bounds stop ``x_v``
+(without wind-up) at a limit such as a force target's contact setpoint.
+
+Orientation rates integrate additively (a small-rotation vector about the base axes); the caller composes
+it with the pose representation.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from titan_driver.control.impedance import (
+    CARTESIAN_DOFS,
+    N_DOF,
+    FloatArray,
+    VectorLike,
+    as_dof_vector,
+    dof_index,
+)
+from titan_driver.errors import CommandRejected, ConfigError
+
+RATE_UNITS = ("m/s", "m/s", "m/s", "rad/s", "rad/s", "rad/s")
+
+
+@dataclass
+class VirtualTrajectory:
+    """``x_v`` and its first two derivatives (6-vectors) at the end of the coming period."""
+
+    position: FloatArray
+    velocity: FloatArray
+    acceleration: FloatArray
+
+
+class RateCommand:
+    """Hand-controller rate -> virtual trajectory: ``command(t, rate)`` on arrival, ``step(t)`` per cycle."""
+
+    def __init__(
+        self,
+        max_rate: VectorLike,
+        period: float,
+        *,
+        expiry: float = 0.2,
+        max_accel: VectorLike | None = None,
+        initial_position: VectorLike = 0.0,
+    ) -> None:
+        self.max_rate = as_dof_vector(max_rate, "maximum rate")
+        if not (isinstance(period, int | float) and math.isfinite(period) and period > 0.0):
+            raise ConfigError(f"loop period must be a positive number of seconds, got {period!r}")
+        if not (isinstance(expiry, int | float) and math.isfinite(expiry) and expiry > 0.0):
+            raise ConfigError(f"rate command expiry must be a positive number of seconds, got {expiry!r}")
+        self.period = float(period)
+        self.expiry = float(expiry)
+        self.max_accel = None if max_accel is None else as_dof_vector(max_accel, "maximum acceleration")
+        for i in range(N_DOF):
+            if self.max_accel is not None and self.max_accel[i] == 0.0:
+                raise ConfigError(f"maximum acceleration of DOF {CARTESIAN_DOFS[i]} must be > 0")
+        self._rate = np.zeros(N_DOF)
+        self._t_cmd = -math.inf
+        self.frozen = np.zeros(N_DOF, dtype=bool)
+        self.lower = np.full(N_DOF, -math.inf)
+        self.upper = np.full(N_DOF, math.inf)
+        self._traj = VirtualTrajectory(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
+        self._want = np.zeros(N_DOF)
+        self._prev = np.zeros(N_DOF)
+        self._tmp = np.zeros(N_DOF)
+        self.expired = True
+        self.reset(initial_position)
+
+    @property
+    def trajectory(self) -> VirtualTrajectory:
+        return self._traj
+
+    def reset(self, position: VectorLike = 0.0) -> None:
+        """Place ``x_v`` at ``position`` at rest (e.g. the measured pose at start-up) and drop the command."""
+        self._traj.position[:] = as_dof_vector(position, "virtual trajectory position", allow_negative=True)
+        self._traj.velocity[:] = 0.0
+        self._traj.acceleration[:] = 0.0
+        self._rate[:] = 0.0
+        self._t_cmd = -math.inf
+
+    def command(self, t: float, rate: VectorLike) -> None:
+        """Accept a rate command at time ``t`` (s); raise CommandRejected if any DOF is beyond its limit."""
+        try:
+            r = np.array(rate, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise CommandRejected(
+                f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got {rate!r}"
+            ) from exc
+        if r.shape != (N_DOF,):
+            raise CommandRejected(
+                f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got shape {r.shape}"
+            )
+        if not math.isfinite(t):
+            raise CommandRejected(f"rate command time must be finite, got {t!r}")
+        for i in range(N_DOF):
+            if not math.isfinite(r[i]):
+                raise CommandRejected(
+                    f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}"
+                )
+            if abs(r[i]) > self.max_rate[i]:
+                raise CommandRejected(
+                    f"rate command for DOF {CARTESIAN_DOFS[i]}: {r[i]:g} {RATE_UNITS[i]} exceeds the limit "
+                    f"{self.max_rate[i]:g} {RATE_UNITS[i]}"
+                )
+        self._rate[:] = r
+        self._t_cmd = float(t)
+
+    def freeze(self, dof: int | str | None = None) -> None:
+        """Force the rate of one DOF (or all) to zero and hold its ``x_v`` until :meth:`release`."""
+        if dof is None:
+            self.frozen[:] = True
+        else:
+            self.frozen[dof_index(dof)] = True
+
+    def release(self, dof: int | str | None = None) -> None:
+        if dof is None:
+            self.frozen[:] = False
+        else:
+            self.frozen[dof_index(dof)] = False
+
+    def set_bounds(self, dof: int | str, lower: float = -math.inf, upper: float = math.inf) -> None:
+        """Keep ``x_v`` of a DOF within [lower, upper]; integration stops at a bound (no wind-up)."""
+        i = dof_index(dof)
+        if math.isnan(lower) or math.isnan(upper) or lower > upper:
+            raise ConfigError(
+                f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}"
+            )
+        self.lower[i] = lower
+        self.upper[i] = upper
+
+    def step(self, t: float) -> VirtualTrajectory:
+        """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
+        want, tr = self._want, self._traj
+        self.expired = (t - self._t_cmd) > self.expiry
+        if self.expired:
+            want[:] = 0.0
+        else:
+            want[:] = self._rate
+        want[self.frozen] = 0.0
+        self._prev[:] = tr.position
+        if self.max_accel is not None:
+            dv = np.subtract(want, tr.velocity, out=self._tmp)
+            step = self.max_accel * self.period
+            np.clip(dv, -step, step, out=dv)
+            want[:] = tr.velocity
+            want += dv
+            want[self.frozen] = 0.0
+        # trapezoidal position update with the velocity at both ends of the period
+        np.add(tr.velocity, want, out=self._tmp)
+        self._tmp *= 0.5 * self.period
+        tr.position += self._tmp
+        np.clip(tr.position, self.lower, self.upper, out=tr.position)
+        np.subtract(tr.position, self._prev, out=self._tmp)
+        # velocity: as commanded, unless a bound stopped the motion
+        np.subtract(want, tr.velocity, out=tr.acceleration)
+        tr.velocity[:] = want
+        clipped = (tr.position == self.lower) | (tr.position == self.upper)
+        if clipped.any():
+            tr.velocity[clipped] = 0.0
+            tr.acceleration[clipped] = 0.0
+        tr.acceleration /= self.period
+        return tr
