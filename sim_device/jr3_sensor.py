@@ -143,6 +143,9 @@ class Jr3SensorModel:
         self._dsp = np.zeros((len(DSP_CUTOFFS_HZ), 6))
         self._dsp_a = np.exp(-2.0 * math.pi * np.array(DSP_CUTOFFS_HZ) / INTERNAL_RATE_HZ)
         self._iir = np.zeros(6)
+        self._inv_unit = 1.0 / self._unit
+        self._coef_key: tuple[float, float] | None = None
+        self._coef: tuple = ()
         self._alpha = 1.0
         self.cutoff_hz = 0.0
         self._sat = np.zeros(6, dtype=bool)
@@ -173,40 +176,53 @@ class Jr3SensorModel:
         """
         self._zero = self._raw.copy()
 
+    def _coefficients(self, dt: float) -> tuple:
+        """Per-update constants for a given dt and cutoff (cached: dt rarely changes)."""
+        key = (dt, self._alpha)
+        if key != self._coef_key:
+            n = dt * INTERNAL_RATE_HZ
+            a_iir = 1.0 - self._alpha
+            an = self._dsp_a**n
+            # Stage k takes stage k-1's new output as a constant input: L y+ = diag(a^n) y + e0 x.
+            lower = np.eye(len(an)) - np.diag(1.0 - an[1:], -1)
+            linv = np.linalg.inv(lower)
+            self._coef = (
+                a_iir**n,
+                float(_white_gain(a_iir, n)) if self._alpha < 1.0 else 0.0,
+                linv @ np.diag(an),
+                linv[:, :1].copy(),
+                1.0 - an[0],
+                float(_white_gain(self._dsp_a[0], n)),
+                math.sqrt(dt),
+            )
+            self._coef_key = key
+        return self._coef
+
     def update(self, dt: float, wrench_tool_true: Sequence[float]) -> None:
         """Advance the sensor by ``dt`` seconds under the true wrench at the sensor (tool frame, SI)."""
-        if not (math.isfinite(dt) and dt > 0):
+        if not (dt > 0 and math.isfinite(dt)):
             raise ConfigError(f"JR3: update dt must be > 0, got {dt!r}")
         w = np.asarray(wrench_tool_true, dtype=float)
-        if w.shape != (6,) or not np.isfinite(w).all():
+        if w.shape != (6,) or not math.isfinite(float(w.sum())):
             raise ConfigError(f"JR3: wrench must be 6 finite numbers, got {wrench_tool_true!r}")
-        rng = self._rng
+        an_iir, g_iir, dsp_m, dsp_col, dsp_b, g_dsp, sqrt_dt = self._coefficients(dt)
+        e = self._rng.standard_normal(24)
         self.time += dt
-        n = dt * INTERNAL_RATE_HZ
-        self._offset += self._ramp * dt + self._walk * math.sqrt(dt) * rng.standard_normal(6)
-        signal = self.coupling @ (w / self._unit) + self._offset
+        self._offset += self._ramp * dt + (self._walk * sqrt_dt) * e[0:6]
+        signal = self.coupling @ (w * self._inv_unit) + self._offset
         # The raw sample at the end of the interval: noise, quantisation, then the transducer's range.
         res = self._res_counts
-        raw = np.round((signal + self._sigma * rng.standard_normal(6)) / res) * res
-        over = np.abs(raw) > FULL_SCALE_COUNTS
-        self._sat |= over | (np.abs(signal) > FULL_SCALE_COUNTS)
-        self._raw = np.clip(raw, -FULL_SCALE_COUNTS, FULL_SCALE_COUNTS)
-        clean = np.clip(signal, -FULL_SCALE_COUNTS, FULL_SCALE_COUNTS)
+        raw = np.rint((signal + self._sigma * e[6:12]) / res) * res
+        fs = FULL_SCALE_COUNTS
+        self._sat |= (np.abs(raw) > fs) | (np.abs(signal) > fs)
+        self._raw = np.minimum(np.maximum(raw, -fs), fs)
+        clean = np.minimum(np.maximum(signal, -fs), fs)
         # Noise + quantisation act as white noise of variance res^2 on the filtered paths.
-        a_iir = 1.0 - self._alpha
-        if self._alpha >= 1.0:
+        if g_iir == 0.0:
             self._iir = self._raw - self._zero
         else:
-            an = a_iir**n
-            self._iir = an * self._iir + (1.0 - an) * (clean - self._zero)
-            self._iir += res * _white_gain(a_iir, n) * rng.standard_normal(6)
-        stage_in = clean
-        for k, a in enumerate(self._dsp_a):
-            an = a**n
-            self._dsp[k] = an * self._dsp[k] + (1.0 - an) * stage_in
-            if k == 0:
-                self._dsp[k] += res * _white_gain(a, n) * rng.standard_normal(6)
-            stage_in = self._dsp[k]
+            self._iir = an_iir * self._iir + (1.0 - an_iir) * (clean - self._zero) + (g_iir * res) * e[12:18]
+        self._dsp = dsp_m @ self._dsp + dsp_col * (dsp_b * clean + (g_dsp * res) * e[18:24])
 
     def read(self) -> Jr3Reading:
         """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
