@@ -122,6 +122,7 @@ class RateCommand:
             self.frozen[:] = True
         else:
             self.frozen[dof_index(dof)] = True
+        self._traj.velocity[self.frozen] = 0.0  # hold x_v from now: no half-step of the old rate
 
     def release(self, dof: int | str | None = None) -> None:
         if dof is None:

@@ -15,9 +15,10 @@ while it is refined.
 
 The estimate is taken only once the force has settled under an unchanged placement: over a sliding
 window (default 2 s) during which ``F_n`` has not changed, the standard deviation and the slope of ``F_e``
-must be below thresholds; a moving placement (a ramp) restarts the window. Guards: ``F_e`` within ``resolution`` of
-``F_n`` means an environment too stiff to resolve, reported at the cap ``k_e_max``; ``F_e > F_n`` cannot
-happen with two springs (a disturbance, friction, a moving surface): no estimate, state ``inconsistent``.
+must be below thresholds; a moving placement (a ramp) restarts the window. Guards: ``F_e`` within
+``resolution`` of ``F_n`` means an environment too stiff to resolve, reported at the cap ``k_e_max``;
+``F_e > F_n`` cannot happen with two springs (a disturbance, friction, a moving surface): no estimate,
+state ``inconsistent``.
 """
 
 from __future__ import annotations
