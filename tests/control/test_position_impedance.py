@@ -11,6 +11,7 @@ from titan_driver.control.force_target import ForceTarget
 from titan_driver.control.impedance import ImpedanceParams, discretise_dof
 from titan_driver.control.position_impedance import PositionImpedanceController
 from titan_driver.control.rate_command import RateCommand
+from titan_driver.control.stiffness_estimator import EstimatorState, StiffnessEstimator
 from titan_driver.units import INCH, LBF
 
 T = 0.02  # the thesis's 50 Hz
@@ -68,11 +69,12 @@ def test_step_response_static_gain_and_sign():
     assert np.all(c.x_a == 0.0)
 
 
-def _approach_and_press(steps=700, noise=0.0, seed=0):
+def _approach_and_press(steps=700, noise=0.0, seed=0, estimate=False):
     plant = ServoOnPlate()
     ctrl = PositionImpedanceController(Z_PARAMS, T)
     rate = RateCommand([0.1, 0.1, 0.1, 0.1, 0.1, 0.1], T, initial_position=[0, 0, plant.z, 0, 0, 0])
     target = ForceTarget("Z", 0.0, F_D, K_Z, T, press_direction=-1)
+    est = StiffnessEstimator(K_Z, T)
     rng = np.random.default_rng(seed)
     down = np.array([0.0, 0.0, -0.5 * INCH, 0.0, 0.0, 0.0])  # the thesis's 0.5 in/s toward the plate
     wrench = np.zeros(6)
@@ -80,6 +82,10 @@ def _approach_and_press(steps=700, noise=0.0, seed=0):
     for n in range(steps):
         t = n * T
         wrench[2] = plant.force() + noise * rng.standard_normal()
+        if estimate:
+            rep = est.update(target.nominal_force, target.pressing_force(wrench))
+            if rep.state is EstimatorState.ESTIMATED:
+                target.set_k_e(rep.k_e)
         rate.command(t, down)
         target.step()
         rate.set_bounds("Z", *target.bounds())
@@ -103,6 +109,13 @@ def test_closed_loop_steady_force_is_fd_over_one_plus_alpha():
     assert forces.max() > 2 * F_D
     settled = np.flatnonzero(np.abs(forces - forces[-1]) > 0.05 * forces[-1])
     assert (settled[-1] - contact) * T < 1.5
+
+
+def test_closed_loop_with_the_estimate_gives_fd():
+    forces, target = _approach_and_press(steps=1200, noise=0.3, estimate=True)
+    # the arm's servo (100 K_E) is in series with the plate: the estimator sees both, 1 % softer
+    assert target.k_e == pytest.approx(K_E, rel=0.05)
+    assert forces[-50:].mean() / LBF == pytest.approx(20.0, abs=0.7)  # thesis: 20.02 lbf
 
 
 def test_step_time_6dof():
