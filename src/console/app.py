@@ -52,7 +52,7 @@ class TitanConsole(App[None]):
 
     def _main(self) -> MainScreen | None:
         for screen in self.screen_stack:
-            if isinstance(screen, MainScreen):
+            if isinstance(screen, MainScreen) and screen.ready:
                 return screen
         return None
 

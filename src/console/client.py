@@ -40,6 +40,7 @@ class ConsoleClient:
         self._lock = threading.Lock()
         self._latest: dict[str, tuple[dict[str, Any], float]] = {}
         self.last_rx: float | None = None
+        self._pending = False
         self.session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self._cmd_pubs: dict[str, zenoh.Publisher] = {}
@@ -89,7 +90,10 @@ class ConsoleClient:
         with self._lock:
             self._latest[topic] = (payload, now)
             self.last_rx = now
-        self._sink(TelemetryArrived())
+            post = not self._pending
+            self._pending = True
+        if post:  # at most one TelemetryArrived in flight: the UI reads whatever is latest
+            self._sink(TelemetryArrived())
 
     def _alive(self, sample: zenoh.Sample) -> None:
         self._sink(DriverLiveliness(sample.kind == zenoh.SampleKind.PUT))
@@ -99,6 +103,7 @@ class ConsoleClient:
     def take_latest(self) -> dict[str, dict[str, Any]]:
         """The newest payload per topic received so far (a copy)."""
         with self._lock:
+            self._pending = False
             return {topic: payload for topic, (payload, _) in self._latest.items()}
 
     def age(self, now: float | None = None) -> float | None:

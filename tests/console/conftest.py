@@ -10,9 +10,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))
 sys.path.insert(0, str(Path(__file__).parents[1] / "apps" / "telemetry"))
 
-from telemetry_source import TelemetrySource, free_port  # noqa: E402
+from telemetry_source import TelemetrySource, free_port
 
-from titan_driver.apps.telemetry import ServiceSettings  # noqa: E402
+from titan_driver.apps.telemetry import ServiceSettings
 
 
 @pytest.fixture

@@ -8,9 +8,9 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).parents[1] / "apps" / "telemetry"))
 
-from telemetry_source import demo_snapshot  # noqa: E402
+from telemetry_source import demo_snapshot
 
-from titan_driver.apps.telemetry import payloads  # noqa: E402
+from titan_driver.apps.telemetry import payloads
 
 
 def demo_payloads() -> dict[str, dict[str, Any]]:

@@ -81,6 +81,8 @@ class MainScreen(Screen[None]):
         self._dirty = False
         self._last_draw = 0.0
         self._last_freeze_sent = 0.0
+        self.ready = False
+        """True once the panels are mounted (telemetry before that is only stored)."""
 
     @property
     def console(self) -> TitanConsole:
@@ -104,14 +106,22 @@ class MainScreen(Screen[None]):
     def on_mount(self) -> None:
         self.set_interval(0.1, self.check_link)
         self.set_interval(self.REDRAW_PERIOD, self._redraw_if_dirty)
+        self.ready = True
         self.redraw()
         self.check_link()
+
+    def on_unmount(self) -> None:
+        self.ready = False
 
     # --- incoming ----------------------------------------------------------------------------------
 
     def on_telemetry_arrived(self, message: TelemetryArrived) -> None:
         self._dirty = True
-        if time.monotonic() - self._last_draw >= self.REDRAW_PERIOD:
+        if self.app.screen is self and time.monotonic() - self._last_draw >= self.REDRAW_PERIOD:
+            self.redraw()
+
+    def on_screen_resume(self) -> None:
+        if self.ready:
             self.redraw()
 
     def on_event_arrived(self, message: EventArrived) -> None:
@@ -125,7 +135,7 @@ class MainScreen(Screen[None]):
         self.check_link()
 
     def _redraw_if_dirty(self) -> None:
-        if self._dirty:
+        if self._dirty and self.app.screen is self:  # under a modal the panels wait
             self.redraw()
 
     def redraw(self) -> None:
@@ -293,7 +303,7 @@ class MainScreen(Screen[None]):
         self.query_one(EventLog).add(f"mode {nxt} requested")
 
     def action_thresholds(self) -> None:
-        fma = self.data.get("fma")
+        fma = self.console.client.take_latest().get("fma")
         current = [d["threshold"] for d in fma["dofs"]] if fma else [None] * 6
         self.app.push_screen(ThresholdScreen(current, self.console.units), self._thresholds_chosen)
 

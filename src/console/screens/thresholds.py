@@ -84,13 +84,22 @@ class ThresholdScreen(ModalScreen[dict[int, float] | None]):
         if not changes:
             self.dismiss(None)
             return
+
+        def old(i: int) -> str:
+            value = self.current[i]
+            return "?" if value is None else f"{self.units.dof(i, value):.2f}"
+
         lines = [
-            f"{DOF_LABELS[i]}: {self.units.dof(i, self.current[i] or 0.0):.2f} -> "
-            f"{self.units.dof(i, v):.2f} {self.units.dof_unit(i)}"
+            f"{DOF_LABELS[i]}: {old(i)} -> {self.units.dof(i, v):.2f} {self.units.dof_unit(i)}"
             for i, v in changes.items()
         ]
         question = "Send new FMA thresholds?\n" + "\n".join(lines)
-        self.app.push_screen(ConfirmScreen(question), lambda yes: self.dismiss(changes) if yes else None)
+
+        def confirmed(yes: bool | None) -> None:
+            if yes:
+                self.dismiss(changes)
+
+        self.app.push_screen(ConfirmScreen(question), confirmed)
 
     def on_input_submitted(self, event: Input.Submitted) -> None:
         self._apply()

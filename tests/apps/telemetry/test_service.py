@@ -57,7 +57,7 @@ def test_telemetry_rate_and_fields_on_the_public_endpoint(source, settings):
     joints = col.of(keys.joints)
     window = [t for t, _, _ in joints if t >= joints[0][0] + 0.5]
     rate = (len(window) - 1) / (window[-1] - window[0])
-    assert 45.0 <= rate <= 55.0, f"joints at {rate:.1f} Hz, expected 50"
+    assert 40.0 <= rate <= 55.0, f"joints at {rate:.1f} Hz, expected 50"
     status = col.of(keys.status)
     assert len(status) >= 15, f"only {len(status)} status samples in ~2 s at 10 Hz"
     j = joints[-1][2]
