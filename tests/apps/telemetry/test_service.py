@@ -176,3 +176,26 @@ def test_liveliness_lost_when_the_publishing_process_dies(tmp_path: Path):
             proc.wait(5)
     assert len(changes) == 2 and changes[1][1] == zenoh.SampleKind.DELETE
     assert changes[1][0] - t_kill < 1.0, f"token vanished {changes[1][0] - t_kill:.3f} s after the kill"
+
+
+def test_public_and_control_sessions_do_not_bridge(source, settings):
+    """A remote peer's put never reaches the control side, and it cannot see the console's token."""
+    keys = settings.keys
+    on_control: list[str] = []
+    remote_tokens: list[str] = []
+    with open_control_client(settings.control_path) as console, remote(settings) as peer:
+        console.declare_subscriber(keys.cmd_all, lambda s: on_control.append(str(s.key_expr)))
+        console.liveliness().declare_token(keys.console_alive)
+        peer.liveliness().declare_subscriber(
+            keys.topic("console/**"), lambda s: remote_tokens.append(str(s.key_expr)), history=True
+        )
+        time.sleep(0.5)
+        for _ in range(3):
+            peer.put(keys.cmd("freeze"), b"{}")
+        console.put(keys.cmd("mode"), b'{"mode":"idle"}')  # control-side traffic still flows
+        end = time.monotonic() + 2
+        while not on_control and time.monotonic() < end:
+            time.sleep(0.02)
+        time.sleep(0.3)
+    assert on_control == [keys.cmd("mode")]
+    assert remote_tokens == []
