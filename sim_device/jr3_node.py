@@ -31,8 +31,12 @@ class SimJr3Node:
         self.send(*self.frames.bootup())
 
     def accepts(self, can_id: int) -> bool:
-        return (can_id & 0x07F) == self.node_id and code_of(can_id) not in (Jr3Op.ACK, Jr3Op.FORCES,
-                                                                             Jr3Op.MOMENTS, Jr3Op.BOOTUP)
+        return (can_id & 0x07F) == self.node_id and code_of(can_id) not in (
+            Jr3Op.ACK,
+            Jr3Op.FORCES,
+            Jr3Op.MOMENTS,
+            Jr3Op.BOOTUP,
+        )
 
     def on_command(self, can_id: int, data: bytes, now: float) -> None:
         op = code_of(can_id)

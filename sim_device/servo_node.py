@@ -98,7 +98,9 @@ class SimServoNode:
         ):
             self.mode = ServoMode.HOLD
             self.timed_out = True
-            self.send(*self.frames.emergency(EmcyCode.COMMAND_TIMEOUT, 0x10, 0xFF, now - self.last_command_time))
+            self.send(
+                *self.frames.emergency(EmcyCode.COMMAND_TIMEOUT, 0x10, 0xFF, now - self.last_command_time)
+            )
 
     # commands --------------------------------------------------------------------------------
     def _accept(self, setpoints: list[float], mode: ServoMode, enable: bool, now: float) -> None:
@@ -148,8 +150,13 @@ class SimServoNode:
         return counter
 
     # feedback --------------------------------------------------------------------------------
-    def on_sync(self, positions: Sequence[float], velocities: Sequence[float], efforts: Sequence[float],
-                at_limit: Sequence[bool]) -> None:
+    def on_sync(
+        self,
+        positions: Sequence[float],
+        velocities: Sequence[float],
+        efforts: Sequence[float],
+        at_limit: Sequence[bool],
+    ) -> None:
         """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are)."""
         if self.state != NodeState.OPERATIONAL:
             return
@@ -159,6 +166,14 @@ class SimServoNode:
             self.send(*self.frames.velocity_feedback([velocities[i] for i in mine], self._next("velocity")))
         if self._sync_count % STATUS_DIVISOR == 0:
             limits = sum(1 << k for k, i in enumerate(mine) if at_limit[i])
-            self.send(*self.frames.status([efforts[i] for i in mine], self.mode, self.fault,
-                                          self.mode == ServoMode.HOLD, limits, self._next("status")))
+            self.send(
+                *self.frames.status(
+                    [efforts[i] for i in mine],
+                    self.mode,
+                    self.fault,
+                    self.mode == ServoMode.HOLD,
+                    limits,
+                    self._next("status"),
+                )
+            )
         self._sync_count += 1

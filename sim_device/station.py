@@ -17,10 +17,10 @@ from typing import Any
 import can
 import numpy as np
 
+from sim_device.environment import PlateParams
 from sim_device.jr3_node import SimJr3Node
 from sim_device.jr3_sensor import Jr3Params, Jr3SensorModel
 from sim_device.plant import ArmPlant, JointCommands, PlantConfig
-from sim_device.environment import PlateParams
 from sim_device.servo_node import SimServoNode
 from titan_driver.arm import READY_Q, ArmGeometry, JointLimits
 from titan_driver.config.models import TitanConfig

@@ -8,6 +8,7 @@ Display helpers convert SI to the units Titan operators think in (lbf, in, in-lb
 from __future__ import annotations
 
 import functools
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,28 +57,41 @@ def to_si(value: object, kind: Kind) -> float:
     ``value`` is a bare number (already SI) or a string with a unit such as ``"0.5 in/s"``.
     """
     if isinstance(value, bool):
-        raise ValueError(f"expected a {kind.name} ({_example(kind)}), got {value!r}")
+        raise ValueError(f"expected {_a(kind.name)} ({_example(kind)}), got {value!r}")
     if isinstance(value, int | float):
-        return float(value)
+        return _finite(float(value), value, kind)
     if not isinstance(value, str):
-        raise ValueError(f"expected a {kind.name} ({_example(kind)}), got {value!r}")
+        raise ValueError(f"expected {_a(kind.name)} ({_example(kind)}), got {value!r}")
     text = value.strip()
     try:
-        return float(text)
+        number: float | None = float(text)
     except ValueError:
-        pass
+        number = None
+    if number is not None:
+        return _finite(number, value, kind)
     ureg = _registry()
     try:
         quantity = ureg.Quantity(text)
     except Exception as exc:  # pint raises several unrelated types for bad text
-        raise ValueError(f"cannot read {value!r} as a {kind.name} ({_example(kind)}): {exc}") from exc
+        raise ValueError(f"cannot read {value!r} as {_a(kind.name)} ({_example(kind)}): {exc}") from exc
     target = ureg.Quantity(1, kind.pint_unit) if kind.pint_unit else ureg.Quantity(1)
     if quantity.dimensionality != target.dimensionality:
         raise ValueError(
-            f"{value!r} is not a {kind.name}: expected a unit like {_example(kind)}, "
+            f"{value!r} is not {_a(kind.name)}: expected a unit like {_example(kind)}, "
             f"got dimension {quantity.dimensionality}"
         )
-    return float(quantity.to(target.units).magnitude)
+    return _finite(float(quantity.to(target.units).magnitude), value, kind)
+
+
+def _a(name: str) -> str:
+    return f"an {name}" if name[0] in "aeiou" else f"a {name}"
+
+
+def _finite(number: float, value: object, kind: Kind) -> float:
+    """NaN and infinity are never a valid setting (a limit of inf would disable a check silently)."""
+    if not math.isfinite(number):
+        raise ValueError(f"{value!r} is not a finite {kind.name} ({_example(kind)})")
+    return number
 
 
 def _example(kind: Kind) -> str:

@@ -19,8 +19,20 @@ def test_start_up_and_joint_move_reach_target(spawn, can_channel: str, tmp_path:
     """Boot-up, NMT start, operational; a joint move ends within 1 mrad of its target."""
     report = tmp_path / "driver.json"
     spawn(sim_argv(can_channel), name="sim")
-    driver = spawn(driver_argv(can_channel, "--duration", "3", "--move", "shoulder_pitch=50",
-                               "--move", "elbow_pitch=-70", "--report", str(report)), name="driver")
+    driver = spawn(
+        driver_argv(
+            can_channel,
+            "--duration",
+            "3",
+            "--move",
+            "shoulder_pitch=50",
+            "--move",
+            "elbow_pitch=-70",
+            "--report",
+            str(report),
+        ),
+        name="driver",
+    )
     assert driver.wait(SLOW) == 0, driver.read_log()
     log = events(driver.read_log())
     kinds = [e["kind"] for e in log]
@@ -48,12 +60,19 @@ def test_jr3_reads_the_plate_force_within_its_resolution(spawn, can_channel: str
     pose = kin.forward(READY_Q)
     pose.position[2] = plate_z - 0.00005  # command 50 um into the plate: about 100 N
     q = kin.inverse(pose, READY_Q)
-    moves = [a for name, v in zip(("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch"), q[:4], strict=True)
-             for a in ("--move", f"{name}={math.degrees(v):.9f}")]
+    moves = [
+        a
+        for name, v in zip(("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch"), q[:4], strict=True)
+        for a in ("--move", f"{name}={math.degrees(v):.9f}")
+    ]
     truth_path, report = tmp_path / "sim.json", tmp_path / "driver.json"
     sim = spawn(sim_argv(can_channel, "--config", str(overlay), "--report", str(truth_path)), name="sim")
-    driver = spawn(driver_argv(can_channel, "--config", str(overlay), "--duration", "3", *moves,
-                               "--report", str(report)), name="driver")
+    driver = spawn(
+        driver_argv(
+            can_channel, "--config", str(overlay), "--duration", "3", *moves, "--report", str(report)
+        ),
+        name="driver",
+    )
     assert driver.wait(SLOW) == 0, driver.read_log()
     sim.stop()
     truth, status = read_json(truth_path), read_json(report)
@@ -104,8 +123,9 @@ bus.shutdown()
 """
 
 
-def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(spawn, can_channel: str,
-                                                                         tmp_path: Path) -> None:
+def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(
+    spawn, can_channel: str, tmp_path: Path
+) -> None:
     report = tmp_path / "driver.json"
     spawn(sim_argv(can_channel), name="sim")
     driver = spawn(driver_argv(can_channel, "--duration", "60", "--report", str(report)), name="driver")
@@ -113,8 +133,10 @@ def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(spawn, ca
     garbage = spawn([sys.executable, "-c", GARBAGE_SCRIPT, can_channel, "20"], name="garbage")
     assert garbage.wait(SLOW) == 0, garbage.read_log()
     cycles_after_garbage = (read_json(report) or {})["loop"]["cycles"]
-    after = wait_for(lambda: (s := read_json(report)) and s["loop"]["cycles"] > cycles_after_garbage + 20 and s,
-                     what="the loop to go on")
+    after = wait_for(
+        lambda: (s := read_json(report)) and s["loop"]["cycles"] > cycles_after_garbage + 20 and s,
+        what="the loop to go on",
+    )
     drops = after["bus"]["drops"]
     assert drops.get("unknown ID", 0) >= 4 * 20
     assert drops.get("wrong length", 0) >= 2 * 20

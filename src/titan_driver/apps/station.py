@@ -25,12 +25,23 @@ class Station:
     _stop_sim: threading.Event = field(default_factory=threading.Event)
 
     @classmethod
-    def create(cls, config: TitanConfig, *, bus_argument: str | None = None, in_process_sim: bool = False,
-               lockstep: bool = False, rate: float | None = None, zenoh: bool = True,
-               listen: list[str] | None = None, connect: list[str] | None = None) -> Station:
+    def create(
+        cls,
+        config: TitanConfig,
+        *,
+        bus_argument: str | None = None,
+        in_process_sim: bool = False,
+        lockstep: bool = False,
+        rate: float | None = None,
+        zenoh: bool = True,
+        listen: list[str] | None = None,
+        connect: list[str] | None = None,
+    ) -> Station:
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
-            spec = BusSpec("virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim")
+            spec = BusSpec(
+                "virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim"
+            )
         else:
             spec = resolve_bus(bus_argument, config.bus)
         network = BusNetwork(open_bus(spec))
@@ -39,15 +50,20 @@ class Station:
             from sim_device.station import SimulatedStation
 
             station.sim = SimulatedStation(config, open_bus(spec), lockstep=lockstep, rate=rate)
-            station.sim_thread = threading.Thread(target=station.sim.run, kwargs={"stop": station._stop_sim},
-                                                  name="titan-sim", daemon=True)
+            station.sim_thread = threading.Thread(
+                target=station.sim.run, kwargs={"stop": station._stop_sim}, name="titan-sim", daemon=True
+            )
             station.sim_thread.start()
         if zenoh:
             station.service = _start_service(station, listen, connect)
         return station
 
-    def run(self, duration: float | None, stop: threading.Event,
-            on_cycle: Callable[[ArmDriver], None] | None = None) -> None:
+    def run(
+        self,
+        duration: float | None,
+        stop: threading.Event,
+        on_cycle: Callable[[ArmDriver], None] | None = None,
+    ) -> None:
         def cycle_hook(driver: ArmDriver) -> None:
             if self.service is not None:
                 self.service.on_cycle(driver)

@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, get_args
 
 import yaml
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from titan_driver.config.models import TitanConfig
 from titan_driver.errors import ConfigError
@@ -105,21 +106,64 @@ def _origin_of(loc: tuple[str, ...], origin: dict[tuple[str, ...], Path], files:
     return ", ".join(str(f) for f in files) or "<defaults>"
 
 
-def _describe(error: Mapping[str, Any]) -> str:
+def _model_at(loc: tuple[str, ...]) -> type[BaseModel] | None:
+    """The section model that holds the key at ``loc`` (for saying which keys it knows)."""
+    model: Any = TitanConfig
+    for part in loc[:-1]:
+        if part.isdigit():
+            continue  # an item of a list of models: same model as the list's items
+        field = model.model_fields.get(part) if isinstance(model, type) else None
+        if field is None:
+            return None
+        model = _inner_model(field.annotation)
+        if model is None:
+            return None
+    return model if isinstance(model, type) and issubclass(model, BaseModel) else None
+
+
+def _inner_model(annotation: Any) -> type[BaseModel] | None:
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    for arg in get_args(annotation):  # list[JointConfig], ImpedanceConfig | None
+        found = _inner_model(arg)
+        if found is not None:
+            return found
+    return None
+
+
+def _describe(error: Mapping[str, Any], loc: tuple[str, ...]) -> str:
     kind = error.get("type", "")
     msg = str(error.get("msg", ""))
+    model = _model_at(loc) if loc else None
     if kind == "extra_forbidden":
-        return "unknown key"
+        known = f"; expected one of {', '.join(model.model_fields)}" if model is not None else ""
+        return f"unknown key{known}"
     if kind == "missing":
-        return "missing value"
+        field = model.model_fields.get(loc[-1]) if model is not None else None
+        about = f": {field.description.strip()}" if field is not None and field.description else ""
+        return f"missing value (required){about}"
     msg = msg.removeprefix("Value error, ")
-    if "input" in error and kind not in ("missing",) and not isinstance(error["input"], dict | list):
+    if "input" in error and not isinstance(error["input"], dict | list) and repr(error["input"]) not in msg:
         return f"{msg} (got {error['input']!r})"
     return msg
 
 
+_RELATED_KEY = re.compile(r"\(([a-z_]+(?:\.[a-z_0-9]+)+): ")
+
+
+def _refine(loc: tuple[str, ...], msg: str) -> tuple[tuple[str, ...], str]:
+    """A model-level check names its key as ``"<key>: ..."``; move that key into the location."""
+    key, sep, rest = msg.partition(": ")
+    if sep:
+        target = (*loc, *key.split("."))
+        model = _model_at(target)
+        if model is not None and target[-1] in model.model_fields:
+            return target, rest
+    return loc, msg
+
+
 def load_config(files: Iterable[str | Path] = (), *, defaults: bool = True) -> TitanConfig:
-    """Return the validated configuration: the shipped defaults (unless ``defaults=False``) overlaid by ``files``.
+    """The validated configuration: the shipped defaults (unless ``defaults=False``) overlaid by ``files``.
 
     Raises ConfigError listing each problem as ``<file>: <dotted.key>: <what is expected>``.
     """
@@ -135,8 +179,14 @@ def load_config(files: Iterable[str | Path] = (), *, defaults: bool = True) -> T
         lines = []
         for err in exc.errors():
             loc = tuple(str(p) for p in err["loc"])
+            loc, text = _refine(loc, _describe(err, loc))
             dotted = ".".join(loc) or "<top level>"
-            lines.append(f"{_origin_of(loc, origin, sources)}: {dotted}: {_describe(err)}")
+            files = [_origin_of(loc, origin, sources)]
+            for other in _RELATED_KEY.findall(text):  # a cross-key check: the other key's file too
+                where = _origin_of(tuple(other.split(".")), origin, sources)
+                if where not in files:
+                    files.append(where)
+            lines.append(f"{', '.join(files)}: {dotted}: {text}")
         raise ConfigError("invalid configuration:\n  " + "\n  ".join(lines)) from None
 
 

@@ -41,7 +41,9 @@ DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 class Section(BaseModel):
     """Base of every section: unknown keys are errors, values are checked on assignment too."""
 
-    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+    model_config = ConfigDict(
+        extra="forbid", validate_assignment=True, frozen=False, use_attribute_docstrings=True
+    )
 
 
 class BusConfig(Section):
@@ -83,7 +85,8 @@ class JointConfig(Section):
     def _limits_ordered(self) -> JointConfig:
         if not self.lower < self.upper:
             raise ValueError(
-                f"joint {self.name!r}: lower limit {self.lower} rad must be below upper {self.upper} rad"
+                f"lower: joint {self.name!r}: lower limit {self.lower:.6g} rad must be below "
+                f"upper {self.upper:.6g} rad"
             )
         return self
 
@@ -116,27 +119,27 @@ class ArmConfig(Section):
     def _consistent(self) -> ArmConfig:
         names = [j.name for j in self.joints]
         if tuple(names) != JOINT_NAMES:
-            raise ValueError(f"joints must be {list(JOINT_NAMES)} in this order, got {names}")
+            raise ValueError(f"joints: must be {list(JOINT_NAMES)} in this order, got {names}")
         assigned = [name for node in self.nodes for name in node.joints]
         unknown = sorted(set(assigned) - set(names))
         if unknown:
-            raise ValueError(f"nodes name unknown joints {unknown}; known: {names}")
+            raise ValueError(f"nodes: unknown joints {unknown}; known: {names}")
         twice = sorted({n for n in assigned if assigned.count(n) > 1})
         if twice:
-            raise ValueError(f"joints {twice} are mapped to more than one node")
+            raise ValueError(f"nodes: joints {twice} are mapped to more than one node")
         missing = [n for n in names if n not in assigned]
         if missing:
-            raise ValueError(f"joints {missing} are mapped to no servo node")
+            raise ValueError(f"nodes: joints {missing} are mapped to no servo node")
         ids = [n.node_id for n in self.nodes]
         if len(set(ids)) != len(ids):
-            raise ValueError(f"servo node IDs must be unique, got {ids}")
+            raise ValueError(f"nodes: servo node IDs must be unique, got {ids}")
         if self.heartbeat_timeout <= self.heartbeat_period:
             raise ValueError(
-                f"heartbeat_timeout ({self.heartbeat_timeout} s) must exceed heartbeat_period "
+                f"heartbeat_timeout: {self.heartbeat_timeout} s must exceed heartbeat_period "
                 f"({self.heartbeat_period} s)"
             )
         if self.ready_position is not None and len(self.ready_position) != 6:
-            raise ValueError(f"ready_position needs 6 joint angles, got {len(self.ready_position)}")
+            raise ValueError(f"ready_position: needs 6 joint angles, got {len(self.ready_position)}")
         return self
 
     def joint_index(self, name: str) -> int:
@@ -318,5 +321,8 @@ class TitanConfig(Section):
     def _node_ids_distinct(self) -> TitanConfig:
         servo_ids = [n.node_id for n in self.arm.nodes]
         if self.jr3.node_id in servo_ids:
-            raise ValueError(f"JR3 node ID {self.jr3.node_id} is also a servo node ID {servo_ids}")
+            raise ValueError(
+                f"jr3.node_id: JR3 node ID {self.jr3.node_id} is also a servo node ID "
+                f"(arm.nodes: {servo_ids})"
+            )
         return self

@@ -79,8 +79,15 @@ class JointMove:
 class ArmDriver:
     """Owns the devices on one bus and runs the control cycle."""
 
-    def __init__(self, config: TitanConfig, network: BusNetwork, *, lockstep: bool,
-                 rate: float | None = None, reply_timeout: float | None = None) -> None:
+    def __init__(
+        self,
+        config: TitanConfig,
+        network: BusNetwork,
+        *,
+        lockstep: bool,
+        rate: float | None = None,
+        reply_timeout: float | None = None,
+    ) -> None:
         self.config = config
         self.network = network
         self.lockstep = lockstep
@@ -88,33 +95,50 @@ class ArmDriver:
         self.period = 1.0 / self.rate
         self.clock: Clock = LockstepClock(self.period) if lockstep else WallClock()
         # How long a cycle waits for its feedback: in lockstep the simulator may be slow (a VM).
-        self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
+        self.reply_timeout = (
+            reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
+        )
         self.stats = LoopStats(self.period, config.control.deadline_slack)
         self.events: list[Event] = []
         self.event_listeners: list[Callable[[Event], None]] = []
         g = config.arm.geometry
         from titan_driver.arm import ArmGeometry, JointLimits
 
-        self.limits = JointLimits(np.array([j.lower for j in config.arm.joints]),
-                                  np.array([j.upper for j in config.arm.joints]))
+        self.limits = JointLimits(
+            np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
+        )
         self.kinematics = TitanKinematics(
-            ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
+            ArmGeometry(
+                g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length
+            ),
             self.limits,
         )
         self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
         self.nodes = [
             ServoProcessorClient(
-                network, n.node_id, [config.arm.joint_index(j) for j in n.joints],
-                heartbeat_timeout=config.arm.heartbeat_timeout, clock=self.clock,
-                position_limits=[(config.arm.joints[config.arm.joint_index(j)].lower,
-                                  config.arm.joints[config.arm.joint_index(j)].upper) for j in n.joints],
+                network,
+                n.node_id,
+                [config.arm.joint_index(j) for j in n.joints],
+                heartbeat_timeout=config.arm.heartbeat_timeout,
+                clock=self.clock,
+                position_limits=[
+                    (
+                        config.arm.joints[config.arm.joint_index(j)].lower,
+                        config.arm.joints[config.arm.joint_index(j)].upper,
+                    )
+                    for j in n.joints
+                ],
                 on_event=self._device_event,
             )
             for n in config.arm.nodes
         ]
         self.jr3 = Jr3Client(
-            network, node_id=config.jr3.node_id, clock=self.clock, filter_cutoff=config.jr3.filter_cutoff,
-            zero_delay=config.jr3.zero_delay, stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
+            network,
+            node_id=config.jr3.node_id,
+            clock=self.clock,
+            filter_cutoff=config.jr3.filter_cutoff,
+            zero_delay=config.jr3.zero_delay,
+            stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
             on_event=self._device_event,
         )
         self.mode = Mode.STARTING
@@ -145,7 +169,9 @@ class ArmDriver:
     def _device_event(self, kind: str, info: dict[str, Any]) -> None:
         self.emit(kind, **info)
         if kind == "node_boot" and self.mode not in (Mode.STARTING,):
-            self._set_mode(Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted")
+            self._set_mode(
+                Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted"
+            )
 
     def _set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
@@ -209,8 +235,11 @@ class ArmDriver:
             if not alive and node.watchdog.lost_at is not None and node.state is not None:
                 if self.mode != Mode.FAULT:
                     self._fault_reason = f"servo node {node.node_id} lost (no heartbeat)"
-                    self.emit("heartbeat_lost", node=node.node_id,
-                              silent_for=round(self.clock.now() - (node.watchdog.last_seen or 0.0), 6))
+                    self.emit(
+                        "heartbeat_lost",
+                        node=node.node_id,
+                        silent_for=round(self.clock.now() - (node.watchdog.last_seen or 0.0), 6),
+                    )
                     self._set_mode(Mode.FAULT, self._fault_reason)
                 node.state = None  # so that a fresh boot-up or heartbeat brings it back
 
@@ -223,9 +252,14 @@ class ArmDriver:
 
     def _collect_feedback(self, fresh_before: list[int]) -> bool:
         """Wait until every operational node sent its positions for this cycle (or the timeout)."""
+
         def complete() -> bool:
-            return all(n.cycles_fresh > f for n, f in zip(self.nodes, fresh_before, strict=True)
-                       if n.state == NodeState.OPERATIONAL)
+            return all(
+                n.cycles_fresh > f
+                for n, f in zip(self.nodes, fresh_before, strict=True)
+                if n.state == NodeState.OPERATIONAL
+            )
+
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:
             self.network.poll(self.reply_timeout if self.lockstep else 0.0)
@@ -301,8 +335,12 @@ class ArmDriver:
                 node.send_torques([float(tau[i]) for i in node.joint_indices], enable)
 
     # running ---------------------------------------------------------------------------------
-    def run(self, duration: float | None = None, stop: Any = None,
-            on_cycle: Callable[[ArmDriver], None] | None = None) -> None:
+    def run(
+        self,
+        duration: float | None = None,
+        stop: Any = None,
+        on_cycle: Callable[[ArmDriver], None] | None = None,
+    ) -> None:
         """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``."""
         t0 = self.clock.now()
         next_start = time.monotonic()
@@ -323,16 +361,33 @@ class ArmDriver:
         return {
             "time": round(self.clock.now(), 6),
             "mode": self.mode.value,
-            "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
+            "nodes": {
+                str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes
+            },
             "jr3": self.jr3.phase.value,
             "fault": self._fault_reason if self.mode == Mode.FAULT else "",
-            "joints": {"name": list(JOINT_NAMES), "position": self.q.tolist(), "command": self.q_command.tolist()},
-            "wrench": None if self.jr3.wrench is None else {"force": list(self.jr3.wrench.force),
-                                                             "torque": list(self.jr3.wrench.torque)},
-            "loop": {"rate_hz": self.rate, "cycles": self.stats.cycles, "deadline_misses": self.stats.deadline_misses,
-                     "worst_work_s": self.stats.worst_work, "work_median_s": pct["median"], "work_p99_s": pct["p99"]},
-            "bus": {"load": self.bus_load, "drops": self.network.drops.as_dict(),
-                    "error_frames": self.network.health.error_frames, "state": self.network.health.state.value},
+            "joints": {
+                "name": list(JOINT_NAMES),
+                "position": self.q.tolist(),
+                "command": self.q_command.tolist(),
+            },
+            "wrench": None
+            if self.jr3.wrench is None
+            else {"force": list(self.jr3.wrench.force), "torque": list(self.jr3.wrench.torque)},
+            "loop": {
+                "rate_hz": self.rate,
+                "cycles": self.stats.cycles,
+                "deadline_misses": self.stats.deadline_misses,
+                "worst_work_s": self.stats.worst_work,
+                "work_median_s": pct["median"],
+                "work_p99_s": pct["p99"],
+            },
+            "bus": {
+                "load": self.bus_load,
+                "drops": self.network.drops.as_dict(),
+                "error_frames": self.network.health.error_frames,
+                "state": self.network.health.state.value,
+            },
         }
 
 

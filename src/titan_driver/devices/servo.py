@@ -65,8 +65,10 @@ class ServoProcessorClient:
         # Feedback beyond the joint's range by more than this is implausible: dropped, never used.
         self._plausible = [(lo - 0.2, hi + 0.2) for lo, hi in position_limits] if position_limits else None
         self._counter = RollingCounter()
-        self._gates = {fid: SequenceGate() for fid in (self.frames.position_id, self.frames.velocity_id,
-                                                        self.frames.status_id)}
+        self._gates = {
+            fid: SequenceGate()
+            for fid in (self.frames.position_id, self.frames.velocity_id, self.frames.status_id)
+        }
         self._on_event = on_event or (lambda kind, info: None)
         self.cycles_fresh = 0
         for can_id, handler in (
@@ -105,7 +107,9 @@ class ServoProcessorClient:
         try:
             state = NodeState(state_byte)
         except ValueError:
-            raise ProtocolError(f"heartbeat of node {self.node_id}: state {state_byte} is out of range") from None
+            raise ProtocolError(
+                f"heartbeat of node {self.node_id}: state {state_byte} is out of range"
+            ) from None
         self.watchdog.feed()
         if state == NodeState.BOOT_UP:
             self.boot_count += 1
@@ -120,14 +124,19 @@ class ServoProcessorClient:
         emcy = self.frames.parse_emergency(bytes(msg.data))
         self.feedback.emergencies.append(emcy)
         del self.feedback.emergencies[:-16]
-        self._on_event("emcy", {"node": self.node_id, "code": emcy.code, "joint": emcy.joint,
-                                "description": emcy.description})
+        self._on_event(
+            "emcy",
+            {"node": self.node_id, "code": emcy.code, "joint": emcy.joint, "description": emcy.description},
+        )
 
     def _admit(self, msg: can.Message, counter: int) -> bool:
         if self._gates[msg.arbitration_id].admit(counter):
             return True
-        self.network.drops.drop(msg.arbitration_id, DropReason.COUNTER_JUMP,
-                                f"node {self.node_id}: counter {counter} out of sequence")
+        self.network.drops.drop(
+            msg.arbitration_id,
+            DropReason.COUNTER_JUMP,
+            f"node {self.node_id}: counter {counter} out of sequence",
+        )
         return False
 
     def _on_position(self, msg: can.Message) -> None:
@@ -135,7 +144,9 @@ class ServoProcessorClient:
         if self._plausible:
             for i, (p, (lo, hi)) in enumerate(zip(positions, self._plausible, strict=True)):
                 if not lo <= p <= hi:
-                    raise ProtocolError(f"node {self.node_id} joint {i}: position {p:.4f} rad is out of range")
+                    raise ProtocolError(
+                        f"node {self.node_id} joint {i}: position {p:.4f} rad is out of range"
+                    )
         if self._admit(msg, counter):
             self.feedback.positions[:] = positions
             self.feedback.position_stamp = self.clock.now()

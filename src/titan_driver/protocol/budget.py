@@ -64,22 +64,34 @@ class BusBudget:
             "budget": BUDGET_FRACTION,
             "within_budget": self.within_budget,
             "frames": [
-                {"name": f.name, "id": f"0x{f.can_id:03X}", "dlc": f.dlc, "per_cycle": f.per_cycle,
-                 "bits_worst": f.bits_worst, "direction": f.direction}
+                {
+                    "name": f.name,
+                    "id": f"0x{f.can_id:03X}",
+                    "dlc": f.dlc,
+                    "per_cycle": f.per_cycle,
+                    "bits_worst": f.bits_worst,
+                    "direction": f.direction,
+                }
                 for f in self.frames
             ],
         }
 
 
-def cyclic_frames(nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str,
-                  db: CanDatabase | None = None) -> list[CyclicFrame]:
+def cyclic_frames(
+    nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str, db: CanDatabase | None = None
+) -> list[CyclicFrame]:
     """The frames of one period; ``nodes`` is (node ID, number of joints) per servo processor."""
     db = db or load_database()
 
     def frame(function: str, node: int, per_cycle: float, direction: str) -> CyclicFrame:
         layout = db.layout(function)
-        return CyclicFrame(f"{function}[{node}]" if node else function, layout.frame_id(node),
-                           layout.codec.length, per_cycle, direction)
+        return CyclicFrame(
+            f"{function}[{node}]" if node else function,
+            layout.frame_id(node),
+            layout.codec.length,
+            per_cycle,
+            direction,
+        )
 
     frames = [frame("SYNC", 0, 1, "driver -> all")]
     for node, n_joints in nodes:
@@ -97,8 +109,9 @@ def cyclic_frames(nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str
     return frames
 
 
-def bus_budget(rate_hz: float, bitrate: int, nodes: Sequence[tuple[int, int]], jr3_node: int,
-               approach: str = "position") -> BusBudget:
+def bus_budget(
+    rate_hz: float, bitrate: int, nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str = "position"
+) -> BusBudget:
     if approach not in ("position", "torque"):
         raise ValueError(f"approach must be 'position' or 'torque', got {approach!r}")
     if rate_hz <= 0 or bitrate <= 0:

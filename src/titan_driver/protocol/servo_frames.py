@@ -98,14 +98,18 @@ class ServoFrames:
         return [*values, *([0.0] * (MAX_JOINTS_PER_NODE - self.n_joints))]
 
     # driver -> servo -----------------------------------------------------------------------
-    def position_command(self, setpoints: Sequence[float], counter: int, enable: bool = True) -> list[tuple[int, bytes]]:
+    def position_command(
+        self, setpoints: Sequence[float], counter: int, enable: bool = True
+    ) -> list[tuple[int, bytes]]:
         sp = self._pad(setpoints)
         frames = [(self.command_a_id, self._cmd_a.encode((sp[0], sp[1], int(enable), counter)))]
         if self.uses_command_b:
             frames.append((self.command_b_id, self._cmd_b.encode((sp[2], int(enable), counter))))
         return frames
 
-    def torque_command(self, torques: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
+    def torque_command(
+        self, torques: Sequence[float], counter: int, enable: bool = True
+    ) -> tuple[int, bytes]:
         t = self._pad(torques)
         return self.torque_id, self._torque.encode((t[0], t[1], t[2], int(enable), counter))
 
@@ -138,8 +142,9 @@ class ServoFrames:
         v0, v1, v2, counter = self._vel.decode(data)
         return (v0, v1, v2)[: self.n_joints], int(counter)
 
-    def status(self, efforts: Sequence[float], mode: ServoMode, fault: bool, hold: bool, at_limit: int,
-               counter: int) -> tuple[int, bytes]:
+    def status(
+        self, efforts: Sequence[float], mode: ServoMode, fault: bool, hold: bool, at_limit: int, counter: int
+    ) -> tuple[int, bytes]:
         e = self._pad(efforts)
         return self.status_id, self._status.encode(
             (e[0], e[1], e[2], int(mode), int(fault), int(hold), at_limit, counter)
@@ -147,8 +152,14 @@ class ServoFrames:
 
     def parse_status(self, data: bytes) -> ServoStatus:
         e0, e1, e2, mode, fault, hold, at_limit, counter = self._status.decode(data)
-        return ServoStatus((e0, e1, e2), ServoMode(int(mode) if mode in (0, 1, 2) else 0), bool(fault),
-                           bool(hold), int(at_limit), int(counter))
+        return ServoStatus(
+            (e0, e1, e2),
+            ServoMode(int(mode) if mode in (0, 1, 2) else 0),
+            bool(fault),
+            bool(hold),
+            int(at_limit),
+            int(counter),
+        )
 
     def emergency(self, code: int, register: int, joint: int, value: float) -> tuple[int, bytes]:
         return self.emcy_id, self._emcy.encode((code, register, joint, value))

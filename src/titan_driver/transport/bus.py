@@ -74,8 +74,12 @@ def resolve_bus(argument: str | None = None, config: BusConfig | None = None) ->
     except Exception as exc:  # a broken python-can config file
         raise BusError(f"python-can's configuration cannot be read: {exc}") from exc
     if found.get("interface"):
-        return BusSpec(str(found["interface"]), found.get("channel"), int(found.get("bitrate", bitrate)),
-                       "python-can configuration")
+        return BusSpec(
+            str(found["interface"]),
+            found.get("channel"),
+            int(found.get("bitrate", bitrate)),
+            "python-can configuration",
+        )
     return BusSpec(EMBEDDED_DEFAULT_INTERFACE, EMBEDDED_DEFAULT_CHANNEL, bitrate, "embedded default")
 
 
@@ -91,8 +95,10 @@ def open_bus(spec: BusSpec, *, receive_own_messages: bool = False) -> can.BusABC
     except (can.CanError, OSError, ValueError, ImportError) as exc:
         hint = ""
         if spec.interface == "socketcan":
-            hint = (f" (does {spec.channel} exist? e.g. `ip link add dev {spec.channel} type vcan && "
-                    f"ip link set up {spec.channel}`)")
+            hint = (
+                f" (does {spec.channel} exist? e.g. `ip link add dev {spec.channel} type vcan && "
+                f"ip link set up {spec.channel}`)"
+            )
         raise BusError(f"cannot open CAN bus {spec} ({spec.source}): {exc}{hint}") from exc
 
 

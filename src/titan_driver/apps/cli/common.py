@@ -11,15 +11,21 @@ from titan_driver.transport.network import BusNetwork
 
 def add_bus_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
-        "--bus", metavar="INTERFACE:CHANNEL",
+        "--bus",
+        metavar="INTERFACE:CHANNEL",
         help="CAN bus, e.g. socketcan:vcan0 or virtual:titan (default: the configured bus, else python-can's "
-             f"own configuration, else virtual:titan); interfaces: {', '.join(interface_names())}",
+        f"own configuration, else virtual:titan); interfaces: {', '.join(interface_names())}",
     )
 
 
 def add_config_argument(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", metavar="FILE", action="append", default=[],
-                        help="YAML file overlaid on the shipped configuration (repeatable)")
+    parser.add_argument(
+        "--config",
+        metavar="FILE",
+        action="append",
+        default=[],
+        help="YAML file overlaid on the shipped configuration (repeatable)",
+    )
 
 
 def config_from_args(args: argparse.Namespace) -> TitanConfig:

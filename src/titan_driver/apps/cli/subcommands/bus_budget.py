@@ -10,13 +10,19 @@ from titan_driver.protocol.budget import BUDGET_FRACTION, bus_budget
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("bus-budget", help="bus load of the cyclic exchange at a control rate",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "bus-budget", help="bus load of the cyclic exchange at a control rate", description=__doc__
+    )
     add_config_argument(parser)
     parser.add_argument("--rate", type=float, required=True, metavar="HZ", help="control rate")
-    parser.add_argument("--bitrate", type=int, default=1_000_000, metavar="BPS", help="bit rate (default 1 Mbit/s)")
-    parser.add_argument("--approach", choices=("position", "torque"),
-                        help="which command frames (default: the configured approach)")
+    parser.add_argument(
+        "--bitrate", type=int, default=1_000_000, metavar="BPS", help="bit rate (default 1 Mbit/s)"
+    )
+    parser.add_argument(
+        "--approach",
+        choices=("position", "torque"),
+        help="which command frames (default: the configured approach)",
+    )
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.set_defaults(func=_run)
 
@@ -31,13 +37,21 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(budget.as_dict(), indent=1))
         return 0
-    print(f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based):")
+    print(
+        f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based):"
+    )
     print(f"  {'frame':<22} {'ID':>6} {'bytes':>5} {'per cycle':>9} {'bits (worst)':>12}  direction")
     for f in budget.frames:
-        print(f"  {f.name:<22} {f'0x{f.can_id:03X}':>6} {f.dlc:>5} {f.per_cycle:>9.2f} {f.bits_worst:>12}  {f.direction}")
-    print(f"  {'total':<22} {'':>6} {'':>5} {budget.frames_per_cycle:>9.2f} {budget.bits_per_cycle_worst:>12.1f}")
+        print(
+            f"  {f.name:<22} {f'0x{f.can_id:03X}':>6} {f.dlc:>5} {f.per_cycle:>9.2f} {f.bits_worst:>12}  {f.direction}"
+        )
+    print(
+        f"  {'total':<22} {'':>6} {'':>5} {budget.frames_per_cycle:>9.2f} {budget.bits_per_cycle_worst:>12.1f}"
+    )
     period_us = 1e6 / args.rate
-    print(f"Period {period_us:.0f} us; worst-case bus time {budget.bits_per_cycle_worst / args.bitrate * 1e6:.0f} us; "
-          f"bus load {budget.bus_load:.1%} (budget {BUDGET_FRACTION:.0%}: "
-          f"{'within' if budget.within_budget else 'OVER'})")
+    print(
+        f"Period {period_us:.0f} us; worst-case bus time {budget.bits_per_cycle_worst / args.bitrate * 1e6:.0f} us; "
+        f"bus load {budget.bus_load:.1%} (budget {BUDGET_FRACTION:.0%}: "
+        f"{'within' if budget.within_budget else 'OVER'})"
+    )
     return 0

@@ -12,25 +12,38 @@ from pathlib import Path
 
 import numpy as np
 
-from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, bus_spec_from_args, config_from_args
+from titan_driver.apps.cli.common import (
+    add_bus_arguments,
+    add_config_argument,
+    config_from_args,
+)
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.errors import CommandRejected, TitanError
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("driver", help="run the driver: bus, control loop, zenoh service",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "driver", help="run the driver: bus, control loop, zenoh service", description=__doc__
+    )
     add_bus_arguments(parser)
     add_config_argument(parser)
-    parser.add_argument("--sim", action="store_true",
-                        help="run the simulated device in-process on the embedded virtual bus")
+    parser.add_argument(
+        "--sim", action="store_true", help="run the simulated device in-process on the embedded virtual bus"
+    )
     parser.add_argument("--lockstep", action="store_true", help="the simulator advances one period per SYNC")
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: configured, 50 Hz)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of driver time")
-    parser.add_argument("--move", action="append", default=[], metavar="JOINT=DEG",
-                        help="once ready, move JOINT to DEG degrees (repeatable; one joint move with all)")
+    parser.add_argument(
+        "--move",
+        action="append",
+        default=[],
+        metavar="JOINT=DEG",
+        help="once ready, move JOINT to DEG degrees (repeatable; one joint move with all)",
+    )
     parser.add_argument("--events", action="store_true", help="print every event as a JSON line on stdout")
-    parser.add_argument("--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON")
+    parser.add_argument(
+        "--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON"
+    )
     parser.add_argument("--no-zenoh", action="store_true", help="do not start the zenoh service")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to")
@@ -42,7 +55,9 @@ def _parse_moves(moves: list[str]) -> dict[int, float]:
     for item in moves:
         name, sep, value = item.partition("=")
         if not sep or name not in JOINT_NAMES:
-            raise CommandRejected(f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}")
+            raise CommandRejected(
+                f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}"
+            )
         try:
             targets[JOINT_NAMES.index(name)] = float(np.radians(float(value)))
         except ValueError:
@@ -55,8 +70,16 @@ def _run(args: argparse.Namespace) -> int:
 
     config = config_from_args(args)
     moves = _parse_moves(args.move)
-    station = Station.create(config, bus_argument=args.bus, in_process_sim=args.sim, lockstep=args.lockstep,
-                             rate=args.rate, zenoh=not args.no_zenoh, listen=args.listen, connect=args.connect)
+    station = Station.create(
+        config,
+        bus_argument=args.bus,
+        in_process_sim=args.sim,
+        lockstep=args.lockstep,
+        rate=args.rate,
+        zenoh=not args.no_zenoh,
+        listen=args.listen,
+        connect=args.connect,
+    )
     driver = station.driver
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
@@ -79,8 +102,12 @@ def _run(args: argparse.Namespace) -> int:
             last_report[0] = time.monotonic()
             _write_report(args.report, driver.status())
 
-    print(f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
-          f"{'lockstep' if args.lockstep else 'real time'}, {driver.rate:g} Hz", file=sys.stderr, flush=True)
+    print(
+        f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
+        f"{'lockstep' if args.lockstep else 'real time'}, {driver.rate:g} Hz",
+        file=sys.stderr,
+        flush=True,
+    )
     try:
         station.run(args.duration, stop, on_cycle)
     except KeyboardInterrupt:

@@ -10,21 +10,36 @@ import threading
 import time
 from pathlib import Path
 
-from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, bus_spec_from_args, config_from_args
+from titan_driver.apps.cli.common import (
+    add_bus_arguments,
+    add_config_argument,
+    bus_spec_from_args,
+    config_from_args,
+)
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("sim", help="run the simulated arm and JR3 on the CAN bus",
-                                   description=__doc__)
+    parser = subparsers.add_parser(
+        "sim", help="run the simulated arm and JR3 on the CAN bus", description=__doc__
+    )
     add_bus_arguments(parser)
     add_config_argument(parser)
-    parser.add_argument("--lockstep", action="store_true",
-                        help="advance exactly one control period per SYNC (deterministic; tests and experiments)")
-    parser.add_argument("--rate", type=float, metavar="HZ", help="control rate for lockstep (default: configured)")
+    parser.add_argument(
+        "--lockstep",
+        action="store_true",
+        help="advance exactly one control period per SYNC (deterministic; tests and experiments)",
+    )
+    parser.add_argument(
+        "--rate", type=float, metavar="HZ", help="control rate for lockstep (default: configured)"
+    )
     parser.add_argument("--seed", type=int, help="random seed (default: configured)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
-    parser.add_argument("--report", type=Path, metavar="FILE",
-                        help="keep FILE updated with the true state (joints, contact wrench) as JSON")
+    parser.add_argument(
+        "--report",
+        type=Path,
+        metavar="FILE",
+        help="keep FILE updated with the true state (joints, contact wrench) as JSON",
+    )
     parser.set_defaults(func=_run)
 
 
@@ -39,8 +54,12 @@ def _run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     clock = "lockstep" if args.lockstep else "real time"
-    print(f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
-          f"{args.seed if args.seed is not None else config.sim.seed}", file=sys.stderr, flush=True)
+    print(
+        f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
+        f"{args.seed if args.seed is not None else config.sim.seed}",
+        file=sys.stderr,
+        flush=True,
+    )
     if args.report:
         last = [0.0]
 
@@ -58,8 +77,17 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             _write(args.report, station.truth())
         bus.shutdown()
-    print(json.dumps({"sim_time_s": round(stats.sim_time, 6), "wall_time_s": round(stats.wall_time, 3),
-                      "syncs": stats.syncs, "speed": round(stats.speed, 3)}), flush=True)
+    print(
+        json.dumps(
+            {
+                "sim_time_s": round(stats.sim_time, 6),
+                "wall_time_s": round(stats.wall_time, 3),
+                "syncs": stats.syncs,
+                "speed": round(stats.speed, 3),
+            }
+        ),
+        flush=True,
+    )
     return 0
 
 

@@ -1,0 +1,1 @@
+"""Benchmarks that measure and print (never assert): ``python -m benchmarks [NAME ...]``."""
