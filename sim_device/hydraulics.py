@@ -96,9 +96,7 @@ class HydraulicParams:
     @property
     def no_load_speed(self) -> float:
         """Joint speed at full stroke without load (each edge drops half the supply), rad/s."""
-        return (
-            self.valve_cv * math.sqrt(0.5 * (self.supply_pressure - self.tank_pressure)) / self.displacement
-        )
+        return self.valve_cv * math.sqrt(0.5 * (self.supply_pressure - self.tank_pressure)) / self.displacement
 
     def hydraulic_stiffness(self) -> float:
         """Oil-column stiffness of the actuator at mid stroke, 2 * beta * D^2 / V, N m/rad."""
@@ -188,14 +186,16 @@ class HydraulicJoints:
         self._k2 = np.tile(col("bulk_modulus") / col("chamber_volume"), 2) * self.dt
         self._leak = col("leakage")
         self._leak2 = np.tile(self._leak, 2)
+        self._cv4 = np.tile(col("valve_cv"), 4)
+        self._dpt4 = np.tile(col("transition_pressure"), 4)
+        self._c4 = np.concatenate([np.tile(self.ps, 2), -np.tile(self.pt, 2)])
+        self._s4 = np.concatenate([-np.ones(2 * n), np.ones(2 * n)])
         self._ps2 = np.tile(self.ps, 2)
         self._pt2 = np.tile(self.pt, 2)
         self._pmax2 = np.tile(self.p_max, 2)
         self._dsign = np.concatenate([-self.displacement, self.displacement])
         wn = 2.0 * math.pi * col("valve_natural_freq_hz")
-        self._a11, self._a12, self._a21, self._a22, self._b1, self._b2 = spool_zoh(
-            wn, col("valve_damping"), self.dt
-        )
+        self._a11, self._a12, self._a21, self._a22, self._b1, self._b2 = spool_zoh(wn, col("valve_damping"), self.dt)
         self.n = n
         self.spool = np.zeros(n)
         """Normalised spool positions, [-1, 1]."""
@@ -235,24 +235,24 @@ class HydraulicJoints:
             v_new = np.where(over, 0.0, v_new)
         self.spool, self.spool_rate = x_new, v_new
 
-        # Metering: for x > 0, P->A and B->T open; for x < 0, A->T and P->B.
-        xp = np.maximum(x_new, 0.0)
-        xn = xp - x_new
-        open_s = np.concatenate([xp, xn]) * self._cv2
-        open_t = np.concatenate([xn, xp]) * self._cv2
+        # Metering edges, stacked: [P->A, P->B, A->T, B->T] x joints. For x > 0, P->A and B->T
+        # open; for x < 0, P->B and A->T.
+        xc = np.concatenate((x_new, -x_new))
+        so = np.maximum(xc, 0.0)
+        opening = np.concatenate((so, so - xc)) * self._cv4
         p = self.p
-        dps = self._ps2 - p
-        dpt = p - self._pt2
+        dp = self._c4 + self._s4 * np.concatenate((p, p))  # supply - p, then p - tank
         # Regularised orifice: f(dp) = dp / sqrt(|dp| + dp_t), f' = (|dp|/2 + dp_t) / (|dp| + dp_t)^1.5.
-        ads = np.abs(dps) + self._dpt
-        adt = np.abs(dpt) + self._dpt
-        rs = 1.0 / np.sqrt(ads)
-        rt = 1.0 / np.sqrt(adt)
-        q = open_s * dps * rs - open_t * dpt * rt
-        dq = open_s * (ads - 0.5 * np.abs(dps)) * rs / ads + open_t * (adt - 0.5 * np.abs(dpt)) * rt / adt
+        ad = np.abs(dp)
+        den = ad + self._dpt4
+        r = 1.0 / np.sqrt(den)
+        flow = opening * dp * r
+        slope = opening * (den - 0.5 * ad) * r / den
+        n2 = 2 * self.n
         # Actuator flow and cross-port leakage: chamber A loses D w, B gains it.
         leak = self._leak * (p[: self.n] - p[self.n :])
-        q = q + np.concatenate((w, w)) * self._dsign - np.concatenate((leak, -leak))
-        # Linearly implicit Euler on each chamber's own pressure (dq is -dQ/dp >= 0).
-        p_new = p + self._k2 * q / (1.0 + self._k2 * (dq + self._leak2))
+        q = flow[:n2] - flow[n2:] + np.concatenate((w, w)) * self._dsign - np.concatenate((leak, -leak))
+        # Linearly implicit Euler on each chamber's own pressure (slope is -dQ/dp >= 0).
+        k = self._k2
+        p_new = p + k * q / (1.0 + k * (slope[:n2] + slope[n2:] + self._leak2))
         self.p = np.minimum(np.maximum(p_new, 0.0), self._pmax2)

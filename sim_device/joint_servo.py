@@ -155,6 +155,9 @@ class JointServo:
         self._mode_ref: np.ndarray | None = None
         self._pos_f = np.zeros(n)
         self._trq_f = np.zeros(n)
+        self._any_pos = self._any_trq = self._any_active = False
+        self._has_ki = bool(self._ki.any())
+        self._has_kti = bool(self._kti.any())
         self.command = np.zeros(n)
         """Last valve command, [-1, 1]."""
 
@@ -176,32 +179,43 @@ class JointServo:
             self._mode = np.array(mode, dtype=int)
             self._pos_f = (self._mode == ServoMode.POSITION).astype(float)
             self._trq_f = (self._mode == ServoMode.TORQUE).astype(float)
+            self._any_pos = bool(self._pos_f.any())
+            self._any_trq = bool(self._trq_f.any())
+            self._any_active = self._any_pos or self._any_trq
         self._mode_ref = mode
-        dt = self.dt
-        # Dynamic pressure feedback: high-pass of the actuator torque.
+        # Dynamic pressure feedback: high-pass of the actuator torque (tracked in hold too, so that
+        # leaving hold gives no kick).
         self._tau_lp += self._hp_b * (tau - self._tau_lp)
-        tau_hp = tau - self._tau_lp
-
-        e = setpoint - q
-        et = setpoint - tau
-        u_pos = self._kp * e + self._int_pos - self._kv * w - self._kpf * tau_hp
-        ff = self._kw * w
-        if self._inv_d is not None:
-            # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
-            p_load = tau * self._inv_d
-            edge = np.maximum(self._ps - np.where(w >= 0.0, p_load, -p_load), 0.05 * self._ps)
-            ff = ff * np.sqrt(self._ps / edge)
-        u_tau = self._kt * et + self._int_tau + ff
-        u = self._pos_f * u_pos + self._trq_f * u_tau
+        if not self._any_active:
+            self.command = np.zeros(self.n)
+            return self.command
+        dt = self.dt
+        u = np.zeros(self.n)
+        if self._any_pos:
+            e = setpoint - q
+            u_pos = self._kp * e + self._int_pos - self._kv * w - self._kpf * (tau - self._tau_lp)
+            u = u + self._pos_f * u_pos
+        if self._any_trq:
+            et = setpoint - tau
+            ff = self._kw * w
+            if self._inv_d is not None:
+                # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
+                p_load = tau * self._inv_d
+                edge = np.maximum(self._ps - np.where(w >= 0.0, p_load, -p_load), 0.05 * self._ps)
+                ff = ff * np.sqrt(self._ps / edge)
+            u = u + self._trq_f * (self._kt * et + self._int_tau + ff)
         # Integrate only where the joint is in that mode and the valve is not saturated.
-        free = np.abs(u) < 1.0
         lim = self._ilim
-        self._int_pos = np.minimum(
-            np.maximum(self._int_pos + (self._ki * dt) * e * (self._pos_f * free), -lim), lim
-        )
-        self._int_tau = np.minimum(
-            np.maximum(self._int_tau + (self._kti * dt) * et * (self._trq_f * free), -lim), lim
-        )
+        if self._any_pos and self._has_ki:
+            free = np.abs(u) < 1.0
+            self._int_pos = np.minimum(
+                np.maximum(self._int_pos + (self._ki * dt) * e * (self._pos_f * free), -lim), lim
+            )
+        if self._any_trq and self._has_kti:
+            free = np.abs(u) < 1.0
+            self._int_tau = np.minimum(
+                np.maximum(self._int_tau + (self._kti * dt) * et * (self._trq_f * free), -lim), lim
+            )
         u = np.minimum(np.maximum(u, -1.0), 1.0)
         self.command = u
         return u

@@ -12,7 +12,8 @@ symplectic Euler of the links (velocity from the new torques, then position from
 velocity). Friction and end-stop damping enter implicitly through the diagonal of H^-1, so a
 stiff Coulomb smoothing or a small wrist inertia cannot destabilise the step. H^-1 and G are
 refreshed every ``model_update_every`` inner steps (they change slowly); the tool pose and
-Jacobian every inner step, and the tool point is linearised about them within the step.
+Jacobian then too, and sooner whenever a joint has moved ``POSE_RELINEARISE`` since; in between,
+the tool point is linearised about them.
 
 Stability of the default step (1 kHz, one sub-step): the fastest modes are the wrist-rotate oil
 column (about 250 rad/s) and the tool on the plate (about 400 rad/s for 22 kg on 3.4e6 N/m), i.e.
@@ -42,6 +43,11 @@ from titan_driver.arm import (
     TitanKinematics,
 )
 from titan_driver.errors import ConfigError
+
+POSE_RELINEARISE = 2e-4
+"""Joint motion (rad) after which the tool pose and Jacobian are re-evaluated between model
+updates. Within it the tool point is linearised: the error is below L |dq|^2 / 2 = 0.03 um for
+L = 1.5 m, i.e. 0.1 N on the default plate."""
 
 
 @dataclass(frozen=True)
@@ -287,7 +293,9 @@ class ArmPlant:
         cfg = self.config
         if self._steps % cfg.model_update_every == 0:
             self._refresh_model()
-        self._refresh_pose()
+            self._refresh_pose()
+        elif np.abs(self.q - self._q_ref).max() > POSE_RELINEARISE:
+            self._refresh_pose()
         self._steps += 1
         hyd = self.hydraulics
         q_meas = self.q
@@ -329,38 +337,61 @@ def cartesian_joint_step(kinematics: TitanKinematics, q: np.ndarray, axis: int, 
     return q + np.linalg.solve(kinematics.jacobian(q), dx)
 
 
-def identify_cartesian_loop(
-    plant: ArmPlant | None = None, axis: int = 2, step: float = 1e-3, duration: float = 1.0
-) -> tuple[float, float, float]:
-    """Fit ``k_m x_c = (m_c s^2 + b_m s + k_m) x`` (thesis 3.21) along one Cartesian axis.
+def cartesian_step_response(
+    plant: ArmPlant, axis: int = 2, step: float = 1e-3, duration: float = 1.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """Normalised tool motion along ``axis`` after a Cartesian position step through the joint loops.
 
-    The plant (default: a fresh one at READY_Q, plate removed) holds its pose in position mode, then
-    takes a small Cartesian step through the joint loops. ``m_c`` is the arm's effective Cartesian
-    mass along ``axis`` (``1 / (J H^-1 J^T)_aa``): a step response only fixes the ratios
-    ``k_m / m_c`` and ``b_m / m_c``, which a least-squares fit of the second-order step response to
-    the measured tool motion gives. Returns ``(k_m N/m, b_m N s/m, m_c kg)``.
+    The plant first holds its pose in position mode for 0.2 s; then every joint is commanded to
+    the angles that move the tool point by ``step`` along ``axis`` with the orientation kept.
+    Returns ``(t, y)`` with ``y = (x(t) - x(0)) / step`` sampled every inner step.
     """
-    if plant is None:
-        plant = ArmPlant(PlantConfig(plate=PlateParams(enabled=False)))
     if not 0 <= axis < 3:
-        raise ConfigError(f"identify_cartesian_loop: axis must be 0, 1 or 2 (X, Y, Z), got {axis!r}")
+        raise ConfigError(f"cartesian step: axis must be 0, 1 or 2 (X, Y, Z), got {axis!r}")
     if not (math.isfinite(step) and step != 0):
-        raise ConfigError(f"identify_cartesian_loop: step must be a non-zero distance, got {step!r}")
+        raise ConfigError(f"cartesian step: step must be a non-zero distance, got {step!r}")
+    if not (math.isfinite(duration) and duration > 0):
+        raise ConfigError(f"cartesian step: duration must be > 0 s, got {duration!r}")
     q0 = plant.q.copy()
     plant.advance(0.2, JointCommands.position(q0))
     x0 = plant.tool_pose().position[axis]
-    q_target = cartesian_joint_step(plant.kinematics, q0, axis, step)
-    cmd = JointCommands.position(q_target)
-    n = round(duration / plant.inner_dt)
+    cmd = JointCommands.position(cartesian_joint_step(plant.kinematics, q0, axis, step))
+    n = max(1, round(duration / plant.inner_dt))
     t = np.arange(1, n + 1) * plant.inner_dt
     y = np.empty(n)
     for i in range(n):
         plant.advance(plant.inner_dt, cmd)
         y[i] = (plant.tool_pose().position[axis] - x0) / step
-    jac = plant.kinematics.jacobian(plant.q)
-    lam_inv = jac @ np.linalg.solve(plant.dynamics.mass_matrix(plant.q), jac.T)
-    m_c = 1.0 / lam_inv[axis, axis]
-    wn, zeta = _fit_second_order(t, y)
+    return t, y
+
+
+def cartesian_mass(plant: ArmPlant, axis: int, q: np.ndarray | None = None) -> float:
+    """Effective mass at the tool point along Cartesian ``axis`` at ``q`` (default: now), kg.
+
+    ``1 / (J H^-1 J^T)_aa``: the mass a force along that axis meets, the other joints free.
+    """
+    q = plant.q if q is None else q
+    jac = plant.kinematics.jacobian(q)
+    lam_inv = jac @ np.linalg.solve(plant.dynamics.mass_matrix(q), jac.T)
+    return float(1.0 / lam_inv[axis, axis])
+
+
+def identify_cartesian_loop(
+    plant: ArmPlant | None = None, axis: int = 2, step: float = 1e-3, duration: float = 1.0
+) -> tuple[float, float, float]:
+    """Fit ``k_m x_c = (m_c s^2 + b_m s + k_m) x`` (thesis 3.21) along one Cartesian axis.
+
+    Uses :func:`cartesian_step_response` on ``plant`` (default: a fresh one at READY_Q with the
+    plate removed). ``m_c`` is the arm's effective Cartesian mass along ``axis``
+    (:func:`cartesian_mass`): a position step response only fixes ``k_m / m_c`` and ``b_m / m_c``,
+    which a least-squares fit of the second-order step response to the measured tool motion gives.
+    Returns ``(k_m N/m, b_m N s/m, m_c kg)``.
+    """
+    if plant is None:
+        plant = ArmPlant(PlantConfig(plate=PlateParams(enabled=False)))
+    m_c = cartesian_mass(plant, axis)
+    t, y = cartesian_step_response(plant, axis, step, duration)
+    wn, zeta = fit_second_order(t, y)
     return m_c * wn * wn, 2.0 * zeta * wn * m_c, m_c
 
 
@@ -377,7 +408,7 @@ def second_order_step(t: np.ndarray, wn: float, zeta: float) -> np.ndarray:
     return 1.0 + (p2 * np.exp(p1 * t) - p1 * np.exp(p2 * t)) / (p1 - p2)
 
 
-def _fit_second_order(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+def fit_second_order(t: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     """Least-squares (wn, zeta) of a unit step response, by a coarse grid then local refinement."""
 
     def cost(wn: float, zeta: float) -> float:
