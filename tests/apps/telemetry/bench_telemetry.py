@@ -43,7 +43,12 @@ def receiver(endpoint: str, count: int) -> None:
             time.sleep(0.01)
     lat.sort()
     p99 = lat[int(0.99 * (len(lat) - 1))]
-    result = {"n": len(lat), "median_ms": 1e3 * statistics.median(lat), "p99_ms": 1e3 * p99, "max_ms": 1e3 * lat[-1]}
+    result = {
+        "n": len(lat),
+        "median_ms": 1e3 * statistics.median(lat),
+        "p99_ms": 1e3 * p99,
+        "max_ms": 1e3 * lat[-1],
+    }
     print(json.dumps(result), flush=True)
 
 
@@ -103,8 +108,9 @@ def main() -> None:
         pub.close()
     print(f"submit() per cycle (control loop side): {submit_ns:.0f} ns")
     print(f"encoding 4 fast topics: {encode_us:.1f} us per telemetry cycle")
-    print(f"publish_fast (encode + put on 2 sessions, 2 subscribers): "
-          f"median {1e6 * statistics.median(costs):.1f} us, p99 {1e6 * pct(costs, 0.99):.1f} us, max {1e6 * max(costs):.1f} us")  # fmt: skip
+    med, p99, worst = (1e6 * statistics.median(costs), 1e6 * pct(costs, 0.99), 1e6 * max(costs))
+    print(f"publish_fast (encode + put on 2 sessions, 2 subscribers): median {med:.1f} us, p99 {p99:.1f} us, "
+          f"max {worst:.1f} us")  # fmt: skip
     for name, r in zip(
         ("control unix socket (console)", "public tcp loopback (monitor)"), results, strict=True
     ):
