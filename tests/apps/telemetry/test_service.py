@@ -199,3 +199,13 @@ def test_public_and_control_sessions_do_not_bridge(source, settings):
         time.sleep(0.3)
     assert on_control == [keys.cmd("mode")]
     assert remote_tokens == []
+
+
+def test_settings_from_the_shipped_config():
+    from titan_driver.apps.telemetry import ServiceSettings
+    from titan_driver.config.loader import load_config
+
+    s = ServiceSettings.from_config(load_config(), connect=("tcp/127.0.0.1:7448",), listen=None)
+    assert s.arm == "arm0" and s.listen == ("tcp/127.0.0.1:7447",)
+    assert s.connect == ("tcp/127.0.0.1:7448",)
+    assert 0 < s.status_rate_hz <= s.telemetry_rate_hz

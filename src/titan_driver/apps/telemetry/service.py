@@ -71,6 +71,20 @@ class ServiceSettings:
     def keys(self) -> ArmKeys:
         return ArmKeys(self.arm)
 
+    @classmethod
+    def from_config(cls, config: Any, **overrides: Any) -> ServiceSettings:
+        """From a ``TitanConfig`` (its ``arm.name`` and ``telemetry`` section); overrides win (CLI flags)."""
+        t = config.telemetry
+        values: dict[str, Any] = {
+            "arm": config.arm.name,
+            "listen": tuple(t.listen),
+            "connect": tuple(t.connect),
+            "telemetry_rate_hz": float(t.telemetry_rate),
+            "status_rate_hz": float(t.status_rate),
+        }
+        values.update({k: v for k, v in overrides.items() if v is not None})
+        return cls(**values)
+
     @property
     def control_path(self) -> Path:
         return Path(self.control_socket) if self.control_socket else control_socket_path(self.arm)
