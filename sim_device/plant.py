@@ -235,6 +235,16 @@ class ArmPlant:
         return self.hydraulics.p.reshape(2, -1).copy()
 
     @property
+    def valve_command(self) -> np.ndarray:
+        """Last spool command of the inner loops, [-1, 1]."""
+        return self.servo.command.copy()
+
+    @property
+    def spool_position(self) -> np.ndarray:
+        """Normalised spool positions, [-1, 1]."""
+        return self.hydraulics.spool.copy()
+
+    @property
     def gravity_torque(self) -> np.ndarray:
         return self.dynamics.gravity_torque(self.q)
 

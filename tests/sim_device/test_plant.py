@@ -131,6 +131,7 @@ def test_pressing_on_the_plate_in_position_mode_gives_k_times_penetration():
     wt = plant.contact_wrench_tool
     assert wt[2] == pytest.approx(-c.force[2], rel=1e-6)
     assert plant.sensor_wrench() == pytest.approx(wt)
+    assert np.all(np.abs(plant.valve_command) < 0.01) and np.all(np.abs(plant.spool_position) < 0.01)
 
 
 def test_plate_only_pushes_when_the_arm_lifts_off():
@@ -156,6 +157,23 @@ def test_end_stop_holds_a_joint_at_its_limit():
     assert plant.q[4] > upper
     assert plant.q[4] - upper < np.radians(3.0)
     assert abs(plant.w[4]) < 1e-3
+
+
+def test_default_step_agrees_with_finer_substeps_and_model_updates():
+    # The integration choice (one sub-step per 1 kHz inner step, H^-1 and G every 5 steps) against
+    # 8 sub-steps with the model refreshed every step: free motion and a press on the plate.
+    results = []
+    for substeps, every in ((1, 5), (8, 1)):
+        plant = ArmPlant(PlantConfig(plate=_plate_below(0.001), substeps=substeps, model_update_every=every))
+        plant.advance(0.3, JointCommands.position(np.array(READY_Q) + 0.03))
+        q_free = plant.q.copy()
+        plant.reset(np.array(READY_Q))
+        plant.advance(0.5, JointCommands.position(cartesian_joint_step(plant.kinematics, plant.q, 2, -0.0011)))
+        results.append((q_free, plant.contact.normal_force))
+    (q1, f1), (q8, f8) = results
+    assert np.abs(q1 - q8).max() < 0.01 * 0.03  # within 1 % of the 0.03 rad step, mid-motion
+    assert f8 > 20.0
+    assert f1 == pytest.approx(f8, rel=0.03)
 
 
 def test_deterministic_per_seed():
