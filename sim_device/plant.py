@@ -188,6 +188,7 @@ class ArmPlant:
         self._k_stop = h_diag * wn * wn
         self._c_stop = 2.0 * np.array([f.stop_damping_ratio for f in cfg.friction]) * h_diag * wn
         self._sensor_offset = np.asarray(cfg.sensor_offset, dtype=float)
+        self._has_sensor_offset = bool(np.any(self._sensor_offset != 0.0))
         self.time = 0.0
         self._steps = 0
         self._debt = 0.0
@@ -269,16 +270,28 @@ class ArmPlant:
     @property
     def contact_wrench_tool(self) -> np.ndarray:
         """The same wrench in tool axes (what a sensor at the tool point reads)."""
-        r = self.kinematics.forward(self.q).rotation
-        wb = self.contact_wrench_base
-        return np.concatenate([r.T @ wb[:3], r.T @ wb[3:]])
+        c = self._contact
+        if c.normal_force == 0.0:
+            return np.zeros(6)
+        rt = self.kinematics.forward(self.q).rotation.T
+        wb = c.wrench
+        return np.concatenate((rt @ wb[:3], rt @ wb[3:]))
 
     def sensor_wrench(self) -> np.ndarray:
-        """Wrench at the JR3 sensing point (``sensor_offset`` from the tool point), tool axes."""
+        """Wrench at the JR3 sensing point (``sensor_offset`` from the tool point), tool axes.
+
+        Called every inner step by the station, so it avoids numpy's slow ``cross``.
+        """
         wt = self.contact_wrench_tool
-        # Moment about the sensor point: M + (p_tool - p_sensor) x F.
-        r = -self._sensor_offset
-        return np.concatenate([wt[:3], wt[3:] + np.cross(r, wt[:3])])
+        if not self._has_sensor_offset or self._contact.normal_force == 0.0:
+            return wt
+        # Moment about the sensor point: M + (p_tool - p_sensor) x F, with p_tool - p_sensor = -offset.
+        rx, ry, rz = (-self._sensor_offset).tolist()
+        fx, fy, fz = wt[:3].tolist()
+        wt[3] += ry * fz - rz * fy
+        wt[4] += rz * fx - rx * fz
+        wt[5] += rx * fy - ry * fx
+        return wt
 
     # -- stepping ----------------------------------------------------------------------------------
 

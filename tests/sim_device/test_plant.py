@@ -134,6 +134,19 @@ def test_pressing_on_the_plate_in_position_mode_gives_k_times_penetration():
     assert np.all(np.abs(plant.valve_command) < 0.01) and np.all(np.abs(plant.spool_position) < 0.01)
 
 
+def test_sensor_wrench_moves_the_moment_to_the_sensing_point():
+    offset = (0.05, 0.0, -0.1)  # sensor 10 cm up the approach axis, 5 cm off it (tool axes)
+    plant = ArmPlant(PlantConfig(plate=_plate_below(0.001), sensor_offset=offset))
+    q_c = cartesian_joint_step(plant.kinematics, np.array(READY_Q), 2, -0.00105)
+    plant.advance(0.5, JointCommands.position(q_c))
+    wt = plant.contact_wrench_tool
+    ws = plant.sensor_wrench()
+    assert wt[2] < -10.0
+    assert ws[:3] == pytest.approx(wt[:3])
+    assert ws[3:] == pytest.approx(np.cross(-np.array(offset), wt[:3]), abs=1e-9)
+    assert ws[4] == pytest.approx(-0.05 * -wt[2], rel=1e-3)
+
+
 def test_plate_only_pushes_when_the_arm_lifts_off():
     plant = ArmPlant(PlantConfig(plate=_plate_below(0.001)))
     down = cartesian_joint_step(plant.kinematics, np.array(READY_Q), 2, -0.0012)
