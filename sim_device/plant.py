@@ -58,7 +58,7 @@ class JointFriction:
     """Viscous friction, N m s/rad."""
     coulomb: float
     """Coulomb friction, N m (smoothed as coulomb * w / sqrt(w^2 + smoothing^2))."""
-    stop_frequency_hz: float = 20.0
+    stop_frequency_hz: float = 50.0
     """End-stop stiffness as the natural frequency of the joint's own inertia on it, Hz."""
     stop_damping_ratio: float = 0.5
     """End-stop damping ratio on that inertia."""

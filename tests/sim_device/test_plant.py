@@ -168,7 +168,7 @@ def test_end_stop_holds_a_joint_at_its_limit():
     plant.advance(3.0, JointCommands.position(target))
     upper = plant.config.limits.upper[4]
     assert plant.q[4] > upper
-    assert plant.q[4] - upper < np.radians(3.0)
+    assert plant.q[4] - upper < np.radians(1.0)  # stall torque on a 50 Hz stop: about 0.5 deg
     assert abs(plant.w[4]) < 1e-3
 
 
