@@ -101,6 +101,25 @@ def test_torque_mode_follows_a_step_on_the_shoulder():
     assert plant.q[1] > q0[1] + 1e-3  # net torque above gravity: the shoulder rises
 
 
+def test_torque_mode_presses_the_plate_with_the_commanded_force():
+    # The torque-based scheme's use of the inner loop: tau = G(q) + J^T F on the three pitch
+    # joints (waist and wrist yaw/rotate held in position), F = 20 lbf down, updated at 50 Hz.
+    plant = ArmPlant(PlantConfig(plate=_plate_below(0.0005)))
+    q_hold = np.array(READY_Q)
+    mode = np.full(6, ServoMode.POSITION)
+    pitch = [1, 2, 3]
+    mode[pitch] = ServoMode.TORQUE
+    push = np.array([0.0, 0.0, -89.0, 0.0, 0.0, 0.0])
+    for _ in range(100):
+        tau = plant.gravity_torque + plant.kinematics.jacobian(plant.q).T @ push - 50.0 * plant.w
+        setpoint = q_hold.copy()
+        setpoint[pitch] = tau[pitch]
+        plant.advance(0.02, JointCommands(mode, setpoint))
+    assert plant.contact.force[2] == pytest.approx(89.0, rel=0.01)
+    assert plant.penetration == pytest.approx(89.0 / DEFAULT_STIFFNESS, rel=0.01)
+    assert np.abs(plant.w).max() < 1e-4
+
+
 def test_pressures_stay_in_range_during_violent_motion():
     plant = ArmPlant(FREE)
     lo, hi = np.inf, -np.inf
