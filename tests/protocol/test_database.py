@@ -1,0 +1,77 @@
+"""The database groups the DBC's messages by function; a node ID is added to the function's base ID."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from titan_driver.errors import ProtocolError
+from titan_driver.protocol.database import CanDatabase, load_database
+from titan_driver.protocol.ids import Function, Jr3Op
+
+FUNCTIONS = {
+    # function: (CANopen / JR3 code, default node in the DBC, length)
+    "EMCY": (Function.EMCY, 1, 8),
+    "POSITION": (Function.TPDO1, 1, 8),
+    "VELOCITY": (Function.TPDO2, 1, 7),
+    "STATUS": (Function.TPDO3, 1, 8),
+    "POSITION_CMD_A": (Function.RPDO1, 1, 8),
+    "POSITION_CMD_B": (Function.RPDO2, 1, 5),
+    "TORQUE_CMD": (Function.RPDO3, 1, 7),
+    "HEARTBEAT": (Function.HEARTBEAT, 1, 1),
+    "JR3_ACK": (Jr3Op.ACK, 8, 7),
+    "JR3_START_SYNC": (Jr3Op.START_SYNC, 8, 2),
+    "JR3_FORCES": (Jr3Op.FORCES, 8, 8),
+    "JR3_MOMENTS": (Jr3Op.MOMENTS, 8, 8),
+    "JR3_BOOTUP": (Jr3Op.BOOTUP, 8, 0),
+}
+
+
+@pytest.mark.parametrize("function", sorted(FUNCTIONS))
+def test_function_base_ids_match_the_protocol_codes(function: str) -> None:
+    code, node, length = FUNCTIONS[function]
+    layout = load_database().layout(function)
+    assert layout.base_id == int(code)
+    assert layout.frame_id(node) == int(code) + node
+    assert layout.frame_id(5) == int(code) + 5  # a node ID that is not in the DBC
+    assert layout.codec.length == length
+
+
+def test_broadcast_frames_have_no_node() -> None:
+    db = load_database()
+    assert db.layout("SYNC").frame_id(0) == 0x080
+    assert db.layout("NMT").frame_id(0) == 0x000
+    assert db.layout("SYNC").codec.length == 0
+
+
+def test_servo_functions_appear_once_for_both_default_nodes() -> None:
+    db = load_database()
+    names = set(db.functions)
+    assert not any(name.endswith(("_SERVO1", "_SERVO2")) for name in names)
+    assert len(names) == 31 - 8  # 8 servo functions are listed for nodes 1 and 2
+
+
+def test_unknown_function() -> None:
+    with pytest.raises(ProtocolError, match=r'the CAN database has no message "POSITON"'):
+        load_database().layout("POSITON")
+
+
+def test_load_database_is_cached() -> None:
+    assert load_database() is load_database()
+
+
+def test_unreadable_dbc_is_a_protocol_error(tmp_path: Path) -> None:
+    path = tmp_path / "broken.dbc"
+    path.write_text("BO_ this is not a dbc\n")
+    with pytest.raises(ProtocolError, match=r"broken\.dbc: cannot load the CAN database"):
+        CanDatabase(path)
+
+
+def test_big_endian_signal_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "be.dbc"
+    path.write_text(
+        'VERSION ""\n\nNS_ :\n\nBS_:\n\nBU_: A\n\nBO_ 256 BIG: 2 A\n SG_ Word : 7|16@0+ (1,0) [0|65535] "" A\n'
+    )
+    with pytest.raises(ProtocolError, match=r'signal "Word" of "BIG": only little-endian signals are supported'):
+        CanDatabase(path)
