@@ -4,10 +4,11 @@ Each tick (fixed inner rate, 1 kHz by default) turns the measured joint angle, s
 torque ``D (p_A - p_B)`` into a normalised valve command in [-1, 1]:
 
 - POSITION: ``u = kp e + ki int(e) - kv w - kpf tau_hp``: proportional position error (a valve-
-  controlled actuator is itself an integrator, so P alone gives a type-1 loop), a small integral
-  against leakage and friction, velocity feedback, and dynamic pressure feedback on the high-passed
-  actuator torque ``tau_hp`` (the classic way to damp the oil-column resonance without making the
-  static stiffness soft under a constant load such as gravity);
+  controlled actuator is itself an integrator, so P alone gives a type-1 loop with no steady error
+  but leakage's, which is micro-radians), an optional integral and velocity feedback (both off by
+  default), and dynamic pressure feedback on the high-passed actuator torque ``tau_hp`` (the
+  classic way to damp the oil-column resonance without softening the static stiffness under a
+  constant load such as gravity);
 - TORQUE: ``u = kt (tau_d - tau) + kti int(tau_d - tau) + kw w sqrt(p_s / (p_s - sign(w) p_L))``:
   the inner torque loop of the torque-based impedance scheme, with flow compensation for the
   actuator's own motion (without it the motion "steals" the pressure the loop builds), corrected
@@ -73,8 +74,10 @@ class ServoGains:
 
 # Per-joint design numbers, turned into gains for each joint's hydraulics by default_servo_gains.
 # Tuned on the default Titan II plant at READY_Q: position steps of 0.5 mrad to 0.1 rad on every
-# joint overshoot less than 5 % and settle (2 %) within about 0.2-0.5 s. The waist's oil column
-# is the softest (about 44 rad/s on 39 kg m^2), so its position loop is slower.
+# joint overshoot less than 5 % and settle (2 %) within about 0.2-0.5 s; a torque step on a
+# blocked actuator reaches 90 % in about 21 ms with about 6 % overshoot. The waist's oil column
+# is the softest (about 44 rad/s on 39 kg m^2), so its position loop is slower. The design is
+# continuous-time, so it holds at other inner rates of 1 kHz and above.
 _DESIGN = {
     # name: (position crossover rad/s, pressure feedback share, pf corner Hz, torque bandwidth rad/s)
     "waist_yaw": (10.0, 0.5, 5.0, 80.0),
@@ -97,7 +100,7 @@ def default_servo_gains(params: Sequence[HydraulicParams]) -> tuple[ServoGains, 
     """
     gains = []
     for p in params:
-        wc, pf_share, pf_corner, wt = _DESIGN.get(p.name, (18.0, 0.5, 5.0, 120.0))
+        wc, pf_share, pf_corner, wt = _DESIGN.get(p.name, (18.0, 0.5, 5.0, 80.0))
         kq = p.no_load_speed
         q_max = p.valve_cv * math.sqrt(0.5 * p.supply_pressure)
         torque_rate = 2.0 * p.bulk_modulus * p.displacement * q_max / p.chamber_volume

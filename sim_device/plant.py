@@ -91,7 +91,9 @@ class PlantConfig:
     """Inner-loop gains; None derives them from the hydraulics (``default_servo_gains``)."""
     friction: tuple[JointFriction, ...] = field(default_factory=titan_friction)
     friction_smoothing: float = 0.05
-    """Speed below which Coulomb friction fades out linearly, rad/s."""
+    """Smoothing speed w_s of Coulomb friction, coulomb * w / sqrt(w^2 + w_s^2), rad/s. Below it the
+    friction acts as a steep viscous term; much smaller values make the pressure feedback of the
+    inner loops creep on small steps (the loops were tuned with 0.05)."""
     plate: PlateParams = field(default_factory=PlateParams)
     geometry: ArmGeometry = field(default_factory=ArmGeometry)
     limits: JointLimits = field(default_factory=JointLimits)
