@@ -35,15 +35,11 @@ def plant_config_from(config: TitanConfig) -> PlantConfig:
     plate = config.sim.plate
     return PlantConfig(
         inner_rate_hz=config.sim.inner_rate,
-        geometry=ArmGeometry(
-            g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length
-        ),
+        geometry=ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
         limits=JointLimits(
             np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
         ),
-        plate=PlateParams(
-            tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction
-        ),
+        plate=PlateParams(tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction),
     )
 
 
@@ -52,6 +48,8 @@ class SimStats:
     sim_time: float = 0.0
     wall_time: float = 0.0
     syncs: int = 0
+    slip: float = 0.0
+    """Real time only: how far the simulation fell behind the wall clock and let go (s)."""
 
     @property
     def speed(self) -> float:
@@ -78,9 +76,7 @@ class SimulatedStation:
         self.period = 1.0 / (rate or config.control.rate)
         seed = config.sim.seed if seed is None else seed
         start_q = (
-            q0
-            if q0 is not None
-            else (np.array(config.arm.ready_position) if config.arm.ready_position else READY_Q)
+            q0 if q0 is not None else (np.array(config.arm.ready_position) if config.arm.ready_position else READY_Q)
         )
         self.plant = ArmPlant(plant_config_from(config), q0=start_q, seed=seed)
         jr3_params = Jr3Params(
@@ -117,15 +113,9 @@ class SimulatedStation:
         net.subscribe(NMT_ID, lambda m: [node.on_nmt(bytes(m.data), self.time) for node in self.nodes])
         net.subscribe(SYNC_ID, lambda m: self.on_sync())
         for node in self.nodes:
-            net.subscribe(
-                Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time)
-            )
-            net.subscribe(
-                Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time)
-            )
-            net.subscribe(
-                Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time)
-            )
+            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time))
         for op in Jr3Op:
             if op in (Jr3Op.SYNC, Jr3Op.ACK, Jr3Op.FORCES, Jr3Op.MOMENTS, Jr3Op.BOOTUP):
                 continue
@@ -196,22 +186,32 @@ class SimulatedStation:
 
     # running ---------------------------------------------------------------------------------
     def run(self, duration: float | None = None, stop: object = None) -> SimStats:
-        """Serve the bus until ``duration`` simulated seconds passed or ``stop.is_set()``."""
-        wall0 = time.monotonic()
+        """Serve the bus until ``duration`` simulated seconds passed or ``stop.is_set()``.
+
+        In real time the physics advances in 5 ms chunks with the bus served between them; when the
+        machine cannot keep up the simulation slips (it never bursts to catch up, which would starve
+        the bus and trip the command timeouts) and counts the slip.
+        """
         if not self._booted:
             if not self.lockstep and self.config.sim.boot_time > 0:
                 time.sleep(self.config.sim.boot_time)
             self.boot()
-        chunk = self.plant.inner_dt
+        wall0 = time.monotonic()
+        sim0 = self.time
+        chunk = max(self.plant.inner_dt, round(0.005 / self.plant.inner_dt) * self.plant.inner_dt)
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
                 if self.lockstep:
                     self.network.poll(0.05)
                 else:
-                    due = wall0 + self.time + chunk
+                    due = wall0 + (self.time - sim0) + chunk
                     self.network.poll(max(0.0, due - time.monotonic()))
-                    while time.monotonic() >= wall0 + self.time + chunk:
+                    if time.monotonic() >= due:
                         self.advance(chunk)
+                        behind = time.monotonic() - (wall0 + (self.time - sim0))
+                        if behind > 0.05:
+                            self.stats.slip += behind
+                            wall0 += behind
                 self.stats.sim_time = self.time
                 self.stats.wall_time = time.monotonic() - wall0
         finally:

@@ -36,12 +36,11 @@ class Station:
         zenoh: bool = True,
         listen: list[str] | None = None,
         connect: list[str] | None = None,
+        control_socket: str | None = None,
     ) -> Station:
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
-            spec = BusSpec(
-                "virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim"
-            )
+            spec = BusSpec("virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim")
         else:
             spec = resolve_bus(bus_argument, config.bus)
         network = BusNetwork(open_bus(spec))
@@ -55,7 +54,7 @@ class Station:
             )
             station.sim_thread.start()
         if zenoh:
-            station.service = _start_service(station, listen, connect)
+            station.service = _start_service(station, listen, connect, control_socket)
         return station
 
     def run(
@@ -82,9 +81,11 @@ class Station:
         self.driver.network.shutdown()
 
 
-def _start_service(station: Station, listen: list[str] | None, connect: list[str] | None) -> Any:
-    try:
-        from titan_driver.apps.driver_service import DriverService
-    except ImportError:
-        return None
-    return DriverService.start(station.config, station.driver, listen=listen, connect=connect)
+def _start_service(
+    station: Station, listen: list[str] | None, connect: list[str] | None, control_socket: str | None
+) -> Any:
+    from titan_driver.apps.driver_service import DriverService
+
+    return DriverService.start(
+        station.config, station.driver, listen=listen, connect=connect, control_socket=control_socket
+    )

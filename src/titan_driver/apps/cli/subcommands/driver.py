@@ -41,12 +41,21 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="once ready, move JOINT to DEG degrees (repeatable; one joint move with all)",
     )
     parser.add_argument("--events", action="store_true", help="print every event as a JSON line on stdout")
-    parser.add_argument(
-        "--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON"
-    )
+    parser.add_argument("--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON")
     parser.add_argument("--no-zenoh", action="store_true", help="do not start the zenoh service")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to")
+    parser.add_argument(
+        "--control-socket",
+        metavar="PATH",
+        help="the local console's control socket (default: $XDG_RUNTIME_DIR/titan/titan-<arm>.sock)",
+    )
+    parser.add_argument(
+        "--start-mode",
+        choices=("hold", "joint", "cartesian"),
+        default="hold",
+        help="the mode to enter once every node is ready (default: hold)",
+    )
     parser.set_defaults(func=_run)
 
 
@@ -55,9 +64,7 @@ def _parse_moves(moves: list[str]) -> dict[int, float]:
     for item in moves:
         name, sep, value = item.partition("=")
         if not sep or name not in JOINT_NAMES:
-            raise CommandRejected(
-                f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}"
-            )
+            raise CommandRejected(f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}")
         try:
             targets[JOINT_NAMES.index(name)] = float(np.radians(float(value)))
         except ValueError:
@@ -88,7 +95,15 @@ def _run(args: argparse.Namespace) -> int:
     pending = dict(moves)
     last_report = [0.0]
 
+    started = [args.start_mode == "hold"]
+
     def on_cycle(d: object) -> None:
+        if not started[0] and driver.mode.value == "hold":
+            started[0] = True
+            try:
+                driver.enter_cartesian() if args.start_mode == "cartesian" else driver.jog_joints(np.zeros(6))
+            except (TitanError, AttributeError) as exc:
+                driver.emit("command_rejected", command="start_mode", reason=str(exc))
         if pending and driver.mode.value == "hold":
             target = driver.q_command.copy()
             for i, v in pending.items():
