@@ -1,0 +1,191 @@
+"""Dispatch by CAN ID: whatever is wrong with a frame is counted and dropped, never raised."""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Iterator
+
+import can
+import pytest
+
+from titan_driver.errors import ProtocolError
+from titan_driver.protocol.servo_frames import ServoFrames
+from titan_driver.transport.drops import DropCounter, DropReason
+from titan_driver.transport.health import CAN_ERR_BUSOFF, BusState
+from titan_driver.transport.network import BusNetwork, frame_bits_worst
+
+
+@pytest.fixture
+def buses() -> Iterator[tuple[BusNetwork, can.BusABC]]:
+    """The network under test and a second bus on the same virtual channel to inject frames."""
+    channel = f"test-{uuid.uuid4().hex}"
+    network = BusNetwork(can.Bus(interface="virtual", channel=channel))
+    injector = can.Bus(interface="virtual", channel=channel)
+    yield network, injector
+    network.shutdown()
+    injector.shutdown()
+
+
+def frame(can_id: int, data: bytes = b"", **kwargs: object) -> can.Message:
+    return can.Message(arbitration_id=can_id, data=data, is_extended_id=kwargs.pop("is_extended_id", False), **kwargs)
+
+
+def test_subscribed_frames_reach_their_handlers_in_order(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, injector = buses
+    got: list[tuple[str, int, bytes]] = []
+    network.subscribe(0x181, lambda m: got.append(("a", m.arbitration_id, bytes(m.data))))
+    network.subscribe(0x181, lambda m: got.append(("b", m.arbitration_id, bytes(m.data))))
+    network.subscribe(0x701, lambda m: got.append(("hb", m.arbitration_id, bytes(m.data))))
+    for can_id, data in ((0x181, b"\x01" * 8), (0x701, b"\x05"), (0x181, b"\x02" * 8)):
+        injector.send(frame(can_id, data))
+    assert network.poll_until(lambda: len(got) == 5, timeout=2.0)
+    assert got == [
+        ("a", 0x181, b"\x01" * 8),
+        ("b", 0x181, b"\x01" * 8),
+        ("hb", 0x701, b"\x05"),
+        ("a", 0x181, b"\x02" * 8),
+        ("b", 0x181, b"\x02" * 8),
+    ]
+    assert network.frames_received == 3
+    assert network.bits_received == 2 * frame_bits_worst(8) + frame_bits_worst(1)
+    assert network.drops.total == 0
+
+
+def test_poll_returns_the_number_dispatched(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, injector = buses
+    network.subscribe(0x080, lambda m: None)
+    for _ in range(4):
+        injector.send(frame(0x080))
+    assert network.poll(timeout=0.2) == 4
+    assert network.poll() == 0
+
+
+def test_send_counts_frames_and_bits(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, injector = buses
+    network.send(0x080)
+    network.send(0x201, bytes(8))
+    assert (network.frames_sent, network.bits_sent) == (2, 55 + 135)
+    first, second = injector.recv(1.0), injector.recv(1.0)
+    assert first is not None and second is not None
+    assert (first.arbitration_id, first.dlc, first.is_extended_id) == (0x080, 0, False)
+    assert (second.arbitration_id, bytes(second.data)) == (0x201, bytes(8))
+
+
+def test_unknown_ids_are_counted(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    network.dispatch(frame(0x123, b"\x00"))
+    network.dispatch(frame(0x124))
+    assert network.drops.counts[DropReason.UNKNOWN_ID] == 2
+    assert [d.detail for d in network.drops.recent] == ["0x123", "0x124"]
+
+
+def test_extended_and_remote_frames_are_dropped(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    calls: list[can.Message] = []
+    network.subscribe(0x181, calls.append)
+    network.dispatch(frame(0x181, bytes(8), is_extended_id=True))
+    network.dispatch(frame(0x181, is_remote_frame=True, dlc=8))
+    assert calls == []
+    assert network.drops.counts[DropReason.EXTENDED_ID] == 1
+    assert network.drops.counts[DropReason.REMOTE_FRAME] == 1
+    assert network.frames_received == 2
+
+
+def test_wrong_length_is_counted_not_raised(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    frames = ServoFrames(1, 3)
+    network.subscribe(frames.position_id, lambda m: frames.parse_position_feedback(bytes(m.data)))
+    network.dispatch(frame(frames.position_id, b"\x00" * 3))
+    (drop,) = network.drops.recent
+    assert drop.reason == DropReason.WRONG_LENGTH
+    assert drop.detail == 'message "POSITION_SERVO1" needs 8 bytes, got 3'
+
+
+def test_protocol_error_without_length_is_out_of_range(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+
+    def refuse(msg: can.Message) -> None:
+        raise ProtocolError("position 9.9 rad is out of range")
+
+    network.subscribe(0x181, refuse)
+    network.dispatch(frame(0x181, bytes(8)))
+    assert network.drops.counts[DropReason.OUT_OF_RANGE] == 1
+
+
+def test_handler_bug_is_counted_and_later_handlers_still_run(
+    buses: tuple[BusNetwork, can.BusABC], caplog: pytest.LogCaptureFixture
+) -> None:
+    network, _ = buses
+    after: list[int] = []
+
+    def broken(msg: can.Message) -> None:
+        raise ZeroDivisionError("oops")
+
+    network.subscribe(0x185, broken)
+    network.subscribe(0x185, lambda m: after.append(m.arbitration_id))
+    network.dispatch(frame(0x185, b"\x01"))
+    network.dispatch(frame(0x185, b"\x02"))
+    assert after == [0x185, 0x185]
+    assert network.drops.counts[DropReason.HANDLER_ERROR] == 2
+    assert network.drops.recent[-1].detail == "ZeroDivisionError('oops')"
+    assert "handler for 0x185 failed" in caplog.text
+
+
+def test_error_frames_go_to_bus_health_not_to_handlers(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    network.subscribe(CAN_ERR_BUSOFF, lambda m: pytest.fail("error frame dispatched to a handler"))
+    network.dispatch(frame(CAN_ERR_BUSOFF, bytes(8), is_error_frame=True))
+    assert network.health.state == BusState.BUS_OFF
+    assert network.health.error_frames == 1
+    assert network.frames_received == 0 and network.drops.total == 0
+
+
+def test_unsubscribe(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    got: list[str] = []
+
+    def a(m: can.Message) -> None:
+        got.append("a")
+
+    def b(m: can.Message) -> None:
+        got.append("b")
+
+    network.subscribe(0x100, a)
+    network.subscribe(0x100, b)
+    network.unsubscribe(0x100, a)
+    network.dispatch(frame(0x100))
+    network.unsubscribe(0x100, b)
+    network.dispatch(frame(0x100))
+    network.subscribe(0x100, a)
+    network.unsubscribe(0x100)
+    network.dispatch(frame(0x100))
+    assert got == ["b"]
+    assert network.drops.counts[DropReason.UNKNOWN_ID] == 2
+
+
+def test_kernel_filters_let_only_subscribed_ids_through(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, injector = buses
+    got: list[int] = []
+    network.subscribe(0x701, lambda m: got.append(m.arbitration_id))
+    network.apply_kernel_filters()
+    injector.send(frame(0x123, b"\x00"))
+    injector.send(frame(0x701, b"\x05"))
+    assert network.poll_until(lambda: bool(got), timeout=2.0)
+    network.poll(0.05)
+    assert got == [0x701]
+    assert network.drops.counts[DropReason.UNKNOWN_ID] == 0
+
+
+def test_poll_until_times_out(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    assert network.poll_until(lambda: False, timeout=0.05) is False
+
+
+def test_drop_counter_keeps_the_last_few() -> None:
+    drops = DropCounter(keep=3)
+    for i in range(5):
+        drops.drop(0x100 + i, DropReason.COUNTER_JUMP, str(i))
+    drops.drop(0x200, DropReason.UNKNOWN_ID)
+    assert drops.total == 6
+    assert [d.detail for d in drops.recent] == ["3", "4", ""]
+    assert drops.as_dict() == {"counter jump": 5, "unknown ID": 1}
