@@ -29,6 +29,8 @@ from titan_driver.transport.network import BusNetwork
 
 log = logging.getLogger(__name__)
 
+JR3_EVERY = 4
+
 
 def plant_config_from(config: TitanConfig) -> PlantConfig:
     g = config.arm.geometry
@@ -146,9 +148,14 @@ class SimulatedStation:
         commands = self._commands()
         chunk = self.plant.inner_dt
         steps = max(1, round(duration / chunk))
-        for _ in range(steps):
-            self.plant.advance(chunk, commands)
-            self.sensor.update(chunk, self.plant.sensor_wrench())
+        # The JR3's electronics see the wrench every JR3_EVERY inner steps (250 Hz at 1 kHz), well
+        # above its 31 Hz filter; its model integrates the 8 kHz internal sampling exactly over dt.
+        done = 0
+        while done < steps:
+            n = min(JR3_EVERY, steps - done)
+            self.plant.advance(n * chunk, commands)
+            self.sensor.update(n * chunk, self.plant.sensor_wrench())
+            done += n
         self.time += steps * chunk
         for node in self.nodes:
             node.tick(self.time)
