@@ -95,8 +95,9 @@ def test_remote_command_moves_nothing_and_is_recorded(station) -> None:
         time.sleep(0.5)
         kind, body = command_payload(FreezeCommand())
         remote.put(KEYS.cmd(kind), body)
-        rejected = wait_for(lambda: [e for _, e in events if e.get("kind") == "command_rejected"],
-                            what="a command_rejected event")
+        rejected = wait_for(
+            lambda: [e for _, e in events if e.get("kind") == "command_rejected"], what="a command_rejected event"
+        )
     finally:
         remote.close()
     assert rejected[0]["source"] == "remote"
@@ -121,9 +122,20 @@ def test_local_console_freezes_and_releases(station) -> None:
 def test_liveliness_is_lost_when_the_driver_process_dies(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--listen", endpoint,
-         "--control-socket", str(tmp_path / "titan.sock")],
-        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        [
+            sys.executable,
+            "-m",
+            "titan_driver.apps.cli.main",
+            "driver",
+            "--sim",
+            "--listen",
+            endpoint,
+            "--control-socket",
+            str(tmp_path / "titan.sock"),
+        ],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
     )
     watcher = open_session(connect=[endpoint])
     try:
