@@ -62,8 +62,6 @@ def test_table_output(capsys: pytest.CaptureFixture[str]) -> None:
 
 
 @pytest.mark.parametrize("args", [["--rate", "0"], ["--rate", "50", "--bitrate", "-5"]])
-def test_non_positive_rate_or_bitrate(args: list[str]) -> None:
-    # SystemExit with a message: the interpreter prints it on stderr and exits with status 1.
-    with pytest.raises(SystemExit) as info:
-        main(["bus-budget", *args])
-    assert info.value.code == "error: --rate and --bitrate must be positive"
+def test_non_positive_rate_or_bitrate(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["bus-budget", *args]) == 1
+    assert "must be positive" in capsys.readouterr().err

@@ -93,7 +93,7 @@ def _build_encoder(codec: MessageCodec) -> Callable[[Sequence[float]], bytes]:
             f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is not finite\' % (x,))'
         )
         if s.is_integer:
-            lines.append("    n = int(x)")
+            lines.append("    n = _round(x)")
         elif s.offset == 0:
             lines.append(f"    n = _round(x / {s.scale!r})")
         else:

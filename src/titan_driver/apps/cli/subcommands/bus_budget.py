@@ -6,6 +6,7 @@ import argparse
 import json
 
 from titan_driver.apps.cli.common import add_config_argument, config_from_args
+from titan_driver.errors import ConfigError
 from titan_driver.protocol.budget import BUDGET_FRACTION, bus_budget
 
 
@@ -30,7 +31,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     config = config_from_args(args)
     if args.rate <= 0 or args.bitrate <= 0:
-        raise SystemExit("error: --rate and --bitrate must be positive")
+        raise ConfigError(f"--rate ({args.rate} Hz) and --bitrate ({args.bitrate} bit/s) must be positive")
     nodes = [(n.node_id, len(n.joints)) for n in config.arm.nodes]
     approach = args.approach or config.control.approach
     budget = bus_budget(args.rate, args.bitrate, nodes, config.jr3.node_id, approach)
