@@ -45,6 +45,8 @@ INCH = 0.0254
 """1 in in m."""
 FULL_SCALE_COUNTS = 16384
 INTERNAL_RATE_HZ = 8000.0
+ZERO_SAMPLES = 64
+"""Internal samples averaged by zero-offsets."""
 DSP_CUTOFFS_HZ = (500.0, 125.0, 31.25, 7.813, 1.953, 0.4883)
 """JR3 DSP filters 1..6."""
 
@@ -169,12 +171,14 @@ class Jr3SensorModel:
         self._alpha = 1.0 if hz == 0 else ts / (ts + 1.0 / (2.0 * math.pi * hz))
 
     def zero_offsets(self) -> None:
-        """Take the current unfiltered sample as the offset (as the firmware does).
+        """Take the present signal, averaged over ZERO_SAMPLES internal samples, as the offset.
 
-        The firmware's IIR keeps its state, so a filtered output settles to the new zero with the
-        filter's own time constant.
+        A single raw sample would carry one rated resolution of noise into every later reading;
+        an average of 64 samples (8 ms) leaves an eighth of it. The firmware's IIR keeps its state,
+        so a filtered output settles to the new zero with the filter's own time constant.
         """
-        self._zero = self._raw.copy()
+        noise = self._sigma / math.sqrt(ZERO_SAMPLES) * self._rng.standard_normal(6)
+        self._zero = self._clean + noise
 
     def _coefficients(self, dt: float) -> tuple:
         """Per-update constants for a given dt and cutoff (cached: dt rarely changes)."""
@@ -217,6 +221,7 @@ class Jr3SensorModel:
         self._sat |= (np.abs(raw) > fs) | (np.abs(signal) > fs)
         self._raw = np.minimum(np.maximum(raw, -fs), fs)
         clean = np.minimum(np.maximum(signal, -fs), fs)
+        self._clean = clean
         # Noise + quantisation act as white noise of variance res^2 on the filtered paths.
         if g_iir == 0.0:
             self._iir = self._raw - self._zero
