@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -108,6 +109,8 @@ class SimulatedStation:
         self.stats = SimStats()
         self._booted = False
         self.after_sync: Callable[[], None] | None = None
+        self.history: deque[tuple[float, list[float]]] = deque(maxlen=250)
+        """(time, true wrench at the sensor in the tool frame) of the last SYNCs, for tests."""
         self._subscribe()
 
     def _subscribe(self) -> None:
@@ -174,6 +177,7 @@ class SimulatedStation:
         for node in self.nodes:
             node.on_sync(ql, wl, el, at_limit)
         self.jr3.on_sync()
+        self.history.append((round(self.time, 6), self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()
 
@@ -189,6 +193,7 @@ class SimulatedStation:
             "contact_wrench_base": self.plant.contact_wrench_base.tolist(),
             "penetration": self.plant.penetration,
             "modes": [int(n.mode) for n in self.nodes],
+            "history": [{"time": t, "wrench_tool": w} for t, w in self.history],
         }
 
     # running ---------------------------------------------------------------------------------

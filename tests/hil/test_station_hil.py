@@ -1,118 +1,137 @@
-"""The simulated device and the driver as two processes on real SocketCAN vcan0, in lockstep."""
+"""The simulated device and the driver as two processes on real SocketCAN vcan0, in lockstep.
+
+One station serves the whole module, as an operator's session would go: start-up, a joint move,
+pressing on the plate, garbage on the bus, and last the simulator killed and restarted. Starting
+Python processes is what costs most inside the VM, so the scenario shares them; the tests run in
+file order and each says what it relies on. Every assertion is on lockstep (simulated) time or on
+counts; the wall-clock bounds are safety nets for a slow VM.
+"""
 
 from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from tests.hil.helpers import SLOW, driver_argv, events, read_json, sim_argv, wait_for, write_overlay
-from titan_driver.arm import READY_Q, TitanKinematics
+from tests.hil.helpers import (
+    SLOW,
+    Process,
+    ProcessGroup,
+    driver_argv,
+    events,
+    read_json,
+    sim_argv,
+    wait_for,
+    write_overlay,
+)
+from titan_driver.arm import JOINT_NAMES, READY_Q, TitanKinematics
 
 pytestmark = pytest.mark.hil
 
+HEARTBEAT_TIMEOUT = 0.3  # config/arm.yaml
+JR3_RESOLUTION = 11.8 / 16 * 4.4482216152605  # 11.8 oz in N
+FIRST_TARGET = {"shoulder_pitch": 55.0, "elbow_pitch": -80.0}
 
-def test_start_up_and_joint_move_reach_target(spawn, can_channel: str, tmp_path: Path) -> None:
-    """Boot-up, NMT start, operational; a joint move ends within 1 mrad of its target."""
-    report = tmp_path / "driver.json"
-    spawn(sim_argv(can_channel), name="sim")
-    driver = spawn(
-        driver_argv(
-            can_channel,
-            "--duration",
-            "3",
-            "--move",
-            "shoulder_pitch=50",
-            "--move",
-            "elbow_pitch=-70",
-            "--report",
-            str(report),
-        ),
+
+@dataclass
+class HilStation:
+    spawn: ProcessGroup
+    channel: str
+    overlay: Path
+    sim: Process
+    driver: Process
+    sim_report: Path
+    driver_report: Path
+    press_q: np.ndarray
+
+    def status(self) -> dict:
+        return read_json(self.driver_report) or {}
+
+    def events(self) -> list[dict]:
+        return events(self.driver.read_log())
+
+
+def _moves(targets: dict[str, float]) -> str:
+    return ",".join(f"{name}={deg:.9f}" for name, deg in targets.items())
+
+
+@pytest.fixture(scope="module")
+def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HilStation]:
+    tmp = tmp_path_factory.mktemp("hil-station")
+    spawn_module = ProcessGroup(tmp)
+    kin = TitanKinematics()
+    ready = kin.forward(READY_Q)
+    plate_z = float(ready.position[2] - 0.002)  # 2 mm below the ready tool point
+    overlay = write_overlay(tmp / "plate.yaml", {"sim": {"plate": {"point": [1.2, 0.0, plate_z]}}})
+    press = kin.forward(READY_Q)
+    press.position[2] = plate_z - 0.00005  # 50 um into the plate: about 100 N on the stiff plate
+    press_q = kin.inverse(press, READY_Q)
+    sim_report, driver_report = tmp / "sim.json", tmp / "driver.json"
+    sim = spawn_module(sim_argv("vcan0", "--config", str(overlay), "--report", str(sim_report)), name="sim")
+    first = _moves(FIRST_TARGET)
+    second = _moves({name: math.degrees(v) for name, v in zip(JOINT_NAMES, press_q, strict=True)})
+    driver = spawn_module(
+        driver_argv("vcan0", "--config", str(overlay), "--duration", "3600", "--pause", "1.0",
+                    "--move", first, "--move", second, "--report", str(driver_report)),
         name="driver",
-    )
-    assert driver.wait(SLOW) == 0, driver.read_log()
-    log = events(driver.read_log())
-    kinds = [e["kind"] for e in log]
+    )  # fmt: skip
+    try:
+        yield HilStation(spawn_module, "vcan0", overlay, sim, driver, sim_report, driver_report, press_q)
+    finally:
+        spawn_module.stop_all()
+        print(spawn_module.logs())  # shown with the failing test's output (junit system-out)
+
+
+def test_start_up_boot_nmt_operational(station: HilStation) -> None:
+    wait_for(lambda: station.status().get("mode") in ("hold", "joint"), what="the driver to be ready")
+    log = station.events()
     assert sum(1 for e in log if e["kind"] == "node_boot") == 2
     assert {e["node"] for e in log if e["kind"] == "node_state" and e["state"] == "operational"} == {1, 2}
-    assert "jr3_ready" in kinds
+    assert any(e["kind"] == "jr3_ready" for e in log)
     ready = next(e for e in log if e["kind"] == "mode" and e["new"] == "hold")
     assert ready["stamp"] < 0.5, "start-up took more than 0.5 s of bus time"
-    assert "move_done" in kinds
-    status = read_json(report)
-    assert status is not None
+
+
+def test_joint_move_reaches_its_target(station: HilStation) -> None:
+    done = wait_for(lambda: [e for e in station.events() if e["kind"] == "move_done"], what="the first move")
+    settled_at = done[0]["stamp"] + 0.8  # within the 1.0 s pause before the next move
+    status = wait_for(lambda: (s := station.status()) and s["time"] >= settled_at and s, what="the pause")
+    assert status["time"] < settled_at + 0.2 + 0.5, "the report came too late: the next move may have begun"
     q = np.array(status["joints"]["position"])
     target = np.array(READY_Q)
-    target[1], target[2] = math.radians(50), math.radians(-70)
+    target[1], target[2] = math.radians(FIRST_TARGET["shoulder_pitch"]), math.radians(FIRST_TARGET["elbow_pitch"])
     assert np.max(np.abs(q - target)) < 1e-3, f"joint error {np.degrees(q - target)} deg"
-    assert status["loop"]["cycles"] == 150
     assert status["bus"]["drops"].get("counter jump", 0) == 0
 
 
-def test_jr3_reads_the_plate_force_within_its_resolution(spawn, can_channel: str, tmp_path: Path) -> None:
-    kin = TitanKinematics()
-    ready = kin.forward(READY_Q)
-    plate_z = float(ready.position[2] - 0.002)
-    overlay = write_overlay(tmp_path / "plate.yaml", {"sim": {"plate": {"point": [1.2, 0.0, plate_z]}}})
-    pose = kin.forward(READY_Q)
-    pose.position[2] = plate_z - 0.00005  # command 50 um into the plate: about 100 N
-    q = kin.inverse(pose, READY_Q)
-    moves = [
-        a
-        for name, v in zip(("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch"), q[:4], strict=True)
-        for a in ("--move", f"{name}={math.degrees(v):.9f}")
-    ]
-    truth_path, report = tmp_path / "sim.json", tmp_path / "driver.json"
-    sim = spawn(sim_argv(can_channel, "--config", str(overlay), "--report", str(truth_path)), name="sim")
-    driver = spawn(
-        driver_argv(
-            can_channel, "--config", str(overlay), "--duration", "3", *moves, "--report", str(report)
-        ),
-        name="driver",
+def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) -> None:
+    wait_for(lambda: len([e for e in station.events() if e["kind"] == "move_done"]) >= 2, what="pressing")
+    status = wait_for(
+        lambda: (s := station.status()) and s.get("wrench") and abs(s["wrench"]["force"][2]) > 30.0 and s,
+        what="contact with the plate",
     )
-    assert driver.wait(SLOW) == 0, driver.read_log()
-    sim.stop()
-    truth, status = read_json(truth_path), read_json(report)
-    assert truth is not None and status is not None
-    true_force = np.array(truth["contact_wrench_tool"][:3])
+    stamp = status["wrench"]["stamp"]
+    truth = wait_for(lambda: (t := read_json(station.sim_report)) and t["time"] >= stamp and t, what="the sim")
+    true_at = {round(h["time"], 6): h["wrench_tool"] for h in truth["history"]}
+    assert round(stamp, 6) in true_at, "the simulator's history does not reach back to the reading"
+    true_force = np.array(true_at[round(stamp, 6)][:3])
     measured = np.array(status["wrench"]["force"])
-    assert abs(true_force[2]) > 30.0, f"the arm is not pressing on the plate: {true_force} N"
-    resolution = 11.8 / 16 * 4.4482216152605  # 11.8 oz in N
-    assert np.all(np.abs(measured - true_force) <= resolution), (measured, true_force)
-
-
-def test_heartbeat_loss_detected_and_driver_reinitialises(spawn, can_channel: str, tmp_path: Path) -> None:
-    report = tmp_path / "driver.json"
-    sim = spawn(sim_argv(can_channel), name="sim")
-    driver = spawn(driver_argv(can_channel, "--duration", "60", "--report", str(report)), name="driver")
-    wait_for(lambda: (read_json(report) or {}).get("mode") == "hold", what="the driver to be ready")
-    sim.popen.kill()  # the simulated arm dies without a word
-    sim.wait(10)
-    wait_for(lambda: (read_json(report) or {}).get("mode") == "fault", what="the fault")
-    lost = [e for e in events(driver.read_log()) if e["kind"] == "heartbeat_lost"]
-    assert lost, "no heartbeat_lost event"
-    timeout = 0.3
-    assert all(e["silent_for"] <= 3 * timeout for e in lost), lost
-    spawn(sim_argv(can_channel), name="sim-restarted")
-    wait_for(lambda: (read_json(report) or {}).get("mode") == "frozen", what="re-initialisation")
-    log = events(driver.read_log())
-    assert [e for e in log if e["kind"] == "node_boot" and e["boots"] == 2]
-    assert [e for e in log if e["kind"] == "jr3_ready" and e["initialisations"] == 2]
-    assert any(e["kind"] == "recovered" for e in log)
-    driver.stop()
+    assert abs(true_force[2]) > 30.0
+    assert np.all(np.abs(measured - true_force) <= JR3_RESOLUTION), (measured, true_force)
 
 
 GARBAGE_SCRIPT = r"""
 import can, sys, time
 bus = can.Bus(interface="socketcan", channel=sys.argv[1])
-frames = []
-frames += [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x123, 0x555, 0x7FF, 0x6A1)]
+frames = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x123, 0x555, 0x7FF, 0x6A1)]
 frames += [can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)]   # wrong length
 frames += [can.Message(arbitration_id=0x608, data=b"\x01\x02", is_extended_id=False)]       # wrong length
-frames += [can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False)]           # bad NMT state
+frames += [can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False)]           # no such NMT state
 frames += [can.Message(arbitration_id=0x1ABCDEF, data=bytes(4), is_extended_id=True)]       # extended ID
 frames += [can.Message(arbitration_id=0x182, is_remote_frame=True, dlc=8, is_extended_id=False)]
 for _ in range(int(sys.argv[2])):
@@ -123,27 +142,37 @@ bus.shutdown()
 """
 
 
-def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(
-    spawn, can_channel: str, tmp_path: Path
-) -> None:
-    report = tmp_path / "driver.json"
-    spawn(sim_argv(can_channel), name="sim")
-    driver = spawn(driver_argv(can_channel, "--duration", "60", "--report", str(report)), name="driver")
-    before = wait_for(lambda: (s := read_json(report)) and s.get("mode") == "hold" and s, what="ready")
-    garbage = spawn([sys.executable, "-c", GARBAGE_SCRIPT, can_channel, "20"], name="garbage")
+def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(station: HilStation) -> None:
+    before = station.status()
+    garbage = station.spawn([sys.executable, "-c", GARBAGE_SCRIPT, station.channel, "20"], name="garbage")
     assert garbage.wait(SLOW) == 0, garbage.read_log()
-    cycles_after_garbage = (read_json(report) or {})["loop"]["cycles"]
-    after = wait_for(
-        lambda: (s := read_json(report)) and s["loop"]["cycles"] > cycles_after_garbage + 20 and s,
-        what="the loop to go on",
-    )
-    drops = after["bus"]["drops"]
-    assert drops.get("unknown ID", 0) >= 4 * 20
-    assert drops.get("wrong length", 0) >= 2 * 20
-    assert drops.get("value out of range", 0) >= 20
-    assert drops.get("extended ID", 0) >= 20
-    assert drops.get("remote frame", 0) >= 20
-    assert after["mode"] == "hold", after
+    cycles = station.status()["loop"]["cycles"]
+    after = wait_for(lambda: (s := station.status()) and s["loop"]["cycles"] > cycles + 20 and s, what="the loop")
+    drops, old = after["bus"]["drops"], before["bus"]["drops"]
+
+    def new(reason: str) -> int:
+        return drops.get(reason, 0) - old.get(reason, 0)
+
+    assert new("unknown ID") >= 4 * 20
+    assert new("wrong length") >= 2 * 20
+    assert new("value out of range") >= 20
+    assert new("extended ID") >= 20
+    assert new("remote frame") >= 20
+    assert after["mode"] in ("hold", "joint"), after
     moved = np.abs(np.array(after["joints"]["position"]) - np.array(before["joints"]["position"]))
     assert moved.max() < 1e-4, f"the arm moved by {moved} rad"
-    driver.stop()
+
+
+def test_sim_killed_heartbeat_loss_detected_then_driver_reinitialises(station: HilStation) -> None:
+    station.sim.popen.kill()  # the simulated arm dies without a word
+    station.sim.wait(10)
+    wait_for(lambda: station.status().get("mode") == "fault", what="the fault")
+    lost = [e for e in station.events() if e["kind"] == "heartbeat_lost"]
+    assert lost, "no heartbeat_lost event"
+    assert all(e["silent_for"] <= 3 * HEARTBEAT_TIMEOUT for e in lost), lost
+    station.spawn(sim_argv(station.channel, "--config", str(station.overlay)), name="sim-restarted")
+    wait_for(lambda: station.status().get("mode") == "frozen", what="re-initialisation")
+    log = station.events()
+    assert [e for e in log if e["kind"] == "node_boot" and e["boots"] == 2]
+    assert [e for e in log if e["kind"] == "jr3_ready" and e["initialisations"] == 2]
+    assert any(e["kind"] == "recovered" for e in log)

@@ -34,11 +34,14 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: configured, 50 Hz)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of driver time")
     parser.add_argument(
+        "--pause", type=float, default=0.5, metavar="S", help="driver time between --move steps (default 0.5 s)"
+    )
+    parser.add_argument(
         "--move",
         action="append",
         default=[],
-        metavar="JOINT=DEG",
-        help="once ready, move JOINT to DEG degrees (repeatable; one joint move with all)",
+        metavar="JOINT=DEG[,JOINT=DEG...]",
+        help="once ready, a joint move to these angles (repeatable: the moves run in order, --pause apart)",
     )
     parser.add_argument("--events", action="store_true", help="print every event as a JSON line on stdout")
     parser.add_argument("--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON")
@@ -59,17 +62,23 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=_run)
 
 
-def _parse_moves(moves: list[str]) -> dict[int, float]:
-    targets: dict[int, float] = {}
+def _parse_moves(moves: list[str]) -> list[dict[int, float]]:
+    """Each ``--move`` is one joint move: ``JOINT=DEG[,JOINT=DEG...]``."""
+    parsed: list[dict[int, float]] = []
     for item in moves:
-        name, sep, value = item.partition("=")
-        if not sep or name not in JOINT_NAMES:
-            raise CommandRejected(f"--move {item!r}: expected JOINT=DEG with JOINT one of {', '.join(JOINT_NAMES)}")
-        try:
-            targets[JOINT_NAMES.index(name)] = float(np.radians(float(value)))
-        except ValueError:
-            raise CommandRejected(f"--move {item!r}: {value!r} is not a number of degrees") from None
-    return targets
+        targets: dict[int, float] = {}
+        for part in item.split(","):
+            name, sep, value = part.strip().partition("=")
+            if not sep or name not in JOINT_NAMES:
+                raise CommandRejected(
+                    f"--move {item!r}: expected JOINT=DEG[,JOINT=DEG...] with JOINT one of {', '.join(JOINT_NAMES)}"
+                )
+            try:
+                targets[JOINT_NAMES.index(name)] = float(np.radians(float(value)))
+            except ValueError:
+                raise CommandRejected(f"--move {item!r}: {value!r} is not a number of degrees") from None
+        parsed.append(targets)
+    return parsed
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -86,13 +95,15 @@ def _run(args: argparse.Namespace) -> int:
         zenoh=not args.no_zenoh,
         listen=args.listen,
         connect=args.connect,
+        control_socket=args.control_socket,
     )
     driver = station.driver
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    pending = dict(moves)
+    pending = list(moves)
+    next_move_at = [0.0]
     last_report = [0.0]
 
     started = [args.start_mode == "hold"]
@@ -104,15 +115,18 @@ def _run(args: argparse.Namespace) -> int:
                 driver.enter_cartesian() if args.start_mode == "cartesian" else driver.jog_joints(np.zeros(6))
             except (TitanError, AttributeError) as exc:
                 driver.emit("command_rejected", command="start_mode", reason=str(exc))
-        if pending and driver.mode.value == "hold":
-            target = driver.q_command.copy()
-            for i, v in pending.items():
-                target[i] = v
-            pending.clear()
-            try:
-                driver.move_joints(target)
-            except TitanError as exc:
-                driver.emit("command_rejected", command="move", reason=str(exc))
+        if pending and driver.mode.value in ("hold", "joint") and driver.joint_move is None:
+            if next_move_at[0] == 0.0:
+                next_move_at[0] = driver.clock.now() + args.pause
+            elif driver.clock.now() >= next_move_at[0]:
+                next_move_at[0] = 0.0
+                target = driver.q_command.copy()
+                for i, v in pending.pop(0).items():
+                    target[i] = v
+                try:
+                    driver.move_joints(target)
+                except TitanError as exc:
+                    driver.emit("command_rejected", command="move", reason=str(exc))
         if args.report and time.monotonic() - last_report[0] > 0.25:
             last_report[0] = time.monotonic()
             _write_report(args.report, driver.status())
