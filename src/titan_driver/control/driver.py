@@ -10,12 +10,25 @@ Fail-safe rules, applied every cycle before any motion is computed:
 * a node that boots again (boot-up heartbeat) is restarted (NMT start) and the JR3 is re-initialised
   on its boot-up frame; after recovery the arm stays FROZEN until released;
 * stale or saturated JR3 data in a force-controlled mode -> FROZEN (hold position).
+
+Cartesian mode (``control.cartesian``): the stability guard checks the configured impedance at
+construction (the driver refuses to start with a StabilityError naming the DOF) and every run-time
+change. The operator API for it, used by the zenoh service:
+
+* ``enter_cartesian(approach=None)``: hand-controller mode from HOLD/JOINT; tares the JR3 with the
+  last ``TARE_WINDOW`` s of free-space readings;
+* ``set_cartesian_rate(rates6)``: m/s, rad/s in the base frame; expires after ``control.rate_expiry``;
+* ``set_fma_threshold(dof, value)``: N or N m, 0 = unsupervised;
+* ``set_impedance(params, ramp_time=None)``: ramped; StabilityError if the guard refuses it;
+* ``set_force_target(dof, surface, force, press_direction=-1, estimate=False)`` / ``clear_force_target()``;
+* properties ``tool_pose``, ``base_wrench``, ``fma_state``, ``estimator_report``, ``cartesian_report``.
 """
 
 from __future__ import annotations
 
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import Enum
@@ -27,14 +40,28 @@ from jr3.client import Jr3Client
 from titan_driver.arm import JOINT_NAMES, TitanKinematics
 from titan_driver.clock import Clock, LockstepClock, WallClock
 from titan_driver.config.models import TitanConfig
+from titan_driver.control.cartesian import (
+    TARE_WINDOW,
+    CartesianController,
+    impedance_from_config,
+    make_force_target_spec,
+    tracking_guard,
+)
+from titan_driver.control.fma import FmaState
+from titan_driver.control.impedance import ImpedanceParams, dof_index
 from titan_driver.control.loop import LoopStats, sleep_until
+from titan_driver.control.stability_guard import StabilityGuard
+from titan_driver.control.stiffness_estimator import StiffnessEstimate
 from titan_driver.devices.servo import ServoProcessorClient
-from titan_driver.errors import CommandRejected
+from titan_driver.errors import CommandRejected, ConfigError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
 from titan_driver.protocol.nmt import NodeState
 from titan_driver.transport.network import BusNetwork, frame_bits_worst
 
 log = logging.getLogger(__name__)
+
+
+CARTESIAN_DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 
 
 class Mode(Enum):
@@ -155,7 +182,12 @@ class ArmDriver:
         self._fault_reason = ""
         self._bits_cycle_start = 0
         self.bus_load = 0.0
-        self.cartesian_controller: Any = None  # set by the impedance layer (see control.cartesian)
+        self._wrench_history: deque[tuple[float, ...]] = deque(maxlen=max(1, round(TARE_WINDOW * self.rate)))
+        self._wrench_counter: int | None = None
+        # The stability guard: refuse to start with an impedance outside the boundary (with margin).
+        self.stability_guard = self._guard(config.control.approach)
+        self.stability_guard.check(self._configured_impedance(config.control.approach))
+        self.cartesian_controller: Any = CartesianController(self, config.control.approach)
         network.apply_kernel_filters()
 
     # events ----------------------------------------------------------------------------------
@@ -196,6 +228,11 @@ class ArmDriver:
         self._set_mode(Mode.JOINT, "joint move")
         self.emit("command_accepted", command="move_joints", target=[round(float(t), 6) for t in target])
 
+    @property
+    def joint_move(self) -> JointMove | None:
+        """The joint move under way, if any."""
+        return self._move
+
     def jog_joints(self, rates: np.ndarray) -> None:
         rates = np.asarray(rates, dtype=float)
         limit = self.config.control.joint_jog_limit
@@ -224,6 +261,127 @@ class ArmDriver:
             self.q_command = self.q.copy()
             self._set_mode(Mode.HOLD, "released")
             self.emit("release")
+
+    # cartesian mode (control.cartesian) ------------------------------------------------------
+    def _guard(self, approach: str) -> StabilityGuard:
+        """The guard of an approach (see ``control.cartesian.tracking_guard`` for the torque based one)."""
+        if approach not in ("position", "torque"):
+            raise ConfigError(f"control approach {approach!r} must be 'position' or 'torque'")
+        if approach == "torque":
+            return tracking_guard(self.config.control.stability, self.period)
+        return StabilityGuard.from_config(self.config.control.stability, "position", self.period)
+
+    def _configured_impedance(self, approach: str) -> ImpedanceParams:
+        c = self.config.control
+        section = c.torque_impedance if approach == "torque" and c.torque_impedance is not None else c.impedance
+        return impedance_from_config(section)
+
+    def enter_cartesian(self, approach: str | None = None) -> None:
+        """Switch to hand-controller (impedance) mode at the present pose; the arm stays put until rates come.
+
+        ``approach`` (position | torque; default: the configured one) must pass the stability guard. The
+        JR3 is tared with the mean of the last readings taken outside cartesian mode (tool in free space).
+        """
+        if self.mode in (Mode.FAULT, Mode.FROZEN, Mode.STARTING) or not self._have_feedback:
+            raise CommandRejected(f"the arm is {self.mode.value}: release it first")
+        if not self.jr3.ready or self.jr3.stale():
+            raise CommandRejected("cartesian mode needs fresh JR3 data; the sensor is not running")
+        wanted = approach or self.cartesian_controller.approach
+        if wanted != self.cartesian_controller.approach:
+            guard = self._guard(wanted)
+            guard.check(self._configured_impedance(wanted))
+            spec = self.cartesian_controller.target_spec
+            self.stability_guard = guard
+            self.cartesian_controller = CartesianController(self, wanted)  # type: ignore[arg-type]
+            if spec is not None:
+                self.cartesian_controller.engage_force_target(spec)
+        self._move = None
+        self._jog[:] = 0
+        tare = np.mean(np.array(self._wrench_history), axis=0) if self._wrench_history else None
+        self.cartesian_controller.start(self, tare)
+        self._set_mode(Mode.CARTESIAN, f"cartesian ({self.cartesian_controller.approach} based)")
+        self.emit("command_accepted", command="enter_cartesian", approach=self.cartesian_controller.approach,
+                  tare=None if tare is None else [round(float(v), 4) for v in tare])
+
+    def set_cartesian_rate(self, rates: Any) -> None:
+        """Hand-controller rates (X, Y, Z m/s; roll, pitch, yaw rad/s; base frame), valid for rate_expiry."""
+        if self.mode != Mode.CARTESIAN:
+            raise CommandRejected(f"rates need cartesian mode; the arm is {self.mode.value}")
+        self.cartesian_controller.command_rate(self.clock.now(), rates)
+
+    def set_fma_threshold(self, dof: int | str, value: float) -> None:
+        """FMA threshold of one DOF (N for X, Y, Z; N m for roll, pitch, yaw; 0 = unsupervised), ramped."""
+        try:
+            i = dof_index(dof)
+            events = self.cartesian_controller.fma.set_threshold(i, value)
+        except ConfigError as exc:
+            raise CommandRejected(str(exc)) from exc
+        for ev in events:
+            self.emit("fma_release", dof=ev.dof, value=ev.value, threshold=ev.threshold, action=ev.action)
+        self.emit("fma_threshold", dof=CARTESIAN_DOF_NAMES[i], threshold=float(value))
+
+    def set_impedance(self, params: ImpedanceParams | Any, ramp_time: float | None = None) -> None:
+        """New target impedance (ImpedanceParams or anything with mass/damping/stiffness), ramped.
+
+        Raises StabilityError (and emits ``impedance_rejected``) when the stability guard refuses it.
+        """
+        if not isinstance(params, ImpedanceParams):
+            try:
+                params = ImpedanceParams(params.mass, params.damping, params.stiffness)
+            except (AttributeError, ConfigError, TypeError, ValueError) as exc:
+                raise CommandRejected(f"impedance needs mass, damping, stiffness (6 each): {exc}") from exc
+        try:
+            self.stability_guard.check(params)
+        except StabilityError as exc:
+            self.emit("impedance_rejected", reason=str(exc))
+            raise
+        self.cartesian_controller.set_params(params, ramp_time)
+        self.emit("impedance", mass=params.mass.tolist(), damping=params.damping.tolist(),
+                  stiffness=params.stiffness.tolist())
+
+    def set_force_target(self, dof: int | str, surface: float, force: float, *, press_direction: int = -1,
+                         estimate: bool = False) -> None:
+        """Press along ``dof`` against the surface at ``surface`` (base frame, m or rad) with ``force`` N.
+
+        The contact setpoint bounds the virtual trajectory, so a rate toward the surface carries the arm
+        into contact and stops there; ``estimate`` places it with the online K_e estimate (4.3.1).
+        """
+        spec = make_force_target_spec(dof, surface, force, press_direction=press_direction, estimate=estimate)
+        self.cartesian_controller.engage_force_target(spec)
+        self.emit("force_target", dof=CARTESIAN_DOF_NAMES[spec.dof], surface=spec.surface, force=spec.force,
+                  estimate=spec.estimate)
+
+    def clear_force_target(self) -> None:
+        self.cartesian_controller.disengage_force_target()
+        self.emit("force_target", dof=None)
+
+    @property
+    def tool_pose(self) -> Any:
+        """The measured tool pose (titan_driver.arm.Pose) from the last joint feedback."""
+        return self.kinematics.forward(self.q)
+
+    @property
+    def base_wrench(self) -> np.ndarray:
+        """Contact wrench on the tool, base frame (N, N m), as cartesian mode sees it (tared)."""
+        if self.mode == Mode.CARTESIAN:
+            return self.cartesian_controller.wrench.copy()
+        w = self.jr3.wrench
+        if w is None:
+            return np.zeros(6)
+        r = self.tool_pose.rotation
+        return np.concatenate([r @ np.array(w.force), r @ np.array(w.torque)])
+
+    @property
+    def fma_state(self) -> FmaState:
+        return self.cartesian_controller.fma.state
+
+    @property
+    def estimator_report(self) -> StiffnessEstimate:
+        return self.cartesian_controller.estimate
+
+    @property
+    def cartesian_report(self) -> dict[str, Any]:
+        return self.cartesian_controller.report()
 
     # health ----------------------------------------------------------------------------------
     def devices_healthy(self) -> bool:
@@ -262,7 +420,8 @@ class ArmDriver:
 
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:
-            self.network.poll(self.reply_timeout if self.lockstep else 0.0)
+            # Nobody owes us feedback (start-up, or every node lost): just serve what arrives.
+            self.network.poll(min(self.reply_timeout, 0.05) if self.lockstep else 0.0)
             return False
         # After a cycle without replies wait less, so a dead node is detected in few wall seconds.
         timeout = self.reply_timeout if self._replies_ok else min(self.reply_timeout, 0.2)
@@ -279,6 +438,10 @@ class ArmDriver:
                 self.q[i] = fb.positions[k]
                 self.qd[i] = fb.velocities[k]
                 self.effort[i] = fb.efforts[k]
+        w = self.jr3.wrench
+        if w is not None and w.counter != self._wrench_counter and self.mode != Mode.CARTESIAN:
+            self._wrench_counter = w.counter
+            self._wrench_history.append((*w.force, *w.torque))
         if not self._have_feedback and all(n.feedback.position_stamp is not None for n in self.nodes):
             self._have_feedback = True
             self.q_command = self.q.copy()
@@ -373,7 +536,11 @@ class ArmDriver:
             },
             "wrench": None
             if self.jr3.wrench is None
-            else {"force": list(self.jr3.wrench.force), "torque": list(self.jr3.wrench.torque)},
+            else {
+                "force": list(self.jr3.wrench.force),
+                "torque": list(self.jr3.wrench.torque),
+                "stamp": round(self.jr3.wrench.stamp, 6),
+            },
             "loop": {
                 "rate_hz": self.rate,
                 "cycles": self.stats.cycles,
