@@ -1,0 +1,107 @@
+"""``titan experiment contact``: the thesis's contact experiment (4.4) on the simulated station, in lockstep."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+
+def _rate(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--rate {text!r} is not a number of Hz") from None
+    if not (math.isfinite(value) and 1 <= value <= 2000):
+        raise argparse.ArgumentTypeError(f"--rate {text!r} must be within 1..2000 Hz")
+    return value
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("experiment", help="the thesis's experiments on the simulated station")
+    kinds = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
+    contact = kinds.add_parser("contact", help="free motion onto the plate, F_d along Z while sliding on X")
+    contact.add_argument("--approach", choices=("position", "torque"), default="position")
+    contact.add_argument("--estimate-stiffness", action="store_true", help="use the online K_e estimate")
+    contact.add_argument("--rate", type=_rate, help="control loop rate (Hz; default: config)")
+    contact.add_argument("--json", action="store_true", help="print the result as JSON")
+    contact.add_argument("--plot", metavar="DIR", help="write the figures (PNG) into DIR")
+    contact.set_defaults(func=_contact)
+
+
+def _contact(args: argparse.Namespace) -> int:
+    from titan_driver.apps.experiments.contact import run_contact
+    from titan_driver.config import load_config
+
+    result = run_contact(
+        load_config(),
+        approach=args.approach,
+        estimate_stiffness=args.estimate_stiffness,
+        rate=args.rate,
+        record=bool(args.plot),
+    )
+    if args.plot:
+        _plot(result, Path(args.plot))
+    out = result.as_json()
+    if args.json:
+        print(json.dumps(out, indent=2))
+    else:
+        for key, value in out.items():
+            print(f"{key:32} {value}")
+        if result.lost_contact:
+            print("contact was lost after the first touch")
+    return 0
+
+
+def _plot(result: Any, folder: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from titan_driver.units import LBF, LBF_IN
+
+    folder.mkdir(parents=True, exist_ok=True)
+    a = result.trace.arrays()
+    t, w = a["t"], a["wrench"]
+    contact = result.contact_time_s
+
+    def save(name: str, x: np.ndarray, ys: list[tuple[np.ndarray, str]], ylabel: str, title: str) -> None:
+        fig, ax = plt.subplots(figsize=(8, 4))
+        for y, label in ys:
+            ax.plot(x, y, label=label)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel(ylabel)
+        ax.set_title(title)
+        ax.grid(True)
+        ax.legend()
+        fig.tight_layout()
+        fig.savefig(folder / name)
+        plt.close(fig)
+
+    save(
+        "command.png",
+        t,
+        [(a["rate"][:, 2] / 0.0254, "Z rate"), (a["rate"][:, 0] / 0.0254, "X rate")],
+        "hand-controller rate (in/s)",
+        "Command: the same input through free motion and contact",
+    )
+    save("overall.png", t, [(w[:, 2] / LBF, "Z force (JR3)")], "force (lbf)", "Overall force response")
+    free = t < (contact if contact is not None else t[-1])
+    save("free_motion.png", t[free], [(w[free, 2] / LBF, "Z force")], "force (lbf)", "Free motion until contact")
+    if contact is not None:
+        m = t >= contact
+        save(
+            "contact.png",
+            t[m] - contact,
+            [(w[m, 2] / LBF, "Z force (JR3)"), (a["true_force"][m] / LBF, "Z force (true)")],
+            "force (lbf)",
+            "Contact: t = 0 at the first touch",
+        )
+    names = ("X", "Y", "Z", "roll", "pitch", "yaw")
+    for i, name in enumerate(names):
+        scale, unit = (LBF, "lbf") if i < 3 else (LBF_IN, "in-lbf")
+        save(f"dof_{name}.png", t, [(w[:, i] / scale, name)], f"{name} ({unit})", f"{name} forces")
