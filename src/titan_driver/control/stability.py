@@ -40,7 +40,6 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from titan_driver.errors import StabilityError
 
@@ -96,9 +95,7 @@ class PositionLoopModel:
 
     def __post_init__(self) -> None:
         for name, positive in (("km", True), ("bm", False), ("mc", True), ("ke", True), ("td", False)):
-            object.__setattr__(
-                self, name, _check(f"position loop {name}", getattr(self, name), positive=positive)
-            )
+            object.__setattr__(self, name, _check(f"position loop {name}", getattr(self, name), positive=positive))
 
     @property
     def omega_n(self) -> float:
@@ -229,6 +226,8 @@ def _first_branch(
 
     def edge(inside: float, outside: float) -> float:
         fn = k_of if k_of(outside) <= 0 else b_of
+        from scipy.optimize import brentq  # imported here: scipy costs ~0.7 s at start-up
+
         return float(brentq(fn, min(inside, outside), max(inside, outside), xtol=1e-14, rtol=1e-14))
 
     lo = grid[first] if first == 0 else edge(grid[first], grid[first - 1])
@@ -264,8 +263,7 @@ def _points(
     k, b = _kb(zreq(w), j, w)
     keep = (k > 0) & (b > 0)
     return [
-        BoundaryPoint(float(wi), float(ki), float(bi))
-        for wi, ki, bi in zip(w[keep], k[keep], b[keep], strict=True)
+        BoundaryPoint(float(wi), float(ki), float(bi)) for wi, ki, bi in zip(w[keep], k[keep], b[keep], strict=True)
     ]
 
 
@@ -304,9 +302,7 @@ def position_boundary(
     the branch. Soft impedances inside the curve (towards k = b = 0) are unstable.
     """
     j = _check("impedance j", j, positive=False)
-    return _points(
-        lambda w: required_impedance_position(model, w), j, position_branch(model, j), omegas, points
-    )
+    return _points(lambda w: required_impedance_position(model, w), j, position_branch(model, j), omegas, points)
 
 
 def torque_boundary(
@@ -379,9 +375,7 @@ def classify_position(model: PositionLoopModel, j: float, k: float, b: float) ->
     for i in np.flatnonzero(np.sign(g[:-1]) != np.sign(g[1:])):
         if not (np.isfinite(g[i]) and np.isfinite(g[i + 1])):
             continue
-        wc = float(
-            brentq(lambda w: float(log_gain(np.array([w]))[0]), grid[i], grid[i + 1], xtol=1e-13, rtol=1e-13)
-        )
+        wc = float(_brentq()(lambda w: float(log_gain(np.array([w]))[0]), grid[i], grid[i + 1], xtol=1e-13, rtol=1e-13))
         crossings.append((wc, _phase_position(model, j, k, b, wc)))
     return _verdict(crossings, stable_without=bool(np.all(g < 0)))
 
@@ -413,3 +407,10 @@ def classify(model: LoopModel, j: float, k: float, b: float) -> PointVerdict:
     if isinstance(model, PositionLoopModel):
         return classify_position(model, j, k, b)
     return classify_torque(model, j, k, b)
+
+
+def _brentq():  # type: ignore[no-untyped-def]
+    """scipy's root finder, imported on first use (scipy costs ~0.7 s at start-up)."""
+    from scipy.optimize import brentq
+
+    return brentq
