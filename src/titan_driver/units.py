@@ -48,7 +48,10 @@ DIMENSIONLESS = Kind("dimensionless number", "", "")
 def _registry() -> Any:
     import pint
 
-    return pint.UnitRegistry()
+    try:  # the parsed definitions cached on disk: ten times faster start-up (slow machines, the test VM)
+        return pint.UnitRegistry(cache_folder=":auto:")
+    except OSError:
+        return pint.UnitRegistry()
 
 
 def to_si(value: object, kind: Kind) -> float:
