@@ -1,4 +1,5 @@
-"""``titan experiment contact``: the thesis's contact experiment (4.4) on the simulated station, in lockstep."""
+"""``titan experiment contact``: the thesis's contact experiment (4.4) on the simulated station, in lockstep;
+``titan experiment stability-sweep``: the stability theory checked against the simulated contact."""
 
 from __future__ import annotations
 
@@ -19,6 +20,16 @@ def _rate(text: str) -> float:
     return value
 
 
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--slide-time {text!r} is not a number of seconds") from None
+    if not (math.isfinite(value) and 0 <= value <= 600):
+        raise argparse.ArgumentTypeError(f"--slide-time {text!r} must be within 0..600 s")
+    return value
+
+
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("experiment", help="the thesis's experiments on the simulated station")
     kinds = parser.add_subparsers(dest="experiment", metavar="EXPERIMENT", required=True)
@@ -28,7 +39,43 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     contact.add_argument("--rate", type=_rate, help="control loop rate (Hz; default: config)")
     contact.add_argument("--json", action="store_true", help="print the result as JSON")
     contact.add_argument("--plot", metavar="DIR", help="write the figures (PNG) into DIR")
+    contact.add_argument(
+        "--slide-time", type=_seconds, metavar="S", help="seconds of sliding along X (default: config)"
+    )
     contact.set_defaults(func=_contact)
+    sweep = kinds.add_parser(
+        "stability-sweep",
+        help="simulated contact over a grid of (k, b) on Z next to the computed stability boundary",
+    )
+    sweep.add_argument("--json", action="store_true", help="print the result as JSON")
+    sweep.add_argument("--plot", metavar="FILE.png", help="write the boundary and the grid (PNG)")
+    sweep.set_defaults(func=_stability_sweep)
+
+
+def _stability_sweep(args: argparse.Namespace) -> int:
+    from titan_driver.apps.experiments.stability_sweep import plot_sweep, run_sweep
+    from titan_driver.config import load_config
+
+    result = run_sweep(load_config())
+    if args.plot:
+        plot_sweep(result, Path(args.plot))
+    out = result.as_json()
+    if args.json:
+        print(json.dumps(out, indent=2))
+        return 0
+    for name in result.loops:
+        ident = out["identified"][name]
+        print(f"{name:10} fit: k_m {ident['km']:.4g} N/m, b_m {ident['bm']:.4g} N s/m, m_c {ident['mc']:.4g} kg")
+    print(f"{'k (N/m)':>10} {'b (N s/m)':>10} {'sim':>8} {'theory':>8} {'PM (deg)':>9}  sim finding")
+    for g in out["grid"]:
+        pm = "-" if g["phase_margin_deg"] is None else f"{g['phase_margin_deg']:.1f}"
+        sim = "stable" if g["sim_stable"] else "UNSTABLE"
+        theory = "stable" if g["theory_stable"] else "UNSTABLE"
+        print(f"{g['k']:10.4g} {g['b']:10.4g} {sim:>8} {theory:>8} {pm:>9}  {g['sim_reason']}")
+    for name in result.loops:
+        share, with_margin = out["agreement"][name], out["agreement"]["with_guard_margin"][name]
+        print(f"agreement ({name} fit): {share:.0%} of the grid; {with_margin:.0%} with the guard's margin")
+    return 0
 
 
 def _contact(args: argparse.Namespace) -> int:
@@ -41,6 +88,7 @@ def _contact(args: argparse.Namespace) -> int:
         estimate_stiffness=args.estimate_stiffness,
         rate=args.rate,
         record=bool(args.plot),
+        slide_time=args.slide_time,
     )
     if args.plot:
         _plot(result, Path(args.plot))
