@@ -64,6 +64,10 @@ log = logging.getLogger(__name__)
 CARTESIAN_DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 
 
+SETTLE_TOLERANCE = 1e-3  # rad: a joint move has settled when every joint is this close to its target
+SETTLE_TIMEOUT = 1.0  # s
+
+
 class Mode(Enum):
     STARTING = "starting"
     HOLD = "hold"  # operational, holding the last commanded joint position
@@ -122,9 +126,7 @@ class ArmDriver:
         self.period = 1.0 / self.rate
         self.clock: Clock = LockstepClock(self.period) if lockstep else WallClock()
         # How long a cycle waits for its feedback: in lockstep the simulator may be slow (a VM).
-        self.reply_timeout = (
-            reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
-        )
+        self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
         self.stats = LoopStats(self.period, config.control.deadline_slack)
         self.events: list[Event] = []
         self.event_listeners: list[Callable[[Event], None]] = []
@@ -135,9 +137,7 @@ class ArmDriver:
             np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
         )
         self.kinematics = TitanKinematics(
-            ArmGeometry(
-                g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length
-            ),
+            ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
             self.limits,
         )
         self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
@@ -177,6 +177,7 @@ class ArmDriver:
         self._replies_ok = True
         self.missed_replies = 0
         self._move: JointMove | None = None
+        self._settle_started: float | None = None
         self._jog = np.zeros(6)
         self._jog_stamp = -1.0
         self._fault_reason = ""
@@ -201,9 +202,7 @@ class ArmDriver:
     def _device_event(self, kind: str, info: dict[str, Any]) -> None:
         self.emit(kind, **info)
         if kind == "node_boot" and self.mode not in (Mode.STARTING,):
-            self._set_mode(
-                Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted"
-            )
+            self._set_mode(Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted")
 
     def _set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
@@ -300,8 +299,12 @@ class ArmDriver:
         tare = np.mean(np.array(self._wrench_history), axis=0) if self._wrench_history else None
         self.cartesian_controller.start(self, tare)
         self._set_mode(Mode.CARTESIAN, f"cartesian ({self.cartesian_controller.approach} based)")
-        self.emit("command_accepted", command="enter_cartesian", approach=self.cartesian_controller.approach,
-                  tare=None if tare is None else [round(float(v), 4) for v in tare])
+        self.emit(
+            "command_accepted",
+            command="enter_cartesian",
+            approach=self.cartesian_controller.approach,
+            tare=None if tare is None else [round(float(v), 4) for v in tare],
+        )
 
     def set_cartesian_rate(self, rates: Any) -> None:
         """Hand-controller rates (X, Y, Z m/s; roll, pitch, yaw rad/s; base frame), valid for rate_expiry."""
@@ -336,11 +339,13 @@ class ArmDriver:
             self.emit("impedance_rejected", reason=str(exc))
             raise
         self.cartesian_controller.set_params(params, ramp_time)
-        self.emit("impedance", mass=params.mass.tolist(), damping=params.damping.tolist(),
-                  stiffness=params.stiffness.tolist())
+        self.emit(
+            "impedance", mass=params.mass.tolist(), damping=params.damping.tolist(), stiffness=params.stiffness.tolist()
+        )
 
-    def set_force_target(self, dof: int | str, surface: float, force: float, *, press_direction: int = -1,
-                         estimate: bool = False) -> None:
+    def set_force_target(
+        self, dof: int | str, surface: float, force: float, *, press_direction: int = -1, estimate: bool = False
+    ) -> None:
         """Press along ``dof`` against the surface at ``surface`` (base frame, m or rad) with ``force`` N.
 
         The contact setpoint bounds the virtual trajectory, so a rate toward the surface carries the arm
@@ -348,8 +353,13 @@ class ArmDriver:
         """
         spec = make_force_target_spec(dof, surface, force, press_direction=press_direction, estimate=estimate)
         self.cartesian_controller.engage_force_target(spec)
-        self.emit("force_target", dof=CARTESIAN_DOF_NAMES[spec.dof], surface=spec.surface, force=spec.force,
-                  estimate=spec.estimate)
+        self.emit(
+            "force_target",
+            dof=CARTESIAN_DOF_NAMES[spec.dof],
+            surface=spec.surface,
+            force=spec.force,
+            estimate=spec.estimate,
+        )
 
     def clear_force_target(self) -> None:
         self.cartesian_controller.disengage_force_target()
@@ -479,8 +489,21 @@ class ArmDriver:
                 self.q_command = self._move.step(self.period)
                 if self._move.done:
                     self._move = None
+                    self._settle_started = self.clock.now()
                     self.emit("move_done", error_max=float(np.max(np.abs(self.q - self.q_command))))
-            elif self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry:
+            elif self._settle_started is not None:
+                # The joints lag their command; report once they are within tolerance, or after 1 s.
+                error = float(np.max(np.abs(self.q - self.q_command)))
+                waited = self.clock.now() - self._settle_started
+                if error < SETTLE_TOLERANCE or waited >= SETTLE_TIMEOUT:
+                    self._settle_started = None
+                    self.emit(
+                        "move_settled",
+                        error_max=error,
+                        settle_time=round(waited, 6),
+                        within_tolerance=error < SETTLE_TOLERANCE,
+                    )
+            if self._move is None and self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry:
                 self.q_command = self.limits.clip(self.q_command + self._jog * self.period)
         elif self.mode == Mode.CARTESIAN and self.cartesian_controller is not None:
             self.cartesian_controller.cycle(self)
@@ -524,9 +547,7 @@ class ArmDriver:
         return {
             "time": round(self.clock.now(), 6),
             "mode": self.mode.value,
-            "nodes": {
-                str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes
-            },
+            "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
             "jr3": self.jr3.phase.value,
             "fault": self._fault_reason if self.mode == Mode.FAULT else "",
             "joints": {
