@@ -109,7 +109,7 @@ class SimulatedStation:
         self.stats = SimStats()
         self._booted = False
         self.after_sync: Callable[[], None] | None = None
-        self.history: deque[tuple[float, list[float]]] = deque(maxlen=250)
+        self.history: deque[tuple[float, list[float]]] = deque(maxlen=1000)
         """(time, true wrench at the sensor in the tool frame) of the last SYNCs, for tests."""
         self._subscribe()
 

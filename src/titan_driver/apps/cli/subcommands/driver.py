@@ -8,6 +8,7 @@ import signal
 import sys
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="once ready, a joint move to these angles (repeatable: the moves run in order, --pause apart)",
     )
     parser.add_argument("--events", action="store_true", help="print every event as a JSON line on stdout")
-    parser.add_argument("--report", type=Path, metavar="FILE", help="keep FILE updated with the status as JSON")
+    parser.add_argument(
+        "--report", type=Path, metavar="FILE",
+        help="keep FILE updated with the status as JSON (with the last 200 JR3 readings)",
+    )  # fmt: skip
     parser.add_argument("--no-zenoh", action="store_true", help="do not start the zenoh service")
     parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint to listen on")
     parser.add_argument("--connect", action="append", metavar="ENDPOINT", help="zenoh endpoint to connect to")
@@ -103,6 +107,7 @@ def _run(args: argparse.Namespace) -> int:
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     pending = list(moves)
+    recent_wrench: deque[dict[str, object]] = deque(maxlen=200)
     next_move_at = [0.0]
     last_report = [0.0]
 
@@ -127,9 +132,12 @@ def _run(args: argparse.Namespace) -> int:
                     driver.move_joints(target)
                 except TitanError as exc:
                     driver.emit("command_rejected", command="move", reason=str(exc))
+        w = driver.jr3.wrench
+        if args.report and w is not None and (not recent_wrench or recent_wrench[-1]["stamp"] != w.stamp):
+            recent_wrench.append({"stamp": round(w.stamp, 6), "force": list(w.force), "torque": list(w.torque)})
         if args.report and time.monotonic() - last_report[0] > 0.25:
             last_report[0] = time.monotonic()
-            _write_report(args.report, driver.status())
+            _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
 
     print(
         f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
@@ -143,7 +151,7 @@ def _run(args: argparse.Namespace) -> int:
         pass
     finally:
         if args.report:
-            _write_report(args.report, driver.status())
+            _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
         station.close()
     return 0
 
