@@ -1,0 +1,364 @@
+"""Boot a virtme-ng VM with real SocketCAN and run pytest inside it.
+
+The development and CI machines run a kernel without CAN (no AF_CAN, no vcan module), so the
+hardware-in-the-loop tests boot Debian's kernel over the host's own files (DESIGN.md section 6),
+create vcan0 in there and run the selected tests with the same Python. One VM serves a whole session.
+The guest gets no TTY and no stdin, and its output goes through a pipe: vng opens the guest's stdout
+and stderr as two separate files on /proc/self/fd/1, which clobber each other when that is a file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+import re
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+import xml.etree.ElementTree as ET
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+INSIDE_VM_ENV = "TITAN_HIL_INSIDE_VM"
+"""Set to 1 in the guest: the inner pytest runs the HIL tests directly instead of booting another VM."""
+
+TIMEOUT_ENV = "TITAN_HIL_TIMEOUT"
+KERNEL_ENV = "TITAN_HIL_KERNEL"
+DEFAULT_TIMEOUT_S = 20 * 60.0
+LOCK_PATH = Path("/tmp/titan-hil-vm.lock")
+"""One HIL VM at a time per machine: a second session waits for the first (they share few cores)."""
+
+GUEST_UP = "TITAN_HIL_GUEST_UP"
+VCAN_UP = "TITAN_HIL_VCAN_UP"
+VCAN_FAILED = "TITAN_HIL_VCAN_FAILED"
+PYTEST_EXIT = "TITAN_HIL_PYTEST_EXIT="
+
+_VCAN_MODULE = "kernel/drivers/net/can/vcan.ko"
+
+
+@dataclass(frozen=True)
+class VmTools:
+    """Everything needed to boot the HIL VM, found on this machine."""
+
+    vng: Path
+    kernel: Path
+    kernel_version: str
+
+
+@dataclass
+class VmRun:
+    """What happened to one VM run; `error` is None only if the inner pytest ran to its end."""
+
+    log_path: Path
+    junit_path: Path
+    lock_wait_s: float = 0.0
+    boot_s: float | None = None
+    pytest_s: float | None = None
+    wall_s: float = 0.0
+    vcan_up: bool = False
+    pytest_exit: int | None = None
+    vng_exit: int | None = None
+    timed_out: bool = False
+    error: str | None = None
+
+
+@dataclass(frozen=True)
+class CaseResult:
+    """One inner test's result from the junit file."""
+
+    outcome: str  # "passed", "failed" or "skipped"
+    message: str
+    duration: float
+
+
+def _version_key(text: str) -> list[tuple[int, str]]:
+    return [(int(part), "") if part.isdigit() else (-1, part) for part in re.split(r"(\d+)", text)]
+
+
+def _has_vcan(version: str) -> bool:
+    moddir = Path("/lib/modules") / version
+    return any(moddir.glob(_VCAN_MODULE + "*"))
+
+
+def find_vng() -> Path | None:
+    """vng on PATH, else next to this interpreter (the venv's bin is often not on PATH)."""
+    found = shutil.which("vng")
+    if found:
+        return Path(found)
+    beside = Path(sys.executable).parent / "vng"
+    return beside if beside.is_file() and os.access(beside, os.X_OK) else None
+
+
+def find_vm_tools() -> tuple[VmTools | None, str]:
+    """The VM's tools, or None and every reason why the VM cannot be used here."""
+    reasons: list[str] = []
+    if os.geteuid() != 0:
+        reasons.append("not root (the VM must read /boot/vmlinuz-* and load kernel modules)")
+    if shutil.which("qemu-system-x86_64") is None:
+        reasons.append("no qemu-system-x86_64 (apt-get install qemu-system-x86)")
+    if shutil.which("modprobe") is None and not Path("/usr/sbin/modprobe").exists():
+        reasons.append("no modprobe (apt-get install kmod)")
+    if shutil.which("busybox") is None:
+        reasons.append("no busybox (apt-get install busybox-static)")
+    vng = find_vng()
+    if vng is None:
+        reasons.append("no vng (pip install virtme-ng)")
+    kernel, version = _pick_kernel(reasons)
+    if reasons or vng is None or kernel is None:
+        return None, "; ".join(reasons)
+    return VmTools(vng=vng, kernel=kernel, kernel_version=version), ""
+
+
+def _pick_kernel(reasons: list[str]) -> tuple[Path | None, str]:
+    override = os.environ.get(KERNEL_ENV)
+    if override:
+        kernel = Path(override)
+        version = kernel.name.removeprefix("vmlinuz-")
+        if not kernel.is_file():
+            reasons.append(f"{KERNEL_ENV}={override} is not a file")
+            return None, ""
+        if not _has_vcan(version):
+            reasons.append(f"kernel {version} has no vcan module under /lib/modules/{version}")
+            return None, ""
+        return kernel, version
+    images = sorted(Path("/boot").glob("vmlinuz-*"), key=lambda p: _version_key(p.name), reverse=True)
+    if not images:
+        reasons.append("no kernel image /boot/vmlinuz-* (apt-get install linux-image-amd64)")
+        return None, ""
+    for image in images:
+        version = image.name.removeprefix("vmlinuz-")
+        if _has_vcan(version):
+            return image, version
+    reasons.append(f"no kernel in /boot has a vcan module under /lib/modules ({images[0].name})")
+    return None, ""
+
+
+def timeout_s() -> float:
+    """The hard wall-clock limit of one VM run, from TITAN_HIL_TIMEOUT (seconds) or 20 min."""
+    raw = os.environ.get(TIMEOUT_ENV)
+    if not raw:
+        return DEFAULT_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        raise ValueError(f"{TIMEOUT_ENV}={raw!r} is not a number of seconds") from None
+    if value <= 0:
+        raise ValueError(f"{TIMEOUT_ENV}={raw!r} must be positive")
+    return value
+
+
+def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Path) -> str:
+    """The shell script the guest runs: vcan0 up, then the inner pytest writing junit to workdir."""
+    passed_env = {k: v for k, v in os.environ.items() if k == "CI" or k.startswith("TITAN_")}
+    passed_env.pop(INSIDE_VM_ENV, None)
+    exports = "".join(f"export {k}={shlex.quote(v)}\n" for k, v in sorted(passed_env.items()))
+    argv = [
+        python, "-m", "pytest", *nodeids,
+        f"--junitxml={workdir / 'junit.xml'}",
+        "-o", "junit_logging=all",
+        "-p", "no:cacheprovider",
+        f"--basetemp={workdir / 'tmp'}",
+        f"--rootdir={rootdir}",
+        "-q",
+    ]  # fmt: skip
+    return (
+        "#!/bin/sh\n"
+        f"echo {GUEST_UP} $(uname -r)\n"
+        "if ! { modprobe vcan && ip link add dev vcan0 type vcan && ip link set up vcan0; }; then\n"
+        f"    echo {VCAN_FAILED}; exit 97\n"
+        "fi\n"
+        f"echo {VCAN_UP}\n"
+        f"{exports}"
+        f"export {INSIDE_VM_ENV}=1 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp\n"
+        f"cd {shlex.quote(str(rootdir))} || exit 98\n"
+        f"{shlex.join(argv)}\n"
+        "rc=$?\n"
+        f"echo {PYTEST_EXIT}$rc\n"
+        "exit $rc\n"
+    )
+
+
+def vng_argv(tools: VmTools, workdir: Path, script: Path) -> list[str]:
+    """vng's command line: no KVM (it hangs on these machines), kernel log on stderr, run and exit."""
+    return [
+        str(tools.vng), "--run", str(tools.kernel),
+        "--disable-kvm", "--memory", "2G", "--cpus", "2",
+        "--verbose",  # the kernel's log into the guest log: the clue when a boot fails
+        "--force-9p",  # qemu 7.2's C virtiofsd fails here, and vng would wait ~6 s for it first
+        "--rwdir", str(workdir),
+        "--exec", f"sh {shlex.quote(str(script))}",
+    ]  # fmt: skip
+
+
+def run_pytest_in_vm(
+    tools: VmTools,
+    nodeids: list[str],
+    *,
+    python: str,
+    rootdir: Path,
+    workdir: Path,
+    limit_s: float,
+) -> VmRun:
+    """Boot the VM, run the inner pytest on `nodeids`, wait at most `limit_s` in total."""
+    workdir.mkdir(parents=True, exist_ok=True)
+    script = workdir / "guest.sh"
+    script.write_text(guest_script(nodeids, python=python, rootdir=rootdir, workdir=workdir))
+    run = VmRun(log_path=workdir / "vm.log", junit_path=workdir / "junit.xml")
+    run.junit_path.unlink(missing_ok=True)
+    env = dict(os.environ)
+    env["PATH"] = f"{tools.vng.parent}{os.pathsep}{env.get('PATH', '')}"  # vng runs virtme-run from PATH
+    env.pop(INSIDE_VM_ENV, None)
+    with _machine_lock(limit_s) as waited:
+        run.lock_wait_s = waited
+        if waited < 0:
+            run.error = f"another HIL VM held {LOCK_PATH} for longer than {limit_s:.0f} s ({TIMEOUT_ENV})"
+            return run
+        _boot_and_wait(tools, workdir, script, rootdir, env, limit_s, run)
+    run.error = _diagnose(run, limit_s)
+    return run
+
+
+@contextlib.contextmanager
+def _machine_lock(limit_s: float) -> Iterator[float]:
+    """Hold the machine-wide VM lock; yields the seconds waited for it, or -1 if it never came."""
+    start = time.monotonic()
+    with LOCK_PATH.open("a") as handle:
+        while True:
+            try:
+                fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                break
+            except BlockingIOError:
+                if time.monotonic() - start > limit_s:
+                    yield -1.0
+                    return
+                time.sleep(1.0)
+        try:
+            yield time.monotonic() - start
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def _boot_and_wait(
+    tools: VmTools,
+    workdir: Path,
+    script: Path,
+    rootdir: Path,
+    env: dict[str, str],
+    limit_s: float,
+    run: VmRun,
+) -> None:
+    start = time.monotonic()
+    with run.log_path.open("w", encoding="utf-8", errors="replace") as log:
+        log.write(f"$ {shlex.join(vng_argv(tools, workdir, script))}\n")
+        log.flush()
+        proc = subprocess.Popen(
+            vng_argv(tools, workdir, script),
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            cwd=rootdir,
+            env=env,
+            start_new_session=True,
+        )
+        reader = threading.Thread(target=_pump, args=(proc, log, run, start), daemon=True)
+        reader.start()
+        try:
+            run.vng_exit = proc.wait(timeout=limit_s)
+        except subprocess.TimeoutExpired:
+            run.timed_out = True
+            _kill_group(proc)
+        finally:
+            if proc.poll() is None:  # interrupted (Ctrl-C): never leave a qemu behind
+                _kill_group(proc)
+        reader.join(timeout=10)
+    run.wall_s = time.monotonic() - start
+
+
+def _pump(proc: subprocess.Popen[bytes], log, run: VmRun, start: float) -> None:
+    assert proc.stdout is not None
+    for raw in proc.stdout:
+        line = raw.decode("utf-8", errors="replace").replace("\r", "")
+        log.write(line)
+        log.flush()
+        if run.boot_s is None and line.startswith(GUEST_UP):
+            run.boot_s = time.monotonic() - start
+        elif line.startswith(VCAN_UP):
+            run.vcan_up = True
+            run.pytest_s = -(time.monotonic() - start)
+        elif line.startswith(PYTEST_EXIT):
+            run.pytest_s = (run.pytest_s or 0.0) + time.monotonic() - start
+            with contextlib.suppress(ValueError):
+                run.pytest_exit = int(line[len(PYTEST_EXIT) :].strip())
+
+
+def _kill_group(proc: subprocess.Popen[bytes]) -> None:
+    """SIGTERM the vng/qemu process group, then SIGKILL what is left."""
+    for sig, grace in ((signal.SIGTERM, 5.0), (signal.SIGKILL, 5.0)):
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, sig)
+        try:
+            proc.wait(timeout=grace)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _diagnose(run: VmRun, limit_s: float) -> str | None:
+    if run.timed_out:
+        where = "the guest never came up" if run.boot_s is None else f"booted in {run.boot_s:.0f} s"
+        return f"the HIL VM run hit its hard limit of {limit_s:.0f} s ({TIMEOUT_ENV}) and was killed; {where}"
+    if run.boot_s is None:
+        return f"the HIL VM did not boot (vng exited with {run.vng_exit} before the guest ran its script)"
+    if not run.vcan_up:
+        return "the HIL VM booted but could not set up vcan0 (modprobe vcan / ip link add failed)"
+    if run.pytest_exit is None:
+        return f"the inner pytest did not finish (vng exited with {run.vng_exit})"
+    if not run.junit_path.exists():
+        return f"the inner pytest exited with {run.pytest_exit} and wrote no junit file"
+    return None
+
+
+def log_tail(path: Path, lines: int = 40) -> str:
+    """The last `lines` lines of a log file, or a note that it is missing."""
+    try:
+        text = path.read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        return f"(no log: {exc})"
+    return "\n".join(text.splitlines()[-lines:])
+
+
+def junit_key(nodeid: str) -> tuple[str, str]:
+    """(classname, name) under which pytest's junitxml records `nodeid` (its mangle_test_address)."""
+    path, bracket, params = nodeid.partition("[")
+    names = path.split("::")
+    names[0] = re.sub(r"\.py$", "", names[0].replace("/", "."))
+    names[-1] += bracket + params
+    return ".".join(names[:-1]), names[-1]
+
+
+def parse_junit(path: Path) -> dict[tuple[str, str], CaseResult]:
+    """Inner results by junit (classname, name); failures carry their text and captured output."""
+    results: dict[tuple[str, str], CaseResult] = {}
+    for case in ET.parse(path).getroot().iter("testcase"):
+        key = (case.get("classname", ""), case.get("name", ""))
+        duration = float(case.get("time", "0") or 0)
+        bad = [child for child in case if child.tag in ("failure", "error")]
+        skipped = case.find("skipped")
+        if bad:
+            parts = [f"[{c.tag}] {c.get('message', '')}\n{c.text or ''}" for c in bad]
+            for tag in ("system-out", "system-err"):
+                for out in case.iter(tag):
+                    if out.text and out.text.strip():
+                        parts.append(f"--- inner {tag} ---\n{out.text}")
+            results[key] = CaseResult("failed", "\n".join(parts), duration)
+        elif skipped is not None:
+            results[key] = CaseResult("skipped", skipped.get("message", "") or (skipped.text or ""), duration)
+        else:
+            results[key] = CaseResult("passed", "", duration)
+    return results
