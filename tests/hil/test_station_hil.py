@@ -73,10 +73,12 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HilStation]:
     press_q = kin.inverse(press, READY_Q)
     sim_report, driver_report = tmp / "sim.json", tmp / "driver.json"
     first = _moves(FIRST_TARGET)
-    second = _moves({name: math.degrees(v) for name, v in zip(JOINT_NAMES, press_q, strict=True)})
+    back = _moves({name: math.degrees(v) for name, v in zip(JOINT_NAMES, READY_Q, strict=True)})
+    # From the ready pose, 2 mm above the plate, a short move presses the tool in gently.
+    press_move = _moves({name: math.degrees(v) for name, v in zip(JOINT_NAMES, press_q, strict=True)})
     driver = spawn_module(
         driver_argv("vcan0", "--config", str(overlay), "--duration", "3600", "--pause", "1.0",
-                    "--move", first, "--move", second, "--report", str(driver_report)),
+                    "--move", first, "--move", back, "--move", press_move, "--report", str(driver_report)),
         name="driver",
     )  # fmt: skip
     # The sim powers on after the driver is on the bus, so that the driver sees the boot-up messages.
@@ -112,7 +114,7 @@ def test_joint_move_reaches_its_target(station: HilStation) -> None:
 
 
 def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) -> None:
-    """The first readings in light contact (30..300 N), matched SYNC by SYNC with the sim's true force.
+    """The first readings in light contact (30..500 N), matched SYNC by SYNC with the sim's true force.
 
     Pressing harder, the JR3's cross-coupling (up to 1 % of full scale per full scale) grows beyond the
     resolution; the valve-controlled joints keep building force against the plate, so the light-contact
@@ -121,7 +123,7 @@ def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) ->
 
     def light_contact() -> list[dict]:
         recent = station.status().get("recent_wrench", [])
-        return [r for r in recent if 30.0 < abs(r["force"][2]) < 300.0]
+        return [r for r in recent if 30.0 < abs(r["force"][2]) < 500.0]
 
     readings = wait_for(light_contact, what="light contact with the plate")
     last_stamp = readings[-1]["stamp"]
