@@ -1,48 +1,163 @@
-"""Per-cycle CPU work of the driver in cartesian mode (6 DOF), both approaches, in lockstep with the sim.
+"""Per-cycle CPU work of the driver's full 6-DOF pipeline, both approaches, without the simulator thread.
 
-Measured by the driver's own loop statistics: from the moment the cycle's feedback has arrived to the
-moment the command frames are sent (state read, watchdogs, kinematics, JR3 tare and base-frame wrench,
-FMA, force target, impedance control, IK or torques, frame encoding and send). Frame decoding happens
-in the bus poll while the cycle waits for its replies and is not in this figure.
+1. Record: a lockstep run with the in-process simulator (the plate ``GAP`` below the ready tool point,
+   as in ``titan experiment stability-sweep``) approaches and presses the plate in cartesian mode with
+   a force target and the online stiffness estimate; the frames the driver receives in each of
+   ``RECORD`` consecutive cycles of steady contact are recorded: 160 cycles hold a whole number of
+   periods of the 4-bit rolling counters for the feedback sent every cycle and for that sent every
+   10th, so replaying them in a loop keeps every sequence gate in order (the run checks: no drops).
+2. Replay: the simulator is stopped and the driver's bus is replaced by :class:`ReplayBus`, a python-can
+   bus with no peer: on each SYNC the driver sends it queues the next recorded cycle's frames for
+   ``recv``, and every frame the driver sends is dropped. Each timed cycle is one real
+   ``ArmDriver.cycle()``: SYNC, decode (``BusNetwork.dispatch`` into the servo and JR3 clients),
+   watchdogs, kinematics, JR3 tare and base-frame wrench, FMA, force target, rate command, stiffness
+   estimate, impedance control (position based + inverse kinematics, or torque based TIRT tracking),
+   frame encoding and send. Nothing of the driver is stubbed; only the peer is missing.
+
+Run: ``python -m benchmarks cycle_cost``. The target of issue 3 section 2 is 200 us per cycle.
 """
 
 from __future__ import annotations
 
+import gc
+import time
+from collections import deque
+from typing import Any
+
+import can
 import numpy as np
 
 from titan_driver.apps.station import Station
 from titan_driver.config import load_config
+from titan_driver.protocol.ids import SYNC_ID
 
-SECONDS = 10.0
+RECORD = 160
+"""Cycles recorded (a multiple of 16 counter steps for every feedback frame's own rate)."""
+CYCLES = 3000
+"""Timed cycles per approach."""
+WARMUP = 100
+PRESS_TIME = 2.0
+"""Seconds of approach and pressing before the recording starts."""
 
 
-def measure(approach: str) -> tuple[float, float]:
-    cfg = load_config()
+class ReplayBus(can.BusABC):
+    """A bus without a peer: each SYNC sent queues the next recorded cycle of frames for ``recv``."""
+
+    def __init__(self, cycles: list[list[can.Message]]) -> None:
+        super().__init__(channel="replay")
+        self._cycles = cycles
+        self._next = 0
+        self._queue: deque[can.Message] = deque()
+        self.sent = 0
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        self.sent += 1
+        if msg.arbitration_id == SYNC_ID:
+            self._queue.extend(self._cycles[self._next])
+            self._next = (self._next + 1) % len(self._cycles)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._queue:
+            return self._queue.popleft(), False
+        return None, False
+
+    def _apply_filters(self, filters: Any) -> None:
+        pass
+
+
+def _record(approach: str) -> tuple[Any, list[list[can.Message]], np.ndarray]:
+    """The driver after a lockstep contact run, the frames of RECORD cycles, and the rate it pressed with."""
+    from titan_driver.apps.experiments.contact import _start
+    from titan_driver.apps.experiments.stability_sweep import sweep_config
+
+    cfg, surface = sweep_config(load_config())
     cfg.control.approach = approach  # type: ignore[assignment]
     station = Station.create(cfg, in_process_sim=True, lockstep=True, zenoh=False)
+    rates = np.zeros(6)
+    rates[2] = -float(cfg.experiment.approach_speed)
     try:
         d = station.driver
-        while d.mode.value != "hold":
-            d.cycle()
-        for _ in range(30):
-            d.cycle()
+        _start(d)
         d.enter_cartesian(approach)
-        d.stats.recent_work.clear()
-        rates = [0.005, 0.0, -0.005, 0.0, 0.0, 0.0]
-        for _ in range(int(SECONDS * d.rate)):
+        d.set_force_target("Z", surface, cfg.experiment.desired_force, estimate=True)
+        for _ in range(round(PRESS_TIME * d.rate)):
             d.set_cartesian_rate(rates)
             d.cycle()
-        work = np.array(d.stats.recent_work) * 1e6
+        cycles: list[list[can.Message]] = []
+        net = d.network
+        dispatch = net.dispatch
+
+        def recording(msg: can.Message) -> None:
+            cycles[-1].append(msg)
+            dispatch(msg)
+
+        net.dispatch = recording  # type: ignore[method-assign]
+        for _ in range(RECORD):
+            cycles.append([])
+            d.set_cartesian_rate(rates)
+            d.cycle()
+        net.dispatch = dispatch  # type: ignore[method-assign]
+        if d.mode.value != "cartesian":
+            raise RuntimeError(f"the {approach} run left cartesian mode: {d.status()['mode']}")
     finally:
         station.close()
-    return float(np.median(work)), float(np.percentile(work, 99))
+    return d, cycles, rates
+
+
+def measure(approach: str) -> dict[str, Any]:
+    """Median and p99 (us) of ``ArmDriver.cycle()`` replaying recorded frames, and a few checks.
+
+    ``cpu_*``: the thread's CPU time (the driver's own work; on a shared machine the wall clock also
+    counts the time other processes hold the core); ``wall_*``: ``perf_counter``.
+    """
+    d, cycles, rates = _record(approach)
+    bus = ReplayBus(cycles)
+    d.network.bus = bus
+    d.lockstep = True
+    received0 = d.network.frames_received
+    drops0 = sum(d.network.drops.as_dict().values())
+    wall = np.empty(CYCLES)
+    cpu = np.empty(CYCLES)
+    gc.collect()
+    for i in range(WARMUP + CYCLES):
+        d.set_cartesian_rate(rates)
+        c0 = time.thread_time_ns()
+        t0 = time.perf_counter_ns()
+        d.cycle()
+        t1 = time.perf_counter_ns()
+        c1 = time.thread_time_ns()
+        if i >= WARMUP:
+            wall[i - WARMUP] = t1 - t0
+            cpu[i - WARMUP] = c1 - c0
+    if d.mode.value != "cartesian":
+        raise RuntimeError(f"the {approach} replay left cartesian mode: {d.status()['mode']}")
+    bus.shutdown()
+    checks = {
+        "frames_in_per_cycle": (d.network.frames_received - received0) / (WARMUP + CYCLES),
+        "frames_out_per_cycle": bus.sent / (WARMUP + CYCLES),
+        "drops": sum(d.network.drops.as_dict().values()) - drops0,
+        "missed_replies": d.missed_replies,
+    }
+    return {
+        "cpu_median_us": float(np.median(cpu)) / 1e3,
+        "cpu_p99_us": float(np.percentile(cpu, 99)) / 1e3,
+        "wall_median_us": float(np.median(wall)) / 1e3,
+        "wall_p99_us": float(np.percentile(wall, 99)) / 1e3,
+        **checks,
+    }
 
 
 def main() -> None:
-    print("cycle_cost: driver work per cycle in cartesian mode (6 DOF, 50 Hz, lockstep)")
+    print(f"cycle_cost: ArmDriver.cycle() in cartesian mode, 6 DOF, replaying recorded frames ({CYCLES} cycles)")
+    print("  (cpu: the thread's CPU time per cycle; wall: perf_counter, includes preemption by other processes)")
     for approach in ("position", "torque"):
-        median, p99 = measure(approach)
-        print(f"  {approach:8} based: median {median:7.1f} us, p99 {p99:7.1f} us (target <= 200 us)")
+        r = measure(approach)
+        print(
+            f"  {approach:8} based: cpu median {r['cpu_median_us']:6.1f} us, p99 {r['cpu_p99_us']:6.1f} us; "
+            f"wall median {r['wall_median_us']:6.1f} us, p99 {r['wall_p99_us']:7.1f} us (target <= 200 us); "
+            f"frames in/out per cycle {r['frames_in_per_cycle']:.2f}/{r['frames_out_per_cycle']:.2f}, "
+            f"drops {r['drops']}, missed replies {r['missed_replies']}"
+        )
 
 
 if __name__ == "__main__":

@@ -259,9 +259,7 @@ class TitanKinematics:
 
     # -- inverse --------------------------------------------------------------------------------
 
-    def inverse(
-        self, pose: Pose, q_seed: object = None, *, singularity_threshold: float = 1e-3
-    ) -> np.ndarray:
+    def inverse(self, pose: Pose, q_seed: object = None, *, singularity_threshold: float = 1e-3) -> np.ndarray:
         """Joint angles (rad) that put the tool at ``pose``, the solution nearest ``q_seed``.
 
         Closed form: wrist-yaw centre, waist from its azimuth (facing it or facing away), wrist yaw
@@ -271,15 +269,21 @@ class TitanKinematics:
         reach, needs a joint beyond its limit, or is within ``singularity_threshold`` (the
         dimensionless measures of ``singularity_measures``) of a singularity.
         """
-        seed = READY_Q if q_seed is None else as_joint_vector(q_seed)
-        valid = self.inverse_solutions(pose, singularity_threshold=singularity_threshold)
-        return min(valid, key=lambda q: float(np.sum((q - seed) ** 2)))
+        seed = (READY_Q if q_seed is None else as_joint_vector(q_seed)).tolist()
+        valid = self._solutions(pose, singularity_threshold)
+        # Pure Python on lists (the per-cycle call): numpy costs more than it saves on 6 numbers.
+        best = min(valid, key=lambda q: sum((a - b) * (a - b) for a, b in zip(q, seed, strict=True)))
+        return np.array(best)
 
     def inverse_solutions(self, pose: Pose, *, singularity_threshold: float = 1e-3) -> list[np.ndarray]:
         """Every solution within the joint limits (at most 4: waist facing/away x elbow up/down).
 
         Never empty: raises KinematicsError as ``inverse`` does when no solution is within limits.
         """
+        return [np.array(q) for q in self._solutions(pose, singularity_threshold)]
+
+    def _solutions(self, pose: Pose, singularity_threshold: float) -> list[list[float]]:
+        """``inverse_solutions`` as lists of floats, clipped into the limits."""
         pose.validate()
         R = np.asarray(pose.rotation, dtype=float)
         px, py, pz = (float(v) for v in pose.position)
@@ -355,7 +359,7 @@ class TitanKinematics:
         lo, hi = lim.lower.tolist(), lim.upper.tolist()
         tol = 1e-9
         valid = [
-            np.clip(q, lo, hi)
+            [min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)]
             for q in solutions
             if all(lo_i - tol <= v <= hi_i + tol for v, lo_i, hi_i in zip(q, lo, hi, strict=True))
         ]
@@ -365,9 +369,7 @@ class TitanKinematics:
             raise KinematicsError(reach_error or "pose out of reach on both waist branches")
 
         def excess(q: list[float]) -> float:
-            return sum(
-                max(lo_i - v, 0.0) + max(v - hi_i, 0.0) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)
-            )
+            return sum(max(lo_i - v, 0.0) + max(v - hi_i, 0.0) for v, lo_i, hi_i in zip(q, lo, hi, strict=True))
 
         best = min(solutions, key=excess)
         viol = lim.violations(np.array(best), tol)

@@ -98,16 +98,12 @@ class RateCommand:
                 f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got {rate!r}"
             ) from exc
         if r.shape != (N_DOF,):
-            raise CommandRejected(
-                f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got shape {r.shape}"
-            )
+            raise CommandRejected(f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got shape {r.shape}")
         if not math.isfinite(t):
             raise CommandRejected(f"rate command time must be finite, got {t!r}")
         for i in range(N_DOF):
             if not math.isfinite(r[i]):
-                raise CommandRejected(
-                    f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}"
-                )
+                raise CommandRejected(f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}")
             if abs(r[i]) > self.max_rate[i]:
                 raise CommandRejected(
                     f"rate command for DOF {CARTESIAN_DOFS[i]}: {r[i]:g} {RATE_UNITS[i]} exceeds the limit "
@@ -134,14 +130,14 @@ class RateCommand:
         """Keep ``x_v`` of a DOF within [lower, upper]; integration stops at a bound (no wind-up)."""
         i = dof_index(dof)
         if math.isnan(lower) or math.isnan(upper) or lower > upper:
-            raise ConfigError(
-                f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}"
-            )
+            raise ConfigError(f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}")
         self.lower[i] = lower
         self.upper[i] = upper
 
     def step(self, t: float) -> VirtualTrajectory:
         """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
+        if self.max_accel is None:
+            return self._step_unlimited(t)
         want, tr = self._want, self._traj
         self.expired = (t - self._t_cmd) > self.expiry
         if self.expired:
@@ -171,4 +167,30 @@ class RateCommand:
             tr.velocity[clipped] = 0.0
             tr.acceleration[clipped] = 0.0
         tr.acceleration /= self.period
+        return tr
+
+    def _step_unlimited(self, t: float) -> VirtualTrajectory:
+        """:meth:`step` without an acceleration limit, on Python floats (the per-cycle call: a dozen
+        numpy calls on 6-vectors cost more than the arithmetic); the same operations in the same order."""
+        tr = self._traj
+        self.expired = expired = (t - self._t_cmd) > self.expiry
+        want = [0.0] * N_DOF if expired else self._rate.tolist()
+        frozen = self.frozen.tolist()
+        pos, vel = tr.position.tolist(), tr.velocity.tolist()
+        lower, upper = self.lower.tolist(), self.upper.tolist()
+        half, period = 0.5 * self.period, self.period
+        acc = [0.0] * N_DOF
+        for i in range(N_DOF):
+            w = 0.0 if frozen[i] else want[i]
+            # trapezoidal position update with the velocity at both ends of the period
+            p = min(max(pos[i] + (vel[i] + w) * half, lower[i]), upper[i])
+            pos[i] = p
+            if p == lower[i] or p == upper[i]:  # a bound stopped the motion
+                want[i] = 0.0
+            else:
+                want[i] = w
+                acc[i] = (w - vel[i]) / period
+        tr.position[:] = pos
+        tr.velocity[:] = want
+        tr.acceleration[:] = acc
         return tr
