@@ -35,7 +35,7 @@ pytestmark = pytest.mark.hil
 
 HEARTBEAT_TIMEOUT = 0.3  # config/arm.yaml
 JR3_RESOLUTION = 11.8 / 16 * 4.4482216152605  # 11.8 oz in N
-FIRST_TARGET = {"shoulder_pitch": 55.0, "elbow_pitch": -80.0}
+FIRST_TARGET = {"shoulder_pitch": 65.0, "elbow_pitch": -70.0}  # lifts the tool 0.16 m, clear of the plate
 
 
 @dataclass
