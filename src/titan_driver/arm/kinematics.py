@@ -358,11 +358,13 @@ class TitanKinematics:
         lim = self.limits
         lo, hi = lim.lower.tolist(), lim.upper.tolist()
         tol = 1e-9
-        valid = [
-            [min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)]
-            for q in solutions
-            if all(lo_i - tol <= v <= hi_i + tol for v, lo_i, hi_i in zip(q, lo, hi, strict=True))
-        ]
+        valid = []
+        for q in solutions:  # a plain loop: a generator per solution costs more than the test
+            for v, lo_i, hi_i in zip(q, lo, hi, strict=True):
+                if not lo_i - tol <= v <= hi_i + tol:
+                    break
+            else:
+                valid.append([min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)])
         if valid:
             return valid
         if reach_error is not None or not solutions:

@@ -421,12 +421,14 @@ class ArmDriver:
     def _collect_feedback(self, fresh_before: list[int]) -> bool:
         """Wait until every operational node sent its positions for this cycle (or the timeout)."""
 
-        def complete() -> bool:
-            return all(
-                n.cycles_fresh > f
-                for n, f in zip(self.nodes, fresh_before, strict=True)
-                if n.state == NodeState.OPERATIONAL
-            )
+        pairs = list(zip(self.nodes, fresh_before, strict=True))
+        operational = NodeState.OPERATIONAL
+
+        def complete() -> bool:  # called once per frame received: a plain loop, no generator
+            for n, f in pairs:  # noqa: SIM110
+                if n.cycles_fresh <= f and n.state == operational:
+                    return False
+            return True
 
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:
