@@ -12,7 +12,9 @@ control:
     mass:      [5 kg, 5 kg, 5 kg, 5 kg*m^2, 5 kg*m^2, 5 kg*m^2]
     damping:   [2.0e4 N*s/m, 2.0e4 N*s/m, 1500 N*s/m, 2000 N*m*s, 2000 N*m*s, 2000 N*m*s]
     stiffness: [1.0e6 N/m, 1.0e6 N/m, 392 lbf/in, 1.0e6 N*m, 1.0e6 N*m, 1.0e6 N*m]
-  # Torque based (TIRT tracking): softer on the free DOFs, the same contact DOF.
+  # Torque based (TIRT tracking, control.torque_impedance): softer on the free DOFs, the same contact DOF.
+  # The static contact force comes from this impedance alone: PID tracking of the TIRT, and in contact a
+  # force loop on K (x_r - x) with integral action (gains in control.torque_impedance.ContactGains).
   torque_impedance:
     mass:      [5 kg, 5 kg, 5 kg, 5 kg*m^2, 5 kg*m^2, 5 kg*m^2]
     damping:   [3000 N*s/m, 3000 N*s/m, 1500 N*s/m, 3000 N*m*s, 3000 N*m*s, 3000 N*m*s]

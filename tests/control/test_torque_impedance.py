@@ -11,7 +11,7 @@ from titan_driver.control.force_target import ForceTarget
 from titan_driver.control.impedance import ImpedanceParams, discretise_dof
 from titan_driver.control.rate_command import RateCommand
 from titan_driver.control.stiffness_estimator import EstimatorState, StiffnessEstimator
-from titan_driver.control.torque_impedance import TorqueImpedanceController, TrackingGains
+from titan_driver.control.torque_impedance import ContactGains, TorqueImpedanceController, TrackingGains
 from titan_driver.errors import ConfigError, KinematicsError
 from titan_driver.units import INCH, LBF
 
@@ -66,7 +66,7 @@ class ForceDrivenMassOnPlate:
             self.z, self.v = a11 * self.z + a12 * self.v + b1 * u, a21 * self.z + a22 * self.v + b2 * u
 
 
-def _press(ctrl, steps=700, estimate=False):
+def _press(ctrl, steps=700, estimate=False, disturbance=0.0):
     plant = ForceDrivenMassOnPlate()
     rate = RateCommand([0.1] * 6, T, initial_position=[0, 0, plant.z, 0, 0, 0])
     target = ForceTarget("Z", 0.0, F_D, K_Z, T, press_direction=-1)
@@ -88,7 +88,7 @@ def _press(ctrl, steps=700, estimate=False):
         rate.set_bounds("Z", *target.bounds())
         xv = rate.step(t)
         cmd = ctrl.step(q, x, xd, jac, xv.position, xv.velocity, xv.acceleration, wrench)
-        plant.step(cmd.torque[2])
+        plant.step(cmd.torque[2] + disturbance)
         forces.append(plant.force())
         setpoints.append(target.setpoint)
         if not math.isfinite(plant.z) or abs(plant.z) > 1.0:
@@ -105,26 +105,48 @@ def test_gravity_compensation_and_wrench_feedforward():
     z = np.zeros(6)
     cmd = c.step(z, z, z, np.eye(6), z, z, z, z)
     np.testing.assert_allclose(cmd.torque, [0, 0, ARM_MASS * G, 0, 0, 0], atol=1e-12)  # at rest: tau = g
-    # a wrench below the contact thresholds: the law cancels it (tau = g - J^T wrench)
+    # the tracking law does not cancel the measured wrench (beta = 0): below the contact thresholds it is ignored
     w = np.array([3.0, 0.0, 0.0, 0.0, 0.0, 0.0])
     cmd = c.step(z, z, z, np.eye(6), z, z, z, w)
+    assert c.wrench_feedforward == 0.0 and cmd.torque[0] == pytest.approx(0.0, abs=1e-12)
+    # with beta = 1 (4.6's J^T f_ext) it cancels it; with a non-trivial Jacobian the feedforward is J^T wrench
+    c = TorqueImpedanceController(_params(100.0, 8e4), T, PointMassDynamics(), LIMITS, wrench_feedforward=1.0)
+    cmd = c.step(z, z, z, np.eye(6), z, z, z, w)
     assert cmd.torque[0] == pytest.approx(-3.0)
-    # with a non-trivial Jacobian the feedforward is J^T wrench
     jac = np.array([[1.0, 2.0, 0, 0, 0, 0], [0, 1.0, 0, 0, 0, 0], [0, 0, 1.0, 0, 0, 0], *np.eye(6)[3:]])
     c.reset()
     cmd = c.step(z, z, z, jac, z, z, z, w)
     np.testing.assert_allclose(cmd.torque[:2], -(jac.T @ w)[:2], atol=1e-12)
+    # the computed-torque law keeps the full feedforward by default
+    assert _controller("computed_torque", m_z=1000.0).wrench_feedforward == 1.0
+    with pytest.raises(ConfigError, match="wrench feedforward must be in"):
+        TorqueImpedanceController(_params(1.0, 1.0), T, PointMassDynamics(), LIMITS, wrench_feedforward=2.0)
 
 
 def test_tracking_law_follows_the_reference():
     c = TorqueImpedanceController(
-        _params(100.0, 8e4), T, PointMassDynamics(), LIMITS, gains=TrackingGains.from_bandwidth(20.0, 1.0)
+        _params(100.0, 8e4), T, PointMassDynamics(), LIMITS, gains=TrackingGains.from_bandwidth(20.0, 1.0, 0.0)
     )
     z = np.zeros(6)
     x = np.array([0.0, 0.01, 0.0, 0.0, 0.0, 0.0])  # 1 cm off the reference along Y
     cmd = c.step(z, x, z, np.eye(6), z, z, z, z)
     assert cmd.acceleration[1] == pytest.approx(-400.0 * 0.01)  # kp (x_r - x)
     assert cmd.torque[1] == pytest.approx(ARM_MASS * -4.0)
+
+
+def test_tracking_integral_places_a_third_pole_and_integrates_a_persistent_error():
+    g = TrackingGains.from_bandwidth(20.0, 0.5, 4.0)
+    # (s + 4)(s^2 + 20 s + 400) = s^3 + 24 s^2 + 480 s + 1600
+    assert g.kd[0] == pytest.approx(24.0) and g.kp[0] == pytest.approx(480.0) and g.ki[0] == pytest.approx(1600.0)
+    c = TorqueImpedanceController(_params(100.0, 8e4), T, PointMassDynamics(), LIMITS, gains=g)
+    z = np.zeros(6)
+    x = np.array([0.0, 0.01, 0.0, 0.0, 0.0, 0.0])
+    a = [c.step(z, x, z, np.eye(6), z, z, z, z).acceleration[1] for _ in range(3)]
+    # a* = -kp e - ki (n T e): grows by ki T e per period
+    np.testing.assert_allclose(np.diff(a), -1600.0 * T * 0.01, rtol=1e-9)
+    assert a[0] == pytest.approx(-480.0 * 0.01 - 1600.0 * T * 0.01)
+    c.reset()
+    assert c.step(z, z, z, np.eye(6), z, z, z, z).acceleration[1] == 0.0
 
 
 def test_saturation_singularity_and_configuration_errors():
@@ -160,6 +182,25 @@ def test_tirt_tracking_with_the_estimate_gives_fd():
     # the setpoint moved to the deeper placement along a ramp: no step
     assert target.setpoint == pytest.approx(-F_D * (1 / K_Z + 1 / target.k_e))
     assert np.abs(np.diff(setpoints[-900:])).max() < 0.05 * F_D / K_E
+
+
+def test_contact_loop_holds_the_impedance_force_against_a_disturbance():
+    # 10 N pushing down (friction, a torque-loop error): the contact integral still gives F_d / (1 + alpha)
+    forces, *_ = _press(_controller(), steps=900, disturbance=-10.0)
+    assert forces[-50:].mean() / LBF == pytest.approx(20.0 / (1 + ALPHA), abs=0.05)
+    # a PD tracker with the wrench fed forward (no contact loop) is off by K / (Lambda Kp) = 2.2 times it
+    pd = TorqueImpedanceController(
+        _params(100.0, 8e4),
+        T,
+        PointMassDynamics(),
+        LIMITS,
+        gains=TrackingGains.from_bandwidth(25.0, 0.9, 0.0),
+        contact=ContactGains.uniform(0.0, 0.0),
+        wrench_feedforward=1.0,
+    )
+    forces, *_ = _press(pd, steps=900, disturbance=-10.0)
+    expected = F_D / (1 + ALPHA) + 10.0 * K_Z / (ARM_MASS * 625.0) / (1 + ALPHA)
+    assert forces[-50:].mean() == pytest.approx(expected, rel=0.02)
 
 
 @pytest.mark.parametrize(("m_z", "b_z"), [(0.0, 2e4), (0.0, 1e5), (10.0, 5e4), (100.0, 8e4), (100.0, 2e5)])

@@ -45,6 +45,15 @@ TARE_WINDOW = 0.5
 """Seconds of free-space JR3 readings averaged into the tare taken on entry."""
 MAX_JOINT_STEP = 0.05
 """Largest joint change (rad) one IK solution may ask for in one cycle: more is a branch flip."""
+TORQUE_RATE_ACCEL = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
+"""Slew of the hand-controller rate in the torque-based approach (m/s^2, rad/s^2): 0.5 in/s in 0.25 s. The
+torque law feeds ``x_v''`` forward, so an unslewed rate step is a one-sample acceleration impulse on the arm;
+slewed, the joint friction that starts and stops with a slide builds up slowly enough for the in-contact force
+loop to hold the contact force within 10 % of the FMA threshold (position based: servo loops, no slew)."""
+ESTIMATE_REST = 0.5
+"""Seconds ``x_v`` must have been at rest before the stiffness estimator takes samples: the two-spring
+equilibrium it assumes holds only once the contact transient has died out (the window would otherwise hold
+the tail of the force's rise and bias ``K_e`` low: 2 % of force error is 100 % of ``alpha``)."""
 
 
 def tracking_guard(stability: Any, control_period: float) -> StabilityGuard:
@@ -54,7 +63,9 @@ def tracking_guard(stability: Any, control_period: float) -> StabilityGuard:
     computed-torque law. With TIRT tracking the exact TIRT filter turns the measured force into the
     reference and the arm follows it: in contact that is the position-based loop of 3.22 around the
     tracking loop, so the guard checks the position-based boundary of the configured contact loop
-    model (``stability.joint_loop``). A simplification: the tracking loop's own gains are not modelled.
+    model (``stability.joint_loop``). A simplification: the tracking loop's own gains and the in-contact force
+    loop (``torque_impedance.ContactGains``: gain margin about 3, integral margin about 4 on the simulated arm,
+    measured, not computed) are not modelled.
     """
     td = control_period if stability.delay is None else stability.delay
     loop = stability.joint_loop
@@ -101,7 +112,8 @@ class CartesianController:
             limits = [j.max_torque for j in driver.config.arm.joints]
             self.torque = TorqueImpedanceController(self.params, self.period, self.dynamics, limits, ramp_time=ramp)
         self.fma = FmaSupervisor(cfg.fma.thresholds, cfg.fma.actions, self.period, ramp_time=ramp)
-        self.rate = RateCommand(cfg.rate_limits, self.period, expiry=cfg.rate_expiry)
+        accel = TORQUE_RATE_ACCEL if self.approach == "torque" else None
+        self.rate = RateCommand(cfg.rate_limits, self.period, expiry=cfg.rate_expiry, max_accel=accel)
         self.force_target: ForceTarget | None = None
         self.target_spec: ForceTargetSpec | None = None
         self.estimator: StiffnessEstimator | None = None
@@ -119,6 +131,8 @@ class CartesianController:
         self._q_prev: np.ndarray | None = None
         self._q_last = np.zeros(6)
         self._last_counter: int | None = None
+        self._rest = 0
+        self._rest_needed = max(1, round(ESTIMATE_REST / self.period))
         self.active = False
 
     # entry -----------------------------------------------------------------------------------
@@ -137,6 +151,7 @@ class CartesianController:
         self.x_c[:] = self.x
         self.tare[:] = 0.0 if tare is None else tare
         self._q_prev = None
+        self._rest = 0
         self._q_last = np.array(driver.q_command, dtype=float)
         self.fma.clear_correction()
         self.fma.release()
@@ -268,8 +283,10 @@ class CartesianController:
             ft.step()
             self._bound_target()
         traj = rate.step(t)
-        # Estimate only with x_v at rest: sliding or approaching, the force is not the two-spring equilibrium.
-        if ft is not None and self.estimator is not None and not traj.velocity.any():
+        # Estimate only with x_v at rest (for ESTIMATE_REST): sliding or approaching, or just after, the force
+        # is not the two-spring equilibrium.
+        self._rest = 0 if traj.velocity.any() else self._rest + 1
+        if ft is not None and self.estimator is not None and self._rest >= self._rest_needed:
             self.estimate = self.estimator.update(ft.nominal_force, ft.pressing_force(wrench))
             est = self.estimate
             if est.state == EstimatorState.ESTIMATED and est.k_e is not None and ft.set_k_e(est.k_e):

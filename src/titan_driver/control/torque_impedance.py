@@ -6,32 +6,50 @@ velocities ``x``, ``x'`` come from the kinematics (the orientation part as a sma
 base axes, in the same representation as the virtual trajectory). ``C q'`` is neglected (slow motion), and
 ``J' q'`` is neglected unless the caller passes it.
 
-Two laws, both resolved-acceleration forms ``tau = H J^-1 (a* - J' q') + g - J^T wrench``:
+Two laws, both resolved-acceleration forms ``tau = H J^-1 (a* - J' q') + g - J^T (beta wrench - f_c)``:
 
 ``"tirt_tracking"`` (the default)
-    the TIRT (4.10) is integrated exactly from the measured wrench, and a task-space PD makes ``x`` follow
-    it: ``a* = x_r'' + Kd (x_r' - x') + Kp (x_r - x)``. In Cartesian form
-    ``f = Lambda a* - wrench``, ``tau = J^T f + g``.
+    the TIRT (4.10) is integrated exactly from the measured wrench and the arm is made to follow it:
+    ``a* = x_r'' + Kd (x_r' - x') + Kp (x_r - x) + Ki int (x_r - x)`` (PID tracking, the integral on the
+    DOFs not in contact), plus, on the DOFs in contact, the contact force loop
+    ``f_c = c K [kp_c (x_r - x) + ki_c int (x_r - x)]`` (:class:`ContactGains`), and no wrench
+    feedforward (``beta = 0``).
 ``"computed_torque"``
-    the thesis's 4.6/4.7: ``a* = x_v'' + M^-1 [K (x_v - x) + B (x_v' - x') + wrench]``, which puts the
-    target impedance itself in closed loop with the arm (``M`` must be > 0 on every DOF).
+    the thesis's 4.6/4.7: ``a* = x_v'' + M^-1 [K (x_v - x) + B (x_v' - x') + wrench]`` with the full
+    feedforward ``beta = 1``, which puts the target impedance itself in closed loop with the arm.
 
-Why TIRT tracking is the default: in the computed-torque form the target gains ``K/M``, ``B/M`` and the
-environment's stiffness (through the force feedback, ``K_e/M``) act directly as gains of the sampled 50 Hz
-loop. On the thesis's plate (3.43e6 N/m, ``alpha = K/K_e = 0.02``, so ``K = 6.9e4 N/m`` on Z) it needs a
-large target mass (about 1000 kg or more on Z with a 50 kg arm) and ``B T / M`` well below 2, or it
-diverges; with a small target mass it is unstable whatever the damping (tests/control/
-test_torque_impedance.py shows both). With TIRT tracking, the impedance, including the plate's force, is
-integrated by an exact, unconditionally stable filter, and the sampled loop only sees the PD tracking gains
-``Kp``, ``Kd``, chosen for the arm and the loop rate (default 25 rad/s, damping ratio 0.9: ``wn T = 0.5`` at
-50 Hz) independently of the target impedance; it stays stable for target masses from 0 to 100s of kg and
-dampings from 2e4 to 2e5 N s/m on that plate. The steady-state behaviour is the same for both laws: in
-contact ``x -> x_r`` and the force is ``F_d / (1 + alpha)`` for a virtual trajectory ``F_d / K`` beyond the
-surface.
+Why the tracking law looks like this (measured on the simulated Titan II, 50 Hz, the thesis's plate
+``K_e = 3.43e6 N/m``, ``K = alpha K_e = 6.9e4 N/m`` on Z; see tests/apps/test_experiment_contact.py):
+
+* The static force must come from the target impedance alone: ``x = x_r`` gives
+  ``F = K (x_e - x_v) / (1 + alpha)``. A PD tracker only gets ``x_r - x = d / (Lambda Kp)`` for a
+  disturbance ``d`` (joint friction, the torque loop's error); the force error is then
+  ``K / (Lambda Kp)`` times ``d``: about 5 with ``Lambda_z = 22.5 kg`` and ``Kp = 625 /s^2``, the most
+  50 Hz allows in free space (``wn T = 0.5``). The joint friction of a slide (~35 N along Z) became +10 lbf.
+  Hence integral action, and in contact a gain in force units: ``K (x_r - x)`` is the impedance's own force
+  error (``K (x_v - x) + wrench`` quasi-statically), so ``kp_c`` is a dimensionless loop gain independent
+  of the arm's inertia and of ``K``. Pinned on the plate, the arm turns ``f_c`` into contact force through
+  the inner torque loop; ``kp_c = 1.5`` and ``ki_c = 20 /s`` keep a gain margin of about 3 (5 diverges)
+  and an integral margin of about 4; the force settles in about 0.2 s.
+* No wrench feedforward: cancelling the measured wrench (4.6's ``J^T f_ext``) is a positive force
+  feedback of unit DC gain; behind the sampling delay, the JR3 filter and the inner torque loop's lag it
+  turns the pinned arm into an integrator of the command and amplifies the first-touch impact (peaks of 23
+  to 31 lbf depending on the phase of the touch, tripping the 30 lbf FMA). Without it the wrench enters
+  only through the TIRT and the contact integrator supplies the static force: 20.4 to 21.4 lbf peaks.
+* The tracking integral holds on DOFs in contact (the contact loop takes over), ``c`` ramps in over
+  ``ramp_time`` after the TIRT's contact detector flags a DOF and out (with its integral) over
+  ``release_time`` after it ends, so neither the friction compensation stored during the approach nor the
+  contact loop's integral is a step when contact begins or ends. No integration while a torque is clipped.
+
+Why not computed torque (4.6/4.7) as the default: the target gains ``K/M``, ``B/M`` and the plate's
+stiffness (through the force feedback, ``K_e/M``) act directly as gains of the sampled 50 Hz loop; on the
+plate it needs a target mass of about 1000 kg on Z or it diverges (tests/control/test_torque_impedance.py
+shows both), and the static force error is then ``M / Lambda`` times any disturbance (50x).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -62,19 +80,55 @@ class DynamicsModel(Protocol):
 
 @dataclass(frozen=True)
 class TrackingGains:
-    """Task-space PD gains of the TIRT tracking law: ``kp`` (1/s^2) and ``kd`` (1/s), 6-vectors."""
+    """Task-space PID gains of the TIRT tracking law: ``kp`` (1/s^2), ``kd`` (1/s), ``ki`` (1/s^3), 6-vectors."""
 
     kp: FloatArray
     kd: FloatArray
+    ki: FloatArray
 
     @classmethod
     def from_bandwidth(
-        cls, natural_frequency: VectorLike = 25.0, damping_ratio: VectorLike = 0.9
+        cls,
+        natural_frequency: VectorLike = 25.0,
+        damping_ratio: VectorLike = 0.9,
+        integral_frequency: VectorLike = 5.0,
     ) -> TrackingGains:
-        """``kp = wn^2``, ``kd = 2 zeta wn`` per DOF (wn in rad/s)."""
+        """Poles ``(s + p)(s^2 + 2 zeta wn s + wn^2)`` per DOF (rad/s); ``p = 0``: PD only."""
         wn = as_dof_vector(natural_frequency, "tracking natural frequency")
         z = as_dof_vector(damping_ratio, "tracking damping ratio")
-        return cls(wn * wn, 2.0 * z * wn)
+        p = as_dof_vector(integral_frequency, "tracking integral frequency")
+        return cls(wn * wn + 2.0 * z * wn * p, 2.0 * z * wn + p, p * wn * wn)
+
+
+@dataclass(frozen=True)
+class ContactGains:
+    """The in-contact force loop: ``f_c = c K [kp (x_r - x) + ki int (x_r - x) dt]`` on DOFs in contact.
+
+    ``kp`` is dimensionless (a loop gain: the share of the impedance error ``K (x_r - x)`` corrected per
+    period), ``ki`` in 1/s; ``c`` ramps from 0 to 1 over ``ramp_time`` s after the contact detector
+    flags a DOF, and back to 0 (with the integral) over ``release_time`` s after the contact ends.
+    """
+
+    kp: FloatArray
+    ki: FloatArray
+    ramp_time: float = 0.1
+    release_time: float = 0.2
+
+    @classmethod
+    def uniform(
+        cls, kp: VectorLike = 1.5, ki: VectorLike = 20.0, ramp_time: float = 0.1, release_time: float = 0.2
+    ) -> ContactGains:
+        """The same gains on every DOF (the defaults: tuned on the simulated Titan on the thesis's plate)."""
+        gains = cls(
+            as_dof_vector(kp, "contact loop gain"),
+            as_dof_vector(ki, "contact integral gain"),
+            float(ramp_time),
+            float(release_time),
+        )
+        for name, v in (("ramp time", gains.ramp_time), ("release time", gains.release_time)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"contact loop {name} must be >= 0 s, got {v!r}")
+        return gains
 
 
 @dataclass
@@ -99,8 +153,10 @@ class TorqueImpedanceController:
         *,
         law: str = "tirt_tracking",
         gains: TrackingGains | None = None,
+        contact: ContactGains | None = None,
         detector: ContactDetector | None = None,
         ramp_time: float = 0.5,
+        wrench_feedforward: float | None = None,
     ) -> None:
         if law not in LAWS:
             raise ConfigError(f"torque impedance law must be one of {', '.join(LAWS)}, got {law!r}")
@@ -113,14 +169,30 @@ class TorqueImpedanceController:
         self.torque_limits = lim
         self._neg_limits = -lim
         self.gains = gains if gains is not None else TrackingGains.from_bandwidth()
+        self.contact = contact if contact is not None else ContactGains.uniform()
+        if wrench_feedforward is None:
+            wrench_feedforward = 0.0 if law == "tirt_tracking" else 1.0
+        if not (math.isfinite(wrench_feedforward) and 0.0 <= wrench_feedforward <= 1.0):
+            raise ConfigError(f"wrench feedforward must be in [0, 1], got {wrench_feedforward!r}")
+        self.wrench_feedforward = float(wrench_feedforward)
         self._tirt = Tirt(params, period, detector=detector, ramp_time=ramp_time)
         self._params = params
+        self._period = float(period)
         self._check_law_params(params)
         self._a = np.zeros(N_DOF)
+        self._err = np.zeros(N_DOF)
         self._tmp = np.zeros(N_DOF)
+        self._int = np.zeros(N_DOF)  # tracking integral of x_r - x (free DOFs)
+        self._cint = np.zeros(N_DOF)  # contact integral of x_r - x (DOFs in contact)
+        self._cw = np.zeros(N_DOF)  # contact weight c in [0, 1]
+        self._fc = np.zeros(N_DOF)
         self._tau = np.zeros(N_DOF)
         self._sat = np.zeros(N_DOF, dtype=bool)
         self._cmd = TorqueCommand(self._tau, self._sat, self._a, None)
+        c = self.contact
+        self._cw_up = 1.0 if c.ramp_time <= 0 else period / c.ramp_time
+        self._cw_down = 1.0 if c.release_time <= 0 else period / c.release_time
+        self._contact_on = law == "tirt_tracking" and bool(c.kp.any() or c.ki.any())
 
     def _check_law_params(self, params: ImpedanceParams) -> None:
         if self.law == "computed_torque":
@@ -141,6 +213,11 @@ class TorqueImpedanceController:
     def params(self) -> ImpedanceParams:
         return self._tirt.params if self.law == "tirt_tracking" else self._params
 
+    @property
+    def contact_force(self) -> FloatArray:
+        """The in-contact force loop's output ``f_c`` (N, N m; the internal array)."""
+        return self._fc
+
     def set_params(self, params: ImpedanceParams, ramp_time: float | None = None) -> None:
         """New impedance; ramped in the TIRT (tracking law), immediate for the computed-torque law."""
         self._check_law_params(params)
@@ -149,6 +226,53 @@ class TorqueImpedanceController:
 
     def reset(self) -> None:
         self._tirt.reset()
+        self._int[:] = 0.0
+        self._cint[:] = 0.0
+        self._cw[:] = 0.0
+        self._fc[:] = 0.0
+
+    def _tracking(
+        self, x: FloatArray, xdot: FloatArray, x_v: FloatArray, v_v: FloatArray, a_v: FloatArray, wrench: FloatArray
+    ) -> None:
+        a, tmp, err = self._a, self._tmp, self._err
+        r = self._tirt.step(x_v, v_v, a_v, wrench)
+        self._cmd.reference = r
+        g = self.gains
+        np.subtract(r.position, x, out=err)
+        np.multiply(err, g.kp, out=a)
+        np.subtract(r.velocity, xdot, out=tmp)
+        tmp *= g.kd
+        a += tmp
+        a += r.acceleration
+        T = self._period
+        held = self._sat.any()  # anti-windup: no integration while a joint torque is clipped
+        flags = r.in_contact
+        if not held:
+            # the tracking integral runs on the free DOFs and holds its value on those in contact
+            np.multiply(err, T, out=tmp)
+            tmp *= ~flags
+            self._int += tmp
+        np.multiply(self._int, g.ki, out=tmp)
+        a += tmp
+        if not self._contact_on:
+            return
+        cw, ci, fc = self._cw, self._cint, self._fc
+        np.subtract(flags, cw, out=tmp)
+        np.clip(tmp, -self._cw_down, self._cw_up, out=tmp)
+        cw += tmp
+        if not cw.any():
+            return
+        if not held:
+            np.multiply(err, T, out=tmp)
+            tmp *= flags
+            ci += tmp
+        ci *= np.where(flags, 1.0, 1.0 - self._cw_down)
+        c = self.contact
+        np.multiply(ci, c.ki, out=fc)
+        np.multiply(err, c.kp, out=tmp)
+        fc += tmp
+        fc *= self._tirt.params.stiffness
+        fc *= cw
 
     def step(
         self,
@@ -168,15 +292,7 @@ class TorqueImpedanceController:
         """
         a, tmp = self._a, self._tmp
         if self.law == "tirt_tracking":
-            r = self._tirt.step(x_v, v_v, a_v, wrench)
-            kp, kd = self.gains.kp, self.gains.kd
-            np.subtract(r.position, x, out=a)
-            a *= kp
-            np.subtract(r.velocity, xdot, out=tmp)
-            tmp *= kd
-            a += tmp
-            a += r.acceleration
-            self._cmd.reference = r
+            self._tracking(x, xdot, x_v, v_v, a_v, wrench)
         else:
             p = self._params
             np.subtract(x_v, x, out=a)
@@ -191,19 +307,18 @@ class TorqueImpedanceController:
         try:
             qdd = np.linalg.solve(jacobian, rhs)
         except np.linalg.LinAlgError as exc:
-            raise KinematicsError(
-                "torque impedance: the Jacobian is singular; cannot resolve accelerations"
-            ) from exc
+            raise KinematicsError("torque impedance: the Jacobian is singular; cannot resolve accelerations") from exc
         h = self.dynamics.mass_matrix(q)
         g = self.dynamics.gravity_torque(q)
         tau = self._tau
         np.dot(h, qdd, out=tau)
         tau += g
-        tau -= np.dot(jacobian.T, wrench, out=tmp)
+        # -J^T (beta wrench - f_c): the wrench feedforward (law-dependent beta) and the in-contact force loop
+        np.multiply(wrench, self.wrench_feedforward, out=tmp)
+        tmp -= self._fc
+        tau -= np.dot(jacobian.T, tmp, out=self._err)
         if not np.all(np.isfinite(tau)):
-            raise KinematicsError(
-                "torque impedance: non-finite joint torque (singular Jacobian or bad input)"
-            )
+            raise KinematicsError("torque impedance: non-finite joint torque (singular Jacobian or bad input)")
         lim = self.torque_limits
         np.greater(np.abs(tau, out=tmp), lim, out=self._sat)
         np.clip(tau, self._neg_limits, lim, out=tau)
