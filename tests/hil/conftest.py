@@ -116,21 +116,25 @@ def _run_vm(session: pytest.Session, state: _HilState) -> None:
             state.run.error = state.run.error or f"unreadable junit file {state.run.junit_path}: {exc}"
 
 
-def _vm_outcome(state: _HilState, item: pytest.Item) -> tuple[str, str, float]:
+def _vm_outcome(state: _HilState, item: pytest.Item) -> vm.CaseResult:
     run = state.run
     assert run is not None
     result = state.results.get(vm.junit_key(item.nodeid))
     if result is not None:
-        return result.outcome, result.message, result.duration
+        return result
     why = run.error or f"no result for {item.nodeid} in {run.junit_path}"
-    return (
-        "failed",
-        f"{why}\n--- last lines of the guest log {run.log_path} ---\n{vm.log_tail(run.log_path)}",
-        0.0,
-    )
+    tail = vm.log_tail(run.log_path)
+    return vm.CaseResult("failed", f"{why}\n--- last lines of the guest log {run.log_path} ---\n{tail}", 0.0)
 
 
-def _report(item: pytest.Item, when: str, outcome: str, longrepr: object, duration: float = 0.0) -> None:
+def _report(
+    item: pytest.Item,
+    when: str,
+    outcome: str,
+    longrepr: object,
+    duration: float = 0.0,
+    sections: tuple[tuple[str, str], ...] = (),
+) -> None:
     now = time.time()
     report = pytest.TestReport(
         nodeid=item.nodeid,
@@ -139,6 +143,7 @@ def _report(item: pytest.Item, when: str, outcome: str, longrepr: object, durati
         outcome=outcome,  # type: ignore[arg-type]
         longrepr=longrepr,  # type: ignore[arg-type]
         when=when,  # type: ignore[arg-type]
+        sections=sections,
         duration=duration,
         start=now - duration,
         stop=now,
@@ -159,9 +164,10 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
     if state.mode == "vm" and state.run is None:
         _run_vm(item.session, state)
     if state.mode == "vm":
-        outcome, text, duration = _vm_outcome(state, item)
+        result = _vm_outcome(state, item)
     else:
-        outcome, text, duration = ("skipped" if state.mode == "skip" else "failed"), state.reason, 0.0
+        result = vm.CaseResult("skipped" if state.mode == "skip" else "failed", state.reason, 0.0)
+    outcome, text = result.outcome, result.message
     state.counts[outcome] = state.counts.get(outcome, 0) + 1
 
     item.ihook.pytest_runtest_logstart(nodeid=item.nodeid, location=item.location)
@@ -170,7 +176,8 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         _report(item, "setup", "skipped", (str(item.path), (lineno or 0) + 1, f"Skipped: {text}"))
     else:
         _report(item, "setup", "passed", None)
-        _report(item, "call", outcome, text if outcome == "failed" else None, duration)
+        longrepr = text if outcome == "failed" else None
+        _report(item, "call", outcome, longrepr, result.duration, result.sections)
     _report(item, "teardown", "passed", None)
     item.ihook.pytest_runtest_logfinish(nodeid=item.nodeid, location=item.location)
     with contextlib.suppress(AttributeError):  # what runtestprotocol's teardown would have done

@@ -75,6 +75,7 @@ class CaseResult:
     outcome: str  # "passed", "failed" or "skipped"
     message: str
     duration: float
+    sections: tuple[tuple[str, str], ...] = ()  # (title, text) of its captured log, stdout and stderr
 
 
 def _version_key(text: str) -> list[tuple[int, str]]:
@@ -342,23 +343,37 @@ def junit_key(nodeid: str) -> tuple[str, str]:
     return ".".join(names[:-1]), names[-1]
 
 
+_CAPTURE_BANNER = re.compile(r"^-+ Captured (Log|Out|Err) -+$", re.MULTILINE)
+_SECTION_TITLES = {"Log": "Captured log (in the VM)", "Out": "Captured stdout (in the VM)"}
+
+
+def _captured_sections(case: ET.Element) -> tuple[tuple[str, str], ...]:
+    """The non-empty captured outputs junitxml stored (junit_logging=all), each under its banner."""
+    sections = []
+    for tag in ("system-out", "system-err"):
+        for node in case.iter(tag):
+            pieces = _CAPTURE_BANNER.split(node.text or "")
+            for kind, text in zip(pieces[1::2], pieces[2::2], strict=True):
+                if text.strip():
+                    sections.append((_SECTION_TITLES.get(kind, "Captured stderr (in the VM)"), text.strip("\n")))
+    return tuple(sections)
+
+
 def parse_junit(path: Path) -> dict[tuple[str, str], CaseResult]:
-    """Inner results by junit (classname, name); failures carry their text and captured output."""
+    """Inner results by junit (classname, name), with failure texts and captured output."""
     results: dict[tuple[str, str], CaseResult] = {}
     for case in ET.parse(path).getroot().iter("testcase"):
         key = (case.get("classname", ""), case.get("name", ""))
         duration = float(case.get("time", "0") or 0)
+        sections = _captured_sections(case)
         bad = [child for child in case if child.tag in ("failure", "error")]
         skipped = case.find("skipped")
         if bad:
-            parts = [f"[{c.tag}] {c.get('message', '')}\n{c.text or ''}" for c in bad]
-            for tag in ("system-out", "system-err"):
-                for out in case.iter(tag):
-                    if out.text and out.text.strip():
-                        parts.append(f"--- inner {tag} ---\n{out.text}")
-            results[key] = CaseResult("failed", "\n".join(parts), duration)
+            text = "\n".join(f"[{c.tag} in the VM] {c.get('message', '')}\n{c.text or ''}" for c in bad)
+            results[key] = CaseResult("failed", text, duration, sections)
         elif skipped is not None:
-            results[key] = CaseResult("skipped", skipped.get("message", "") or (skipped.text or ""), duration)
+            reason = skipped.get("message", "") or (skipped.text or "")
+            results[key] = CaseResult("skipped", reason, duration, sections)
         else:
-            results[key] = CaseResult("passed", "", duration)
+            results[key] = CaseResult("passed", "", duration, sections)
     return results
