@@ -23,6 +23,8 @@ class SimJr3Node:
         self.mode: str | None = None  # None (stopped), "sync" or "async"
         self.async_period = 0.0
         self._next_async = 0.0
+        self.last_counter: int | None = None
+        """Frame counter of the last force/moment pair sent (None: none sent yet)."""
 
     def boot(self) -> None:
         """Initialisation succeeded: the board reports ready and sends its boot-up frame."""
@@ -74,11 +76,13 @@ class SimJr3Node:
 
     def _send_data(self) -> None:
         reading = self.sensor.read()
+        self.last_counter = reading.counter
         c = reading.counts
         self.send(*self.frames.data(Jr3Op.FORCES, (c[0], c[1], c[2]), reading.counter))
         self.send(*self.frames.data(Jr3Op.MOMENTS, (c[3], c[4], c[5]), reading.counter))
 
     def on_sync(self) -> None:
+        self.last_counter = None
         if self.mode == "sync" and self.state == Jr3State.READY:
             self._send_data()
 

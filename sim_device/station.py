@@ -109,8 +109,11 @@ class SimulatedStation:
         self.stats = SimStats()
         self._booted = False
         self.after_sync: Callable[[], None] | None = None
-        self.history: deque[tuple[float, list[float]]] = deque(maxlen=1000)
-        """(time, true wrench at the sensor in the tool frame) of the last SYNCs, for tests."""
+        self.history: deque[tuple[float, int | None, list[float]]] = deque(maxlen=1000)
+        """(time, JR3 frame counter sent, true wrench at the sensor in the tool frame) of the last SYNCs.
+
+        For tests: the JR3 frame counter ties a host's reading to the true wrench of the same SYNC
+        whatever each side's clock says (a driver started before the simulator counts more SYNCs)."""
         self._subscribe()
 
     def _subscribe(self) -> None:
@@ -177,7 +180,7 @@ class SimulatedStation:
         for node in self.nodes:
             node.on_sync(ql, wl, el, at_limit)
         self.jr3.on_sync()
-        self.history.append((round(self.time, 6), self.plant.sensor_wrench().tolist()))
+        self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()
 
@@ -193,7 +196,7 @@ class SimulatedStation:
             "contact_wrench_base": self.plant.contact_wrench_base.tolist(),
             "penetration": self.plant.penetration,
             "modes": [int(n.mode) for n in self.nodes],
-            "history": [{"time": t, "wrench_tool": w} for t, w in self.history],
+            "history": [{"time": t, "jr3_counter": c, "wrench_tool": w} for t, c, w in self.history],
         }
 
     # running ---------------------------------------------------------------------------------

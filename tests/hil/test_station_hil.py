@@ -98,7 +98,8 @@ def test_start_up_boot_nmt_operational(station: HilStation) -> None:
     assert {e["node"] for e in log if e["kind"] == "node_state" and e["state"] == "operational"} == {1, 2}
     assert any(e["kind"] == "jr3_ready" for e in log)
     ready = next(e for e in log if e["kind"] == "mode" and e["new"] == "hold")
-    assert ready["stamp"] < 0.5, "start-up took more than 0.5 s of bus time"
+    boot = next(e for e in log if e["kind"] == "node_boot")
+    assert ready["stamp"] - boot["stamp"] < 0.5, "start-up took more than 0.5 s of bus time after boot-up"
 
 
 def test_joint_move_reaches_its_target(station: HilStation) -> None:
@@ -114,7 +115,7 @@ def test_joint_move_reaches_its_target(station: HilStation) -> None:
 
 
 def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) -> None:
-    """The first readings in light contact (30..500 N), matched SYNC by SYNC with the sim's true force.
+    """The readings in light contact (30..500 N), matched by JR3 frame counter with the sim's true force.
 
     Pressing harder, the JR3's cross-coupling (up to 1 % of full scale per full scale) grows beyond the
     resolution; the valve-controlled joints keep building force against the plate, so the light-contact
@@ -126,14 +127,17 @@ def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) ->
         return [r for r in recent if 30.0 < abs(r["force"][2]) < 500.0]
 
     readings = wait_for(light_contact, what="light contact with the plate")
-    last_stamp = readings[-1]["stamp"]
-    truth = wait_for(lambda: (t := read_json(station.sim_report)) and t["time"] >= last_stamp and t, what="the sim")
-    true_at = {round(h["time"], 6): h["wrench_tool"] for h in truth["history"]}
-    matched = [(r, true_at[round(r["stamp"], 6)]) for r in readings if round(r["stamp"], 6) in true_at]
+    last = readings[-1]["counter"]
+    truth = wait_for(
+        lambda: (t := read_json(station.sim_report)) and any(h["jr3_counter"] == last for h in t["history"]) and t,
+        what="the simulator's record of the same SYNC",
+    )
+    true_by_counter = {h["jr3_counter"]: h["wrench_tool"] for h in truth["history"] if h["jr3_counter"] is not None}
+    matched = [(r, true_by_counter[r["counter"]]) for r in readings if r["counter"] in true_by_counter]
     assert len(matched) >= 3, "the simulator's history does not cover the readings"
     for reading, true in matched:
         measured, true_force = np.array(reading["force"]), np.array(true[:3])
-        assert np.all(np.abs(measured - true_force) <= JR3_RESOLUTION), (reading["stamp"], measured, true_force)
+        assert np.all(np.abs(measured - true_force) <= JR3_RESOLUTION), (reading["counter"], measured, true_force)
 
 
 GARBAGE_SCRIPT = r"""

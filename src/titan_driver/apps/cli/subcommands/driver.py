@@ -134,7 +134,9 @@ def _run(args: argparse.Namespace) -> int:
                     driver.emit("command_rejected", command="move", reason=str(exc))
         w = driver.jr3.wrench
         if args.report and w is not None and (not recent_wrench or recent_wrench[-1]["stamp"] != w.stamp):
-            recent_wrench.append({"stamp": round(w.stamp, 6), "force": list(w.force), "torque": list(w.torque)})
+            recent_wrench.append(
+                {"stamp": round(w.stamp, 6), "counter": w.counter, "force": list(w.force), "torque": list(w.torque)}
+            )
         if args.report and time.monotonic() - last_report[0] > 0.25:
             last_report[0] = time.monotonic()
             _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
