@@ -6,5 +6,5 @@ jr3:
   force_resolution: 11.8 ozf
   moment_resolution: 1.5 lbf*in
   filter_cutoff: 31.25 Hz
-  stale_timeout: 100 ms
+  stale_timeout: 200 ms        # 10 cycles at 50 Hz without a reading: stale
   zero_delay: 100 ms

@@ -69,8 +69,8 @@ class ThresholdScreen(ModalScreen[dict[int, float] | None]):
                 si = self.units.dof_to_si(i, float(raw))
             except ValueError:
                 return f"{DOF_LABELS[i]}: {raw!r} is not a number"
-            if si <= 0:
-                return f"{DOF_LABELS[i]}: the threshold must be > 0"
+            if si < 0:
+                return f"{DOF_LABELS[i]}: the threshold must be >= 0 (0 leaves the DOF unsupervised)"
             old = self.current[i]
             if old is None or abs(si - old) > 1e-6 * max(1.0, abs(old)):
                 changes[i] = si

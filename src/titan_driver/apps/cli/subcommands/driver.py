@@ -21,6 +21,8 @@ from titan_driver.apps.cli.common import (
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.errors import CommandRejected, TitanError
 
+START_MODE_DELAY = 0.6  # s in hold before --start-mode
+
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
@@ -112,14 +114,20 @@ def _run(args: argparse.Namespace) -> int:
     last_report = [0.0]
 
     started = [args.start_mode == "hold"]
+    ready_since: list[float | None] = [None]
 
     def on_cycle(d: object) -> None:
+        # The start mode waits START_MODE_DELAY in hold: cartesian mode tares the JR3 with the mean of
+        # the readings just before it, and right after start-up those still carry its filter's settling.
         if not started[0] and driver.mode.value == "hold":
-            started[0] = True
-            try:
-                driver.enter_cartesian() if args.start_mode == "cartesian" else driver.jog_joints(np.zeros(6))
-            except (TitanError, AttributeError) as exc:
-                driver.emit("command_rejected", command="start_mode", reason=str(exc))
+            if ready_since[0] is None:
+                ready_since[0] = driver.clock.now()
+            elif driver.clock.now() - ready_since[0] >= START_MODE_DELAY:
+                started[0] = True
+                try:
+                    driver.enter_cartesian() if args.start_mode == "cartesian" else driver.jog_joints(np.zeros(6))
+                except TitanError as exc:
+                    driver.emit("command_rejected", command="start_mode", reason=str(exc))
         if pending and driver.mode.value in ("hold", "joint") and driver.joint_move is None:
             if next_move_at[0] == 0.0:
                 next_move_at[0] = driver.clock.now() + args.pause
