@@ -20,6 +20,7 @@ from titan_driver.apps.telemetry import ArmKeys, ModeCommand
 from titan_driver.apps.telemetry.commands import command_payload
 from titan_driver.apps.telemetry.endpoints import open_control_client
 from titan_driver.config import load_config
+from titan_driver.control.driver import ArmDriver
 
 
 def free_port() -> int:
@@ -45,7 +46,7 @@ class RunningStation:
     socket: Path
 
     @property
-    def driver(self):  # noqa: ANN201 - the ArmDriver
+    def driver(self) -> ArmDriver:
         return self.station.driver
 
 
