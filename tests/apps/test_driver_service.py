@@ -7,10 +7,8 @@ unix socket in the test's temporary directory.
 from __future__ import annotations
 
 import json
-import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,44 +16,19 @@ from pathlib import Path
 import pytest
 import zenoh
 
+from tests.station_fixture import free_port, running_station, wait_for
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ArmKeys, FreezeCommand, ReleaseCommand
 from titan_driver.apps.telemetry.commands import command_payload
 from titan_driver.apps.telemetry.endpoints import open_control_client, open_session
-from titan_driver.config import load_config
 
 KEYS = ArmKeys("arm0")
 
 
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(predicate, timeout: float = 20.0, what: str = "condition"):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    raise AssertionError(f"timed out waiting for {what}")
-
-
 @pytest.fixture
 def station(tmp_path: Path) -> Iterator[tuple[Station, str, Path]]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sock = tmp_path / "run" / "titan-arm0.sock"
-    st = Station.create(load_config(), in_process_sim=True, listen=[endpoint], control_socket=str(sock))
-    stop = threading.Event()
-    thread = threading.Thread(target=st.run, args=(None, stop), daemon=True)
-    thread.start()
-    wait_for(lambda: st.driver.mode.value == "hold", what="the driver to be ready")
-    yield st, endpoint, sock
-    stop.set()
-    thread.join(timeout=5)
-    st.close()
+    with running_station(tmp_path) as st:
+        yield st.station, st.endpoint, st.socket
 
 
 def collect(session: zenoh.Session, key: str) -> list[tuple[float, dict]]:
