@@ -9,6 +9,7 @@ from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding
 from textual.containers import Horizontal, Vertical
+from textual.css.query import NoMatches
 from textual.screen import Screen
 from textual.widgets import Footer, Static
 
@@ -139,11 +140,16 @@ class MainScreen(Screen[None]):
             self.redraw()
 
     def redraw(self) -> None:
+        if not self.ready:
+            return  # telemetry can arrive while the screen is being torn down
         self._dirty = False
         self._last_draw = time.monotonic()
         self.data = self.console.client.take_latest()
         units = self.console.units
-        wrench = self.query_one(WrenchPanel)
+        try:
+            wrench = self.query_one(WrenchPanel)
+        except NoMatches:
+            return  # not composed (yet, or any more)
         wrench.record(self.data)
         for panel in (
             self.query_one(JointsPanel),
