@@ -29,8 +29,13 @@ class SimServoNode:
         command_timeout: float,
         lower: Sequence[float],
         upper: Sequence[float],
+        heartbeat_every_sync: bool = False,
     ) -> None:
         self.node_id = node_id
+        # Lockstep convention: a node that is not yet operational answers every SYNC with its heartbeat,
+        # so that the driver can pace its SYNCs to the simulator during start-up too (an operational
+        # node answers with its TPDOs). Not done on the wall clock, where heartbeats keep their period.
+        self.heartbeat_every_sync = heartbeat_every_sync
         self.joint_indices = tuple(joint_indices)
         self.frames = ServoFrames(node_id, len(self.joint_indices))
         self.send = send
@@ -98,9 +103,7 @@ class SimServoNode:
         ):
             self.mode = ServoMode.HOLD
             self.timed_out = True
-            self.send(
-                *self.frames.emergency(EmcyCode.COMMAND_TIMEOUT, 0x10, 0xFF, now - self.last_command_time)
-            )
+            self.send(*self.frames.emergency(EmcyCode.COMMAND_TIMEOUT, 0x10, 0xFF, now - self.last_command_time))
 
     # commands --------------------------------------------------------------------------------
     def _accept(self, setpoints: list[float], mode: ServoMode, enable: bool, now: float) -> None:
@@ -159,6 +162,8 @@ class SimServoNode:
     ) -> None:
         """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are)."""
         if self.state != NodeState.OPERATIONAL:
+            if self.heartbeat_every_sync:
+                self.send(*self.frames.heartbeat(self.state))
             return
         mine = self.joint_indices
         self.send(*self.frames.position_feedback([positions[i] for i in mine], self._next("position")))

@@ -101,6 +101,7 @@ class SimulatedStation:
                 command_timeout=config.arm.command_timeout,
                 lower=lower,
                 upper=upper,
+                heartbeat_every_sync=lockstep,
             )
             for n in config.arm.nodes
         ]
@@ -210,6 +211,11 @@ class SimulatedStation:
         if not self._booted:
             if not self.lockstep and self.config.sim.boot_time > 0:
                 time.sleep(self.config.sim.boot_time)
+            # Power-on: whatever was sent before the devices were up never reached them. (A SYNC queued
+            # while this process was starting would otherwise be answered late, and in lockstep the
+            # driver would stay that many periods ahead of the physics.)
+            while self.network.bus.recv(0.0) is not None:
+                pass
             self.boot()
         wall0 = time.monotonic()
         sim0 = self.time

@@ -432,8 +432,16 @@ class ArmDriver:
 
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:
-            # Nobody owes us feedback (start-up, or every node lost): just serve what arrives.
-            self.network.poll(min(self.reply_timeout, 0.05) if self.lockstep else 0.0)
+            if not self.lockstep:
+                self.network.poll(0.0)  # nobody owes us feedback: serve what is there
+                return False
+            # In lockstep a node that is not operational answers each SYNC with its heartbeat: wait for
+            # one, so that the driver never runs ahead of the simulator (queued SYNCs would come back
+            # as stale feedback, a growing delay).
+            beats = sum(n.heartbeats for n in self.nodes)
+            timeout = self.reply_timeout if self._replies_ok else min(self.reply_timeout, 0.2)
+            self._replies_ok = self.network.poll_until(lambda: sum(n.heartbeats for n in self.nodes) > beats, timeout)
+            self.network.poll(0.0)
             return False
         # After a cycle without replies wait less, so a dead node is detected in few wall seconds.
         timeout = self.reply_timeout if self._replies_ok else min(self.reply_timeout, 0.2)

@@ -66,11 +66,11 @@ class ServoProcessorClient:
         self._plausible = [(lo - 0.2, hi + 0.2) for lo, hi in position_limits] if position_limits else None
         self._counter = RollingCounter()
         self._gates = {
-            fid: SequenceGate()
-            for fid in (self.frames.position_id, self.frames.velocity_id, self.frames.status_id)
+            fid: SequenceGate() for fid in (self.frames.position_id, self.frames.velocity_id, self.frames.status_id)
         }
         self._on_event = on_event or (lambda kind, info: None)
         self.cycles_fresh = 0
+        self.heartbeats = 0
         for can_id, handler in (
             (self.frames.heartbeat_id, self._on_heartbeat),
             (self.frames.emcy_id, self._on_emcy),
@@ -107,10 +107,9 @@ class ServoProcessorClient:
         try:
             state = NodeState(state_byte)
         except ValueError:
-            raise ProtocolError(
-                f"heartbeat of node {self.node_id}: state {state_byte} is out of range"
-            ) from None
+            raise ProtocolError(f"heartbeat of node {self.node_id}: state {state_byte} is out of range") from None
         self.watchdog.feed()
+        self.heartbeats += 1
         if state == NodeState.BOOT_UP:
             self.boot_count += 1
             for gate in self._gates.values():
@@ -144,9 +143,7 @@ class ServoProcessorClient:
         if self._plausible:
             for i, (p, (lo, hi)) in enumerate(zip(positions, self._plausible, strict=True)):
                 if not lo <= p <= hi:
-                    raise ProtocolError(
-                        f"node {self.node_id} joint {i}: position {p:.4f} rad is out of range"
-                    )
+                    raise ProtocolError(f"node {self.node_id} joint {i}: position {p:.4f} rad is out of range")
         if self._admit(msg, counter):
             self.feedback.positions[:] = positions
             self.feedback.position_stamp = self.clock.now()
