@@ -8,14 +8,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-JOINT_NAMES: tuple[str, ...] = (
-    "waist_yaw",
-    "shoulder_pitch",
-    "elbow_pitch",
-    "wrist_pitch",
-    "wrist_yaw",
-    "wrist_rotate",
-)
+from titan_driver.arm.geometry import JOINT_NAMES as JOINT_NAMES  # re-exported for the payloads
+
 #: Cartesian DOFs in the base/task frame: forces along X, Y, Z (N), moments about them (N m).
 DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 
