@@ -10,7 +10,7 @@ counts; the wall-clock bounds are safety nets for a slow VM.
 from __future__ import annotations
 
 import math
-import sys
+import time
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -19,7 +19,6 @@ import numpy as np
 import pytest
 
 from tests.hil.helpers import (
-    SLOW,
     Process,
     ProcessGroup,
     driver_argv,
@@ -140,27 +139,26 @@ def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) ->
         assert np.all(np.abs(measured - true_force) <= JR3_RESOLUTION), (reading["counter"], measured, true_force)
 
 
-GARBAGE_SCRIPT = r"""
-import can, sys, time
-bus = can.Bus(interface="socketcan", channel=sys.argv[1])
-frames = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x123, 0x555, 0x7FF, 0x6A1)]
-frames += [can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)]   # wrong length
-frames += [can.Message(arbitration_id=0x608, data=b"\x01\x02", is_extended_id=False)]       # wrong length
-frames += [can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False)]           # no such NMT state
-frames += [can.Message(arbitration_id=0x1ABCDEF, data=bytes(4), is_extended_id=True)]       # extended ID
-frames += [can.Message(arbitration_id=0x182, is_remote_frame=True, dlc=8, is_extended_id=False)]
-for _ in range(int(sys.argv[2])):
-    for f in frames:
-        bus.send(f)
-        time.sleep(0.002)
-bus.shutdown()
-"""
+def send_garbage(channel: str, rounds: int) -> None:
+    """Garbage from a third process (this test's own): unknown IDs, wrong lengths, a bad state, odd frames."""
+    import can
+
+    frames = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x123, 0x555, 0x7FF, 0x6A1)]
+    frames += [can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)]  # wrong length
+    frames += [can.Message(arbitration_id=0x608, data=b"\x01\x02", is_extended_id=False)]  # wrong length
+    frames += [can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False)]  # no such NMT state
+    frames += [can.Message(arbitration_id=0x1ABCDEF, data=bytes(4), is_extended_id=True)]  # extended ID
+    frames += [can.Message(arbitration_id=0x182, is_remote_frame=True, dlc=8, is_extended_id=False)]
+    with can.Bus(interface="socketcan", channel=channel) as bus:
+        for _ in range(rounds):
+            for frame in frames:
+                bus.send(frame)
+                time.sleep(0.002)
 
 
 def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(station: HilStation) -> None:
     before = station.status()
-    garbage = station.spawn([sys.executable, "-c", GARBAGE_SCRIPT, station.channel, "20"], name="garbage")
-    assert garbage.wait(SLOW) == 0, garbage.read_log()
+    send_garbage(station.channel, 20)
     cycles = station.status()["loop"]["cycles"]
     after = wait_for(lambda: (s := station.status()) and s["loop"]["cycles"] > cycles + 20 and s, what="the loop")
     drops, old = after["bus"]["drops"], before["bus"]["drops"]
