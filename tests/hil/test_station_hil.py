@@ -125,7 +125,7 @@ def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) ->
         recent = station.status().get("recent_wrench", [])
         return [r for r in recent if 30.0 < abs(r["force"][2]) < 500.0]
 
-    readings = wait_for(light_contact, what="light contact with the plate")
+    readings = wait_for(lambda: len(found := light_contact()) >= 5 and found, what="5 readings in light contact")
     last = readings[-1]["counter"]
     truth = wait_for(
         lambda: (t := read_json(station.sim_report)) and any(h["jr3_counter"] == last for h in t["history"]) and t,
