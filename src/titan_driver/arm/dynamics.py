@@ -121,67 +121,79 @@ class TitanDynamics:
         _, _, c234, s234, c5, s5, _, _, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6 = self.kinematics._chain(q)
         m0, m1, m2, m3, m4, m5 = self._masses_t
         l4 = self.kinematics.geometry.tool_length
+        # Written out term by term (plain floats, the per-cycle call), in the order of the sums above.
         # In-plane points (r, z) of upper arm, forearm, wrist, tool mid-point and payload.
-        pr = (0.5 * (r2 + r3), 0.5 * (r3 + r4), 0.5 * (r4 + r5), 0.5 * (r5 + r6), r6)
-        pz = (0.5 * (z2 + z3), 0.5 * (z3 + z4), 0.5 * (z4 + z5), 0.5 * (z5 + z6), z6)
-        pm = (m1, m2, m3, m4, m5)
-        # Suffix sums over points k..4 for k = 0 (upper arm on), 1 (forearm on), 2 (wrist on).
-        s0 = [0.0, 0.0, 0.0]
-        sr = [0.0, 0.0, 0.0]
-        sz = [0.0, 0.0, 0.0]
-        s2 = [0.0, 0.0, 0.0]
-        a0 = a_r = a_z = a2 = 0.0
-        for i in range(4, -1, -1):
-            m, r, z = pm[i], pr[i], pz[i]
-            a0 += m
-            a_r += m * r
-            a_z += m * z
-            a2 += m * (r * r + z * z)
-            if i <= 2:
-                s0[i], sr[i], sz[i], s2[i] = a0, a_r, a_z, a2
-        jr, jz = (r2, r3, r4), (z2, z3, z4)
-        H = [[0.0] * 6 for _ in range(6)]
-        for a in range(3):
-            for b in range(a, 3):
-                k = b  # points moved by both joints: index >= max(a, b)
-                v = (
-                    s2[k]
-                    - (jr[a] + jr[b]) * sr[k]
-                    - (jz[a] + jz[b]) * sz[k]
-                    + s0[k] * (jr[a] * jr[b] + jz[a] * jz[b])
-                )
-                H[1 + a][1 + b] = H[1 + b][1 + a] = v
+        pr0, pr1, pr2, pr3, pr4 = 0.5 * (r2 + r3), 0.5 * (r3 + r4), 0.5 * (r4 + r5), 0.5 * (r5 + r6), r6
+        pz0, pz1, pz2, pz3, pz4 = 0.5 * (z2 + z3), 0.5 * (z3 + z4), 0.5 * (z4 + z5), 0.5 * (z5 + z6), z6
+        # Suffix sums over points k..4 for k = 2 (wrist on), 1 (forearm on), 0 (upper arm on).
+        a0 = m5
+        a_r = m5 * pr4
+        a_z = m5 * pz4
+        a2 = m5 * (pr4 * pr4 + pz4 * pz4)
+        a0 += m4
+        a_r += m4 * pr3
+        a_z += m4 * pz3
+        a2 += m4 * (pr3 * pr3 + pz3 * pz3)
+        s0_2 = a0 = a0 + m3
+        sr_2 = a_r = a_r + m3 * pr2
+        sz_2 = a_z = a_z + m3 * pz2
+        s2_2 = a2 = a2 + m3 * (pr2 * pr2 + pz2 * pz2)
+        s0_1 = a0 = a0 + m2
+        sr_1 = a_r = a_r + m2 * pr1
+        sz_1 = a_z = a_z + m2 * pz1
+        s2_1 = a2 = a2 + m2 * (pr1 * pr1 + pz1 * pz1)
+        s0_0 = a0 + m1
+        sr_0 = a_r + m1 * pr0
+        sz_0 = a_z + m1 * pz0
+        s2_0 = a2 + m1 * (pr0 * pr0 + pz0 * pz0)
+        # Pitch-pitch block (joints a, b = 1..3 at (r2, z2), (r3, z3), (r4, z4)); sums over points >= b.
+        h11 = s2_0 - (r2 + r2) * sr_0 - (z2 + z2) * sz_0 + s0_0 * (r2 * r2 + z2 * z2)
+        h12 = s2_1 - (r2 + r3) * sr_1 - (z2 + z3) * sz_1 + s0_1 * (r2 * r3 + z2 * z3)
+        h13 = s2_2 - (r2 + r4) * sr_2 - (z2 + z4) * sz_2 + s0_2 * (r2 * r4 + z2 * z4)
+        h22 = s2_1 - (r3 + r3) * sr_1 - (z3 + z3) * sz_1 + s0_1 * (r3 * r3 + z3 * z3)
+        h23 = s2_2 - (r3 + r4) * sr_2 - (z3 + z4) * sz_2 + s0_2 * (r3 * r4 + z3 * z4)
+        h33 = s2_2 - (r4 + r4) * sr_2 - (z4 + z4) * sz_2 + s0_2 * (r4 * r4 + z4 * z4)
         # Out-of-plane points (tool mid-point at t = l4/2, payload at t = l4): waist and wrist yaw terms.
         y4, y5, t4, t5 = 0.5 * y6, y6, 0.5 * l4, l4
         h00 = m0 * (0.5 * r2) ** 2
-        for i in range(5):
-            h00 += pm[i] * pr[i] * pr[i]
+        h00 += m1 * pr0 * pr0
+        h00 += m2 * pr1 * pr1
+        h00 += m3 * pr2 * pr2
+        h00 += m4 * pr3 * pr3
+        h00 += m5 * pr4 * pr4
         h00 += m4 * y4 * y4 + m5 * y5 * y5
-        H[0][0] = h00
-        for a in range(3):
-            v = m4 * y4 * (pz[3] - jz[a]) + m5 * y5 * (pz[4] - jz[a])
-            w = m4 * t4 * ((pz[3] - jz[a]) * c234 - (pr[3] - jr[a]) * s234) + m5 * t5 * (
-                (pz[4] - jz[a]) * c234 - (pr[4] - jr[a]) * s234
-            )
-            H[0][1 + a] = H[1 + a][0] = v
-            H[1 + a][4] = H[4][1 + a] = s5 * w
-        h04 = m4 * t4 * (y4 * s5 * c234 + pr[3] * c5) + m5 * t5 * (y5 * s5 * c234 + pr[4] * c5)
-        H[0][4] = H[4][0] = h04
-        H[4][4] = m4 * t4 * t4 + m5 * t5 * t5
-        for j, rotor in enumerate(self._rotor_t):
-            H[j][j] += rotor
+        m4y4, m5y5, m4t4, m5t5 = m4 * y4, m5 * y5, m4 * t4, m5 * t5
+        h01 = m4y4 * (pz3 - z2) + m5y5 * (pz4 - z2)
+        h02 = m4y4 * (pz3 - z3) + m5y5 * (pz4 - z3)
+        h03 = m4y4 * (pz3 - z4) + m5y5 * (pz4 - z4)
+        h14 = s5 * (m4t4 * ((pz3 - z2) * c234 - (pr3 - r2) * s234) + m5t5 * ((pz4 - z2) * c234 - (pr4 - r2) * s234))
+        h24 = s5 * (m4t4 * ((pz3 - z3) * c234 - (pr3 - r3) * s234) + m5t5 * ((pz4 - z3) * c234 - (pr4 - r3) * s234))
+        h34 = s5 * (m4t4 * ((pz3 - z4) * c234 - (pr3 - r4) * s234) + m5t5 * ((pz4 - z4) * c234 - (pr4 - r4) * s234))
+        h04 = m4t4 * (y4 * s5 * c234 + pr3 * c5) + m5t5 * (y5 * s5 * c234 + pr4 * c5)
+        h44 = m4t4 * t4 + m5t5 * t5
+        i0, i1, i2, i3, i4, i5 = self._rotor_t
+        H = np.array(
+            [
+                [h00 + i0, h01, h02, h03, h04, 0.0],
+                [h01, h11 + i1, h12, h13, h14, 0.0],
+                [h02, h12, h22 + i2, h23, h24, 0.0],
+                [h03, h13, h23, h33 + i3, h34, 0.0],
+                [h04, h14, h24, h34, h44 + i4, 0.0],
+                [0.0, 0.0, 0.0, 0.0, 0.0, i5],
+            ]
+        )
         g = GRAVITY
         G = np.array(
             [
                 0.0,
-                g * (sr[0] - s0[0] * r2),
-                g * (sr[1] - s0[1] * r3),
-                g * (sr[2] - s0[2] * r4),
-                -g * s5 * s234 * (m4 * t4 + m5 * t5),
+                g * (sr_0 - s0_0 * r2),
+                g * (sr_1 - s0_1 * r3),
+                g * (sr_2 - s0_2 * r4),
+                -g * s5 * s234 * (m4t4 + m5t5),
                 0.0,
             ]
         )
-        return np.array(H), G
+        return H, G
 
     def point_jacobians(self, q: object) -> np.ndarray:
         """(6, 3, 6) linear Jacobians of the point masses (``point_masses`` order), base frame."""
