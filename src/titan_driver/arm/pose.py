@@ -101,6 +101,25 @@ def rotation_to_rpy(R: np.ndarray) -> np.ndarray:
 
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """The rotation vector (axis * angle, angle in [0, pi]) of a rotation matrix (matrix log)."""
+    if not (isinstance(R, np.ndarray) and R.shape == (3, 3)):
+        return _rotation_vector_array(np.asarray(R))
+    # Plain floats: this runs every control cycle, where numpy's per-call overhead dominates a 3x3.
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    s0, s1, s2 = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    c = 0.5 * ((r00 + r11 + r22) - 1.0)
+    sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    angle = math.atan2(sn, c)
+    if angle < 1e-6:
+        f = 1.0 + angle * angle / 6.0  # theta / sin(theta) to second order
+    elif c > -0.9:
+        f = angle / sn
+    else:
+        return _rotation_vector_array(R)
+    return np.array([s0 * f, s1 * f, s2 * f])
+
+
+def _rotation_vector_array(R: np.ndarray) -> np.ndarray:
+    """``rotation_vector`` in numpy (any input, and the branch near pi)."""
     s = 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
     c = 0.5 * (float(R[0, 0] + R[1, 1] + R[2, 2]) - 1.0)
     sn = float(np.linalg.norm(s))
@@ -122,6 +141,29 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
 def rotation_from_vector(w: object) -> np.ndarray:
     """The rotation matrix of a rotation vector (axis * angle), Rodrigues' formula (matrix exp)."""
     w = np.asarray(w, dtype=float)
+    if w.shape != (3,):
+        return _rotation_from_vector_array(w)
+    # Plain floats (the per-cycle call): R = I + a K + b K^2 with K = [w]x, K^2 = w w^T - |w|^2 I.
+    x, y, z = w.tolist()
+    xx, yy, zz = x * x, y * y, z * z
+    angle = math.sqrt(xx + yy + zz)
+    if angle < 1e-8:
+        a, b = 1.0, 0.5
+    else:
+        a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    bxy, bxz, byz = b * (x * y), b * (x * z), b * (y * z)
+    ax, ay, az = a * x, a * y, a * z
+    return np.array(
+        [
+            [1.0 - b * (yy + zz), bxy - az, bxz + ay],
+            [bxy + az, 1.0 - b * (xx + zz), byz - ax],
+            [bxz - ay, byz + ax, 1.0 - b * (xx + yy)],
+        ]
+    )
+
+
+def _rotation_from_vector_array(w: np.ndarray) -> np.ndarray:
+    """``rotation_from_vector`` in numpy, for inputs that are not a plain 3-vector."""
     angle = float(np.linalg.norm(w))
     K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
     if angle < 1e-8:
