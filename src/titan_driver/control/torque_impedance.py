@@ -258,7 +258,8 @@ class TorqueImpedanceController:
             return
         cw, ci, fc = self._cw, self._cint, self._fc
         np.subtract(flags, cw, out=tmp)
-        np.clip(tmp, -self._cw_down, self._cw_up, out=tmp)
+        np.maximum(tmp, -self._cw_down, out=tmp)  # np.clip(tmp, -down, up) without its overhead
+        np.minimum(tmp, self._cw_up, out=tmp)
         cw += tmp
         if not cw.any():
             return
@@ -308,8 +309,13 @@ class TorqueImpedanceController:
             qdd = np.linalg.solve(jacobian, rhs)
         except np.linalg.LinAlgError as exc:
             raise KinematicsError("torque impedance: the Jacobian is singular; cannot resolve accelerations") from exc
-        h = self.dynamics.mass_matrix(q)
-        g = self.dynamics.gravity_torque(q)
+        dyn = self.dynamics
+        both = getattr(dyn, "mass_and_gravity", None)  # one evaluation of H and g where the model offers it
+        if both is not None:
+            h, g = both(q)
+        else:
+            h = dyn.mass_matrix(q)
+            g = dyn.gravity_torque(q)
         tau = self._tau
         np.dot(h, qdd, out=tau)
         tau += g
@@ -317,9 +323,11 @@ class TorqueImpedanceController:
         np.multiply(wrench, self.wrench_feedforward, out=tmp)
         tmp -= self._fc
         tau -= np.dot(jacobian.T, tmp, out=self._err)
-        if not np.all(np.isfinite(tau)):
+        if not all(map(math.isfinite, tau.tolist())):
             raise KinematicsError("torque impedance: non-finite joint torque (singular Jacobian or bad input)")
         lim = self.torque_limits
         np.greater(np.abs(tau, out=tmp), lim, out=self._sat)
-        np.clip(tau, self._neg_limits, lim, out=tau)
+        # np.clip(tau, -lim, lim) without its Python-level overhead (tau is finite here)
+        np.maximum(tau, self._neg_limits, out=tau)
+        np.minimum(tau, lim, out=tau)
         return self._cmd
