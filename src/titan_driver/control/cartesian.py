@@ -216,7 +216,10 @@ class CartesianController:
     def _bound_target(self) -> None:
         ft = self.force_target
         assert ft is not None
-        self.rate.set_bounds(ft.dof, *ft.bounds())
+        lo, hi = ft.bounds()
+        rate, i = self.rate, ft.dof
+        if rate.lower[i] != lo or rate.upper[i] != hi:  # set (and validate) only when they change
+            rate.set_bounds(i, lo, hi)
 
     # the cycle -------------------------------------------------------------------------------
     def _freeze(self, driver: Any, kind: str, reason: str, **info: Any) -> None:
@@ -285,7 +288,7 @@ class CartesianController:
         traj = rate.step(t)
         # Estimate only with x_v at rest (for ESTIMATE_REST): sliding or approaching, or just after, the force
         # is not the two-spring equilibrium.
-        self._rest = 0 if traj.velocity.any() else self._rest + 1
+        self._rest = 0 if any(traj.velocity.tolist()) else self._rest + 1  # any() on a list: no numpy overhead
         if ft is not None and self.estimator is not None and self._rest >= self._rest_needed:
             self.estimate = self.estimator.update(ft.nominal_force, ft.pressing_force(wrench))
             est = self.estimate
@@ -312,7 +315,7 @@ class CartesianController:
             )
             if ev.kind == "trip" and ev.action == "freeze":
                 self.rate.freeze(ev.dof)
-        if not state.frozen.any() and self.rate.frozen.any():
+        if not any(state.frozen.tolist()) and any(self.rate.frozen.tolist()):
             self.rate.release()
 
     def _position_cycle(self, driver: Any, wrench: np.ndarray) -> None:
@@ -352,7 +355,7 @@ class CartesianController:
             return
         ref = cmd.reference
         self.x_c[:] = ref.position if ref is not None else self.x_v
-        if cmd.saturated.any():
+        if any(cmd.saturated.tolist()):
             driver.emit("torque_saturated", joints=[int(i) for i in np.flatnonzero(cmd.saturated)])
         driver.q_command = np.array(q, dtype=float)
         driver.send_torques(cmd.torque)

@@ -180,7 +180,7 @@ class Tirt:
                 f.v[small] = 0.0
                 f.a[small] = 0.0
             self._tail = bool(f.e.any() or f.v.any())
-        elif not self._tail and contact.any():
+        elif not self._tail and any(contact.tolist()):
             self._tail = True
         r = self._ref
         np.add(x_v, f.e, out=r.position)

@@ -245,7 +245,7 @@ class TorqueImpedanceController:
         a += tmp
         a += r.acceleration
         T = self._period
-        held = self._sat.any()  # anti-windup: no integration while a joint torque is clipped
+        held = any(self._sat.tolist())  # anti-windup: no integration while a joint torque is clipped
         flags = r.in_contact
         if not held:
             # the tracking integral runs on the free DOFs and holds its value on those in contact
@@ -261,7 +261,7 @@ class TorqueImpedanceController:
         np.maximum(tmp, -self._cw_down, out=tmp)  # np.clip(tmp, -down, up) without its overhead
         np.minimum(tmp, self._cw_up, out=tmp)
         cw += tmp
-        if not cw.any():
+        if not any(cw.tolist()):
             return
         if not held:
             np.multiply(err, T, out=tmp)
