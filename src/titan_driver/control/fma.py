@@ -214,21 +214,26 @@ class FmaSupervisor:
         s = self._state
         s.value[:] = wrench
         events: list[FmaEvent] = []
-        th = s.threshold
+        # Read as Python lists (numpy scalar indexing is the bulk of the cost); each DOF's entries are read
+        # before that DOF's own are written, so the snapshots stay valid.
+        th = s.threshold.tolist()
+        values = s.value.tolist()
+        frozen = s.frozen.tolist()
+        tripped = s.tripped.tolist()
         for i in range(N_DOF):
             thr = th[i]
             if thr <= 0.0:
                 continue
-            f = s.value[i]
+            f = values[i]
             mag = abs(f)
             if self.actions[i] == "freeze":
-                if mag > thr and not s.frozen[i]:
+                if mag > thr and not frozen[i]:
                     s.frozen[i] = True
                     s.tripped[i] = True
                     events.append(self._event(t, i, "trip"))
                 continue
             # accommodate
-            if not s.tripped[i]:
+            if not tripped[i]:
                 if mag > thr:
                     s.tripped[i] = True
                     events.append(self._event(t, i, "trip"))
