@@ -251,10 +251,8 @@ class CartesianController:
     def _velocities(self, driver: Any) -> np.ndarray:
         """Joint velocities: the nodes' own in torque mode, else a backward difference of q."""
         q = driver.q
-        fresh = all(
-            n.feedback.velocity_stamp is not None and n.feedback.velocity_stamp >= driver.clock.now() - 1e-9
-            for n in driver.nodes
-        )
+        since = driver.clock.now() - 1e-9  # read once: every stamp was set before this cycle's computation
+        fresh = all(n.feedback.velocity_stamp is not None and n.feedback.velocity_stamp >= since for n in driver.nodes)
         if fresh:
             qd = np.array(driver.qd, dtype=float)
         elif self._q_prev is None:
