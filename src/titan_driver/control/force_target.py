@@ -20,20 +20,13 @@ from __future__ import annotations
 
 import math
 
-from titan_driver.control.impedance import CARTESIAN_DOFS, FloatArray, dof_index
+from titan_driver.control.impedance import CARTESIAN_DOFS, FloatArray, dof_index, positive_finite
 from titan_driver.control.ramp import VectorRamp
 from titan_driver.errors import ConfigError
 
 
 def _positive(value: float, what: str) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ConfigError(f"force target: {what} must be a positive finite number, got {value!r}")
-    return float(value)
+    return positive_finite(value, what, "force target")
 
 
 class ForceTarget:

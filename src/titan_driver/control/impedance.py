@@ -33,6 +33,13 @@ FloatArray = npt.NDArray[np.float64]
 VectorLike = float | Sequence[float] | npt.ArrayLike
 
 
+def positive_finite(value: float, what: str, owner: str) -> float:
+    """``value`` as a float, or ConfigError naming ``owner`` and ``what`` when it is not a positive finite number."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value) or value <= 0:
+        raise ConfigError(f"{owner}: {what} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
 def dof_index(dof: int | str) -> int:
     """Return the index (0..5) of a Cartesian DOF given by name (``"Z"``, ``"roll"``, any case) or index."""
     if isinstance(dof, bool):

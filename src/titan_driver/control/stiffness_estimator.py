@@ -29,6 +29,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from titan_driver.control.impedance import positive_finite
 from titan_driver.errors import ConfigError
 
 
@@ -53,14 +54,7 @@ class StiffnessEstimate:
 
 
 def _positive(value: float, what: str) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float)
-        or not math.isfinite(value)
-        or value <= 0
-    ):
-        raise ConfigError(f"stiffness estimator: {what} must be a positive finite number, got {value!r}")
-    return float(value)
+    return positive_finite(value, what, "stiffness estimator")
 
 
 class StiffnessEstimator:
