@@ -85,10 +85,14 @@ def station_process(tmp_path: Path, *, start_mode: str = "cartesian") -> Iterato
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sock = tmp_path / "run" / "titan-arm0.sock"
+    # On a loaded 2-core machine this test's Textual app and the station's threads share the cores;
+    # wider watchdogs keep a late heartbeat from freezing the arm in the middle of a console test.
+    overlay = tmp_path / "loaded-machine.yaml"
+    overlay.write_text("arm: {heartbeat_timeout: 1.5 s}\njr3: {stale_timeout: 1 s}\n")
     log = (tmp_path / "driver.log").open("wb")
     proc = subprocess.Popen(
         [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--listen", endpoint,
-         "--control-socket", str(sock), "--start-mode", start_mode, "--events"],
+         "--control-socket", str(sock), "--start-mode", start_mode, "--events", "--config", str(overlay)],
         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
     try:

@@ -52,9 +52,16 @@ def tool_z(text: str) -> float:
 
 
 @pytest.fixture
-def demo():
+def demo(tmp_path):
     subprocess.run(["tmux", "kill-session", "-t", SESSION], capture_output=True)
-    command = f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()}"
+    # On a loaded 2-core machine tmux, the console and the station share the cores: wider watchdogs
+    # keep a late heartbeat from freezing the arm in the middle of the test.
+    overlay = tmp_path / "loaded-machine.yaml"
+    overlay.write_text("arm: {heartbeat_timeout: 1.5 s}\njr3: {stale_timeout: 1 s}\n")
+    command = (
+        f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()} "
+        f"--config {overlay}"
+    )
     tmux("new-session", "-d", "-s", SESSION, "-x", "80", "-y", "24", command)
     yield
     subprocess.run(["tmux", "send-keys", "-t", SESSION, "C-q"], capture_output=True)

@@ -313,10 +313,15 @@ class ArmDriver:
         self.cartesian_controller.command_rate(self.clock.now(), rates)
 
     def set_fma_threshold(self, dof: int | str, value: float) -> None:
-        """FMA threshold of one DOF (N for X, Y, Z; N m for roll, pitch, yaw; 0 = unsupervised), ramped."""
+        """FMA threshold of one DOF (N for X, Y, Z; N m for roll, pitch, yaw; 0 = unsupervised).
+
+        Ramped while force control runs (cartesian mode); at once otherwise, since nothing is then
+        commanded from it (and the ramp only advances with the cartesian cycle).
+        """
         try:
             i = dof_index(dof)
-            events = self.cartesian_controller.fma.set_threshold(i, value)
+            ramp = None if self.mode == Mode.CARTESIAN else 0.0
+            events = self.cartesian_controller.fma.set_threshold(i, value, ramp_time=ramp)
         except ConfigError as exc:
             raise CommandRejected(str(exc)) from exc
         for ev in events:
