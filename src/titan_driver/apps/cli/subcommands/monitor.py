@@ -44,8 +44,8 @@ def plain_line(data: dict, imperial: bool = False) -> str:
     s = data.get("status")
     if s:
         loop = s["loop"]
-        parts.append(f"mode={s['mode']} frozen={s['frozen']} loop={loop['rate_hz']}Hz "
-                     f"misses={loop['deadline_misses']} bus={s['bus_load']}")  # fmt: skip
+        parts.append(f"mode={s['mode']} frozen={s['frozen']} loop={loop['rate_hz']:.1f}Hz "
+                     f"misses={loop['deadline_misses']} bus={100 * s['bus_load']:.1f}%")  # fmt: skip
     p = data.get("pose")
     if p:
         pos = p["pose"]["position"]
