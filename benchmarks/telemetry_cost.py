@@ -64,8 +64,9 @@ def run(seconds: float, with_console: bool, rate: float = 500.0) -> dict[str, ob
         time.sleep(0.05)
     console = None
     if with_console:
-        console = subprocess.Popen([sys.executable, "-c", SUBSCRIBER, str(sock), str(seconds)],
-                                   stdout=subprocess.PIPE, text=True)
+        console = subprocess.Popen(
+            [sys.executable, "-c", SUBSCRIBER, str(sock), str(seconds)], stdout=subprocess.PIPE, text=True
+        )
         time.sleep(1.0)
     misses0 = station.driver.stats.deadline_misses
     cycles0 = station.driver.stats.cycles

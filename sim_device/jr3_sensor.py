@@ -125,9 +125,7 @@ class Jr3SensorModel:
         self._rng = np.random.default_rng(seed)
         fs_f, fs_m = p.full_scales()
         # SI per count; inverse gives counts per SI unit.
-        self._unit = np.array(
-            [f / FULL_SCALE_COUNTS for f in fs_f] + [m / (FULL_SCALE_COUNTS * 10) for m in fs_m]
-        )
+        self._unit = np.array([f / FULL_SCALE_COUNTS for f in fs_f] + [m / (FULL_SCALE_COUNTS * 10) for m in fs_m])
         res = np.array([p.force_resolution] * 3 + [p.moment_resolution] * 3)
         self._res_counts = res / self._unit
         self._sigma = self._res_counts * math.sqrt(11.0 / 12.0)

@@ -35,9 +35,7 @@ class TitanConsole(App[None]):
     TITLE = "Titan console"
     ENABLE_COMMAND_PALETTE = False
 
-    def __init__(
-        self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False
-    ) -> None:
+    def __init__(self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False) -> None:
         super().__init__()
         self.settings = settings
         self.read_only = read_only

@@ -54,9 +54,7 @@ class ConsoleClient:
         if self.commanding:
             self._entities.append(s.liveliness().declare_token(k.console_alive))
             for kind in COMMAND_KINDS:
-                self._cmd_pubs[kind] = s.declare_publisher(
-                    k.cmd(kind), encoding=zenoh.Encoding.APPLICATION_JSON
-                )
+                self._cmd_pubs[kind] = s.declare_publisher(k.cmd(kind), encoding=zenoh.Encoding.APPLICATION_JSON)
         return self
 
     def close(self) -> None:
@@ -139,9 +137,7 @@ def control_client_factory(
     return lambda sink: ConsoleClient(keys, lambda: open_control_client(path), sink, commanding=True)
 
 
-def monitor_client_factory(
-    arm: str, connect: list[str]
-) -> Callable[[Callable[[Message], object]], ConsoleClient]:
+def monitor_client_factory(arm: str, connect: list[str]) -> Callable[[Callable[[Message], object]], ConsoleClient]:
     """The read-only monitor: a peer connected to the driver's public endpoint (or a router)."""
     from titan_driver.apps.telemetry.endpoints import open_session
 

@@ -66,9 +66,7 @@ class ConsoleSettings:
                 f"console bindings: unknown binding id(s) {unknown}; known: {', '.join(BINDING_DEFAULTS)}"
             )
         if not self.speed_levels or not 0 <= self.speed_index < len(self.speed_levels):
-            raise ConfigError(
-                f"console speed_index {self.speed_index} outside speed_levels {self.speed_levels}"
-            )
+            raise ConfigError(f"console speed_index {self.speed_index} outside speed_levels {self.speed_levels}")
         if self.stale_timeout <= 0:
             raise ConfigError(f"console stale_timeout must be > 0 s, got {self.stale_timeout}")
 

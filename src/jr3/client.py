@@ -173,9 +173,7 @@ class Jr3Client:
         elif phase == Jr3Phase.ZERO:
             self.phase = Jr3Phase.RUNNING
             self.initialisations += 1
-            self._on_event(
-                "jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations}
-            )
+            self._on_event("jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations})
         self.step()  # send the next command at once (lockstep: no SYNC needed between them)
 
     def _on_forces(self, msg: can.Message) -> None:
@@ -196,9 +194,7 @@ class Jr3Client:
             return
         self._forces = self._moments = None
         if not self.ready or self.force_full_scales is None or self.moment_full_scales is None:
-            self.network.drops.drop(
-                msg.arbitration_id, DropReason.STALE_NODE, "JR3 data before start-up finished"
-            )
+            self.network.drops.drop(msg.arbitration_id, DropReason.STALE_NODE, "JR3 data before start-up finished")
             return
         limit = FULL_SCALE_COUNTS
         saturated = tuple(abs(c) >= limit for c in (*f, *m))

@@ -116,19 +116,13 @@ def _state(value: int) -> Jr3State:
     try:
         return Jr3State(value)
     except ValueError:
-        raise ProtocolError(
-            f"JR3 acknowledge state {value} is neither 0 (ready) nor 1 (not initialised)"
-        ) from None
+        raise ProtocolError(f"JR3 acknowledge state {value} is neither 0 (ready) nor 1 (not initialised)") from None
 
 
-def counts_to_forces(
-    counts: tuple[int, int, int], full_scales: tuple[int, int, int]
-) -> tuple[float, float, float]:
+def counts_to_forces(counts: tuple[int, int, int], full_scales: tuple[int, int, int]) -> tuple[float, float, float]:
     return tuple(c * fs / FULL_SCALE_COUNTS for c, fs in zip(counts, full_scales, strict=True))  # type: ignore[return-value]
 
 
-def counts_to_moments(
-    counts: tuple[int, int, int], full_scales: tuple[int, int, int]
-) -> tuple[float, float, float]:
+def counts_to_moments(counts: tuple[int, int, int], full_scales: tuple[int, int, int]) -> tuple[float, float, float]:
     k = FULL_SCALE_COUNTS * MOMENT_SCALE_DIVISOR
     return tuple(c * fs / k for c, fs in zip(counts, full_scales, strict=True))  # type: ignore[return-value]

@@ -79,9 +79,7 @@ def test_position_point_stable_with_its_margin(capsys):
     assert pt["k"] == 3e6 and pt["b"] == 1e5 and pt["stable"] is True
     wc = pt["crossover_omega"]
     assert abs(abs(_loop_position(out["params"], 0.0, 3e6, 1e5, wc)) - 1) < 1e-9
-    assert pt["phase_margin_deg"] == pytest.approx(
-        _margin_from_loop(_loop_position, out["params"], 0, 3e6, 1e5, wc)
-    )
+    assert pt["phase_margin_deg"] == pytest.approx(_margin_from_loop(_loop_position, out["params"], 0, 3e6, 1e5, wc))
     assert pt["phase_margin_deg"] > 0
 
 
@@ -114,9 +112,7 @@ def test_human_table_has_units_and_verdict(capsys):
 
 
 def test_torque_without_delay_has_no_boundary(capsys):
-    out = _json(
-        capsys, ["stability", "torque", "--m", "100", "--td", "0", "--k", "1e6", "--b", "10", "--json"]
-    )
+    out = _json(capsys, ["stability", "torque", "--m", "100", "--td", "0", "--k", "1e6", "--b", "10", "--json"])
     assert out["boundary"] == [] and out["point"]["stable"] is True
     assert main(["stability", "torque", "--m", "100", "--td", "0"]) == 0
     assert "no stability boundary" in capsys.readouterr().out

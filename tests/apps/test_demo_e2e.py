@@ -59,8 +59,7 @@ def demo(tmp_path):
     overlay = tmp_path / "loaded-machine.yaml"
     overlay.write_text("arm: {heartbeat_timeout: 1.5 s}\njr3: {stale_timeout: 1 s}\n")
     command = (
-        f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()} "
-        f"--config {overlay}"
+        f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()} --config {overlay}"
     )
     tmux("new-session", "-d", "-s", SESSION, "-x", "80", "-y", "24", command)
     yield

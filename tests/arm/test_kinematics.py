@@ -96,9 +96,7 @@ def test_forward_matches_product_of_exponentials() -> None:
 
 
 def test_forward_with_other_geometry() -> None:
-    g = ArmGeometry(
-        base_height=0.5, shoulder_offset=0.0, upper_arm=1.0, forearm=0.8, wrist_link=0.2, tool_length=0.0
-    )
+    g = ArmGeometry(base_height=0.5, shoulder_offset=0.0, upper_arm=1.0, forearm=0.8, wrist_link=0.2, tool_length=0.0)
     kin = TitanKinematics(g)
     for q in random_configs(20, seed=2):
         p, R = poe_forward(q, g)
@@ -308,9 +306,7 @@ def test_error_singularity_wrist_yaw() -> None:
 
 def test_error_singularity_centre_on_waist_axis() -> None:
     q = config_with_centre_on_waist_axis()
-    with pytest.raises(
-        KinematicsError, match=r"singularity: the wrist-yaw centre is 0\.0000 m from the waist"
-    ):
+    with pytest.raises(KinematicsError, match=r"singularity: the wrist-yaw centre is 0\.0000 m from the waist"):
         KIN.inverse(KIN.forward(q))
 
 

@@ -20,9 +20,7 @@ async def wait_until(pilot, pred, timeout=3.0):
 
 
 def console_for(settings):
-    return make_app(
-        ConsoleSettings(arm=settings.arm), control_client_factory(settings.arm, settings.control_socket)
-    )
+    return make_app(ConsoleSettings(arm=settings.arm), control_client_factory(settings.arm, settings.control_socket))
 
 
 async def test_keys_send_rate_commands_seen_on_the_control_session(source, telemetry_settings):
@@ -72,9 +70,9 @@ async def test_threshold_edit_round_trips_over_zenoh(source, telemetry_settings)
         assert isinstance(app.screen, ConfirmScreen)
         assert "Fz: 88.96 -> 120.50 N" in app.screen.question
         await pilot.press("y")
-        assert await wait_until(
-            pilot, lambda: app.client.take_latest()["fma"]["dofs"][2]["threshold"] == 120.5
-        ), "the next fma sample did not show the new threshold"
+        assert await wait_until(pilot, lambda: app.client.take_latest()["fma"]["dofs"][2]["threshold"] == 120.5), (
+            "the next fma sample did not show the new threshold"
+        )
     edits = [c for c in source.applied if isinstance(c, FmaThresholdCommand)]
     assert [(c.dof, c.threshold) for c in edits] == [(2, 120.5)]
 

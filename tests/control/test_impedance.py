@@ -58,11 +58,7 @@ def test_second_order_step_response_matches_analytic():
     for n in range(1, 200):
         f.step(u)
         t = n * T
-        x = (
-            50.0
-            / k
-            * (1 - math.exp(-z * wn * t) * (math.cos(wd * t) + z / math.sqrt(1 - z * z) * math.sin(wd * t)))
-        )
+        x = 50.0 / k * (1 - math.exp(-z * wn * t) * (math.cos(wd * t) + z / math.sqrt(1 - z * z) * math.sin(wd * t)))
         assert f.e[0] == pytest.approx(x, abs=1e-12)
         # acceleration is that of the equation at the new state
         assert f.a[0] == pytest.approx((50.0 - b * f.v[0] - k * f.e[0]) / m, abs=1e-9)

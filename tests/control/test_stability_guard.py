@@ -88,9 +88,7 @@ def test_torque_guard_refuses_large_stiffness():
     guard = StabilityGuard("torque", TRQ)
     imp = _imp([0] * 6, [1e3] * 6, [1e5] * 6)
     assert not classify_torque(TRQ, 0.0, 1e5, 1e3).stable
-    with pytest.raises(
-        StabilityError, match="DOF roll: j = 0 kg m\\^2, b = 1000 N m s/rad, k = 100000 N m/rad"
-    ):
+    with pytest.raises(StabilityError, match="DOF roll: j = 0 kg m\\^2, b = 1000 N m s/rad, k = 100000 N m/rad"):
         guard.check(imp)
 
 

@@ -26,9 +26,7 @@ def _spool_gain(freq_hz: float, dt: float, amplitude: float = 0.1) -> np.ndarray
         hyd.step(np.full(6, amplitude * math.sin(2 * math.pi * freq_hz * t[i])), w)
         x[i] = hyd.spool
     keep = t >= 4 / freq_hz  # let the transient die
-    basis = np.column_stack(
-        [np.sin(2 * math.pi * freq_hz * t[keep]), np.cos(2 * math.pi * freq_hz * t[keep])]
-    )
+    basis = np.column_stack([np.sin(2 * math.pi * freq_hz * t[keep]), np.cos(2 * math.pi * freq_hz * t[keep])])
     coef, *_ = np.linalg.lstsq(basis, x[keep], rcond=None)
     return np.hypot(coef[0], coef[1]) / amplitude
 

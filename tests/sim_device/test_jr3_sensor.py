@@ -44,9 +44,7 @@ def test_counts_scaling_forces_and_moments():
     # Loaded minus unloaded means: the one noisy sample taken as the zero cancels out.
     mean = _reads(s, wrench, 4000)[100:].mean(axis=0) - _reads(s, np.zeros(6), 4000)[100:].mean(axis=0)
     forces, moments = s.full_scales()
-    expected = np.concatenate(
-        [wrench[:3] * 16384 / np.array(forces), wrench[3:] * 16384 * 10 / np.array(moments)]
-    )
+    expected = np.concatenate([wrench[:3] * 16384 / np.array(forces), wrench[3:] * 16384 * 10 / np.array(moments)])
     assert mean == pytest.approx(expected, abs=1.0)  # counts (noise of the mean: < 0.3 count)
     # And the host's conversion (N = counts * fs / 16384, N m = counts * fs / 163840) gives SI back.
     si = np.concatenate([mean[:3] * np.array(forces) / 16384, mean[3:] * np.array(moments) / 163840])

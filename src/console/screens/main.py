@@ -130,9 +130,7 @@ class MainScreen(Screen[None]):
 
     def on_driver_liveliness(self, message: DriverLiveliness) -> None:
         self.driver_alive = message.alive
-        self.query_one(EventLog).add(
-            "driver alive" if message.alive else "DRIVER GONE (liveliness token lost)"
-        )
+        self.query_one(EventLog).add("driver alive" if message.alive else "DRIVER GONE (liveliness token lost)")
         self.check_link()
 
     def _redraw_if_dirty(self) -> None:
@@ -289,9 +287,7 @@ class MainScreen(Screen[None]):
         self.redraw()
 
     def action_faster(self) -> None:
-        self.console.speed_index = min(
-            self.console.speed_index + 1, len(self.console.settings.speed_levels) - 1
-        )
+        self.console.speed_index = min(self.console.speed_index + 1, len(self.console.settings.speed_levels) - 1)
         self._draw_jog()
 
     def action_slower(self) -> None:

@@ -61,9 +61,7 @@ def _vector(name: str, values: object, n: int, positive: bool) -> np.ndarray:
     if arr.shape != (n,) or not np.all(np.isfinite(arr)):
         raise ConfigError(f'"{name}" must be {n} finite numbers, got {values!r}')
     if positive and not np.all(arr > 0.0):
-        raise ConfigError(
-            f'"{name}" must all be > 0 (they keep the mass matrix positive definite), got {values!r}'
-        )
+        raise ConfigError(f'"{name}" must all be > 0 (they keep the mass matrix positive definite), got {values!r}')
     if not np.all(arr >= 0.0):
         raise ConfigError(f'"{name}" must all be >= 0, got {values!r}')
     return arr

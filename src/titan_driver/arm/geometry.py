@@ -98,9 +98,7 @@ class JointLimits:
         self.upper = np.array(self.upper, dtype=float)
         for label, arr in (("lower", self.lower), ("upper", self.upper)):
             if arr.shape != (N_JOINTS,) or not np.all(np.isfinite(arr)):
-                raise ConfigError(
-                    f"joint limits {label!r} must be {N_JOINTS} finite angles in rad, got {arr!r}"
-                )
+                raise ConfigError(f"joint limits {label!r} must be {N_JOINTS} finite angles in rad, got {arr!r}")
         bad = [JOINT_NAMES[i] for i in range(N_JOINTS) if not self.lower[i] < self.upper[i]]
         if bad:
             raise ConfigError(f"joint limits: lower must be below upper for {', '.join(bad)}")
@@ -134,9 +132,7 @@ def as_joint_vector(q: object) -> np.ndarray:
     except (TypeError, ValueError) as exc:
         raise KinematicsError(f"joint vector must be {N_JOINTS} numbers, got {q!r}") from exc
     if arr.shape != (N_JOINTS,):
-        raise KinematicsError(
-            f"joint vector must have shape ({N_JOINTS},) {JOINT_NAMES}, got shape {arr.shape}"
-        )
+        raise KinematicsError(f"joint vector must have shape ({N_JOINTS},) {JOINT_NAMES}, got shape {arr.shape}")
     if not np.all(np.isfinite(arr)):
         raise KinematicsError(f"joint vector has a non-finite angle: {arr!r}")
     return arr

@@ -38,9 +38,7 @@ class Pose:
         """The pose of a ``[x, y, z, roll, pitch, yaw]`` vector (m, rad)."""
         arr = np.asarray(v, dtype=float)
         if arr.shape != (6,) or not np.all(np.isfinite(arr)):
-            raise KinematicsError(
-                f"pose vector must be 6 finite numbers [x, y, z, roll, pitch, yaw], got {v!r}"
-            )
+            raise KinematicsError(f"pose vector must be 6 finite numbers [x, y, z, roll, pitch, yaw], got {v!r}")
         return cls(arr[:3].copy(), rpy_to_rotation(arr[3:]))
 
     def as_matrix(self) -> np.ndarray:

@@ -33,9 +33,7 @@ SECTION_FILES = ("bus", "arm", "jr3", "control", "telemetry", "sim", "experiment
 def default_config_files() -> list[Path]:
     """The shipped defaults, one file per section."""
     return [
-        DEFAULT_CONFIG_DIR / f"{name}.yaml"
-        for name in SECTION_FILES
-        if (DEFAULT_CONFIG_DIR / f"{name}.yaml").is_file()
+        DEFAULT_CONFIG_DIR / f"{name}.yaml" for name in SECTION_FILES if (DEFAULT_CONFIG_DIR / f"{name}.yaml").is_file()
     ]
 
 
@@ -57,9 +55,7 @@ def _read_yaml(path: Path) -> dict[str, Any]:
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ConfigError(
-            f"{path}: expected a mapping of sections at the top level, got {type(data).__name__}"
-        )
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level, got {type(data).__name__}")
     return data
 
 

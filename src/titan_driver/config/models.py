@@ -41,9 +41,7 @@ DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 class Section(BaseModel):
     """Base of every section: unknown keys are errors, values are checked on assignment too."""
 
-    model_config = ConfigDict(
-        extra="forbid", validate_assignment=True, frozen=False, use_attribute_docstrings=True
-    )
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False, use_attribute_docstrings=True)
 
 
 class BusConfig(Section):
@@ -85,8 +83,7 @@ class JointConfig(Section):
     def _limits_ordered(self) -> JointConfig:
         if not self.lower < self.upper:
             raise ValueError(
-                f"lower: joint {self.name!r}: lower limit {self.lower:.6g} rad must be below "
-                f"upper {self.upper:.6g} rad"
+                f"lower: joint {self.name!r}: lower limit {self.lower:.6g} rad must be below upper {self.upper:.6g} rad"
             )
         return self
 
@@ -322,7 +319,6 @@ class TitanConfig(Section):
         servo_ids = [n.node_id for n in self.arm.nodes]
         if self.jr3.node_id in servo_ids:
             raise ValueError(
-                f"jr3.node_id: JR3 node ID {self.jr3.node_id} is also a servo node ID "
-                f"(arm.nodes: {servo_ids})"
+                f"jr3.node_id: JR3 node ID {self.jr3.node_id} is also a servo node ID (arm.nodes: {servo_ids})"
             )
         return self

@@ -52,12 +52,8 @@ def _per_dof(linear: units.Kind, angular: units.Kind) -> Any:
 
 
 Wrench6 = Annotated[list[float], _six(_wrench_component)]
-Stiffness6 = Annotated[
-    list[float], _per_dof(units.STIFFNESS, units.Kind("rotational stiffness", "N m/rad", "N*m"))
-]
-Damping6 = Annotated[
-    list[float], _per_dof(units.DAMPING, units.Kind("rotational damping", "N m s/rad", "N*m*s"))
-]
+Stiffness6 = Annotated[list[float], _per_dof(units.STIFFNESS, units.Kind("rotational stiffness", "N m/rad", "N*m"))]
+Damping6 = Annotated[list[float], _per_dof(units.DAMPING, units.Kind("rotational damping", "N m s/rad", "N*m*s"))]
 Mass6 = Annotated[list[float], _per_dof(units.MASS, units.INERTIA)]
 Rate6 = Annotated[list[float], _per_dof(units.VELOCITY, units.ANGULAR_VELOCITY)]
 

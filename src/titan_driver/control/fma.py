@@ -92,14 +92,8 @@ PRESETS: dict[str, FmaSettings] = {
 
 
 def _check_threshold(dof: int, value: float) -> float:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | float | np.floating)
-        or not math.isfinite(value)
-    ):
-        raise ConfigError(
-            f"FMA threshold of DOF {CARTESIAN_DOFS[dof]} must be a finite number, got {value!r}"
-        )
+    if isinstance(value, bool) or not isinstance(value, int | float | np.floating) or not math.isfinite(value):
+        raise ConfigError(f"FMA threshold of DOF {CARTESIAN_DOFS[dof]} must be a finite number, got {value!r}")
     if value < 0.0:
         raise ConfigError(
             f"FMA threshold of DOF {CARTESIAN_DOFS[dof]} must be >= 0 {VALUE_UNITS[dof]} "

@@ -58,9 +58,7 @@ class ForceTarget:
             raise ConfigError(f"force target: ramp time must be >= 0 s, got {ramp_time!r}")
         self.k_e_tolerance = float(k_e_tolerance)
         self._k_e: float | None = None
-        self._ramp = VectorRamp(
-            [self._target_setpoint()], period, what=f"force target of {CARTESIAN_DOFS[self.dof]}"
-        )
+        self._ramp = VectorRamp([self._target_setpoint()], period, what=f"force target of {CARTESIAN_DOFS[self.dof]}")
 
     @property
     def k_e(self) -> float | None:

@@ -42,9 +42,7 @@ class VectorRamp:
     after ``duration``). A new target set mid-ramp starts from the present value, so there is no step.
     """
 
-    def __init__(
-        self, initial: VectorLike, period: float, *, shape: str = "cosine", what: str = "value"
-    ) -> None:
+    def __init__(self, initial: VectorLike, period: float, *, shape: str = "cosine", what: str = "value") -> None:
         if shape not in RAMP_SHAPES:
             raise ConfigError(f"{what} ramp shape must be one of {', '.join(RAMP_SHAPES)}, got {shape!r}")
         if not (isinstance(period, int | float) and math.isfinite(period) and period > 0.0):

@@ -93,9 +93,7 @@ def _axis_values(impedance: Any, name: str) -> np.ndarray:
             raise StabilityError(f"impedance {name} is not diagonal: the guard checks decoupled DOFs only")
         values = np.diag(values).copy()
     if values.shape != (6,):
-        raise StabilityError(
-            f"impedance {name} must have 6 values (X..yaw) or be 6x6 diagonal, got {values.shape}"
-        )
+        raise StabilityError(f"impedance {name} must have 6 values (X..yaw) or be 6x6 diagonal, got {values.shape}")
     for dof, v in zip(DOF_NAMES, values, strict=True):
         if not math.isfinite(v) or v < 0:
             raise StabilityError(f"DOF {dof}: impedance {name} = {v!r} must be finite and >= 0")

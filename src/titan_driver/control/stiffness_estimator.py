@@ -123,14 +123,10 @@ class StiffnessEstimator:
         """Add one sample; return the report (state and estimate)."""
         f_n, f_e = float(nominal_force), float(measured_force)
         if not (math.isfinite(f_n) and math.isfinite(f_e)):
-            raise ValueError(
-                f"stiffness estimator: forces must be finite, got {nominal_force!r}, {measured_force!r}"
-            )
+            raise ValueError(f"stiffness estimator: forces must be finite, got {nominal_force!r}, {measured_force!r}")
         if f_e < self.min_force or f_n < self.min_force:
             self._count = 0
-            self._report = StiffnessEstimate(
-                EstimatorState.NOT_IN_CONTACT, self._k_e, self._alpha(), f_e, 0.0, False
-            )
+            self._report = StiffnessEstimate(EstimatorState.NOT_IN_CONTACT, self._k_e, self._alpha(), f_e, 0.0, False)
             return self._report
         if abs(f_n - self._f_n_last) > 1e-9 * abs(f_n):
             self._count = 0  # the placement moved: the springs are settling to a new force; refill the window
@@ -140,9 +136,7 @@ class StiffnessEstimator:
         self._head = (self._head + 1) % n
         self._count = min(self._count + 1, n)
         if self._count < n:
-            self._report = StiffnessEstimate(
-                EstimatorState.SETTLING, self._k_e, self._alpha(), f_e, 0.0, False
-            )
+            self._report = StiffnessEstimate(EstimatorState.SETTLING, self._k_e, self._alpha(), f_e, 0.0, False)
             return self._report
         # window in time order: oldest at head
         o = self._order
@@ -153,22 +147,16 @@ class StiffnessEstimator:
         std = float(o.std())
         slope = float(np.dot(self._tc, o)) / self._stt
         if std > self.max_std or abs(slope) > self.max_slope:
-            self._report = StiffnessEstimate(
-                EstimatorState.SETTLING, self._k_e, self._alpha(), mean, std, False
-            )
+            self._report = StiffnessEstimate(EstimatorState.SETTLING, self._k_e, self._alpha(), mean, std, False)
             return self._report
         gap = f_n - mean
         if gap < -self.resolution:
-            self._report = StiffnessEstimate(
-                EstimatorState.INCONSISTENT, self._k_e, self._alpha(), mean, std, False
-            )
+            self._report = StiffnessEstimate(EstimatorState.INCONSISTENT, self._k_e, self._alpha(), mean, std, False)
             return self._report
         capped = gap <= self.resolution or self.stiffness * mean / gap > self.k_e_max
         self._k_e = self.k_e_max if capped else self.stiffness * mean / gap
         self._capped = capped
-        self._report = StiffnessEstimate(
-            EstimatorState.ESTIMATED, self._k_e, self._alpha(), mean, std, capped
-        )
+        self._report = StiffnessEstimate(EstimatorState.ESTIMATED, self._k_e, self._alpha(), mean, std, capped)
         return self._report
 
     def _alpha(self) -> float | None:

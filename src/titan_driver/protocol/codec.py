@@ -89,9 +89,7 @@ def _build_encoder(codec: MessageCodec) -> Callable[[Sequence[float]], bytes]:
         mask = (1 << s.length) - 1
         lines.append(f"    x = values[{i}]")
         lines.append("    if not _isfinite(x):")
-        lines.append(
-            f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is not finite\' % (x,))'
-        )
+        lines.append(f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is not finite\' % (x,))')
         if s.is_integer:
             lines.append("    n = _round(x)")
         elif s.offset == 0:

@@ -68,9 +68,7 @@ def _codec_from_cantools(message: object) -> MessageCodec:
     signals = []
     for s in message.signals:  # type: ignore[attr-defined]
         if s.byte_order != "little_endian":
-            raise ProtocolError(
-                f'signal "{s.name}" of "{message.name}": only little-endian signals are supported'
-            )  # type: ignore[attr-defined]
+            raise ProtocolError(f'signal "{s.name}" of "{message.name}": only little-endian signals are supported')  # type: ignore[attr-defined]
         signals.append(
             SignalLayout(
                 name=s.name,

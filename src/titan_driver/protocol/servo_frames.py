@@ -107,9 +107,7 @@ class ServoFrames:
             frames.append((self.command_b_id, self._cmd_b.encode((sp[2], int(enable), counter))))
         return frames
 
-    def torque_command(
-        self, torques: Sequence[float], counter: int, enable: bool = True
-    ) -> tuple[int, bytes]:
+    def torque_command(self, torques: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
         t = self._pad(torques)
         return self.torque_id, self._torque.encode((t[0], t[1], t[2], int(enable), counter))
 

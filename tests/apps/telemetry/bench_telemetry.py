@@ -66,9 +66,7 @@ def main() -> None:
         receiver(args.receiver, args.cycles)
         return
     tmp = tempfile.mkdtemp(prefix="titan-bench-")
-    settings = ServiceSettings(
-        listen=(f"tcp/127.0.0.1:{free_port()}",), control_socket=f"{tmp}/titan-arm0.sock"
-    )
+    settings = ServiceSettings(listen=(f"tcp/127.0.0.1:{free_port()}",), control_socket=f"{tmp}/titan-arm0.sock")
     snap = demo_snapshot()
     # encoding alone
     t0 = time.perf_counter()
@@ -111,9 +109,7 @@ def main() -> None:
     med, p99, worst = (1e6 * statistics.median(costs), 1e6 * pct(costs, 0.99), 1e6 * max(costs))
     print(f"publish_fast (encode + put on 2 sessions, 2 subscribers): median {med:.1f} us, p99 {p99:.1f} us, "
           f"max {worst:.1f} us")  # fmt: skip
-    for name, r in zip(
-        ("control unix socket (console)", "public tcp loopback (monitor)"), results, strict=True
-    ):
+    for name, r in zip(("control unix socket (console)", "public tcp loopback (monitor)"), results, strict=True):
         print(f"latency {name}: n={r['n']} median {r['median_ms']:.3f} ms, p99 {r['p99_ms']:.3f} ms, "
               f"max {r['max_ms']:.3f} ms")  # fmt: skip
 

@@ -70,9 +70,7 @@ class TelemetrySource:
     """Publishes ``demo_snapshot`` at ``rate_hz`` and applies accepted commands to the next one."""
 
     def __init__(self, settings: ServiceSettings, rate_hz: float = 100.0, config: dict | None = None) -> None:
-        self.service = TelemetryService(
-            settings, config_provider=lambda: config or {"arm": {"name": settings.arm}}
-        )
+        self.service = TelemetryService(settings, config_provider=lambda: config or {"arm": {"name": settings.arm}})
         self.rate_hz = rate_hz
         self.applied: list[object] = []
         self.snapshot = demo_snapshot()

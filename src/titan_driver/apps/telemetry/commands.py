@@ -125,8 +125,7 @@ def _parse_rate(body: dict[str, Any], limits: CommandLimits, received: float) ->
             raise CommandRejected(f'rate command: field "rate[{i}]" ({names[i]}) must be a finite number')
         if abs(v) > lim:
             raise CommandRejected(
-                f'rate command: field "rate[{i}]" ({names[i]}) = {v:g} {units[i]} exceeds the limit '
-                f"{lim:g} {units[i]}"
+                f'rate command: field "rate[{i}]" ({names[i]}) = {v:g} {units[i]} exceeds the limit {lim:g} {units[i]}'
             )
         values.append(float(v))
     seq = body.get("seq", 0)
@@ -182,9 +181,7 @@ def parse_command(
         if not isinstance(mode, str) or not mode:
             raise CommandRejected(f'mode command: field "mode" must be a non-empty string, got {mode!r}')
         if limits.modes is not None and mode not in limits.modes:
-            raise CommandRejected(
-                f'mode command: field "mode" = "{mode}" is not one of {", ".join(limits.modes)}'
-            )
+            raise CommandRejected(f'mode command: field "mode" = "{mode}" is not one of {", ".join(limits.modes)}')
         return ModeCommand(mode, sent, received)
     if kind == "freeze":
         reason = body.get("reason", "operator")

@@ -42,9 +42,7 @@ def session_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> z
     # a console or monitor started before the driver keeps trying to connect instead of failing
     conf.insert_json5("connect/exit_on_failure", "false")
     conf.insert_json5("connect/timeout_ms", "1")
-    conf.insert_json5(
-        "connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}'
-    )
+    conf.insert_json5("connect/retry", '{"period_init_ms": 200, "period_max_ms": 1000, "period_increase_factor": 2}')
     return conf
 
 

@@ -23,9 +23,7 @@ class ArmKeys:
 
     def __post_init__(self) -> None:
         if not _ARM_NAME.match(self.arm):
-            raise ConfigError(
-                f'arm name "{self.arm}" is not a valid zenoh key chunk: use letters, digits, "_" or "-"'
-            )
+            raise ConfigError(f'arm name "{self.arm}" is not a valid zenoh key chunk: use letters, digits, "_" or "-"')
 
     @property
     def prefix(self) -> str:

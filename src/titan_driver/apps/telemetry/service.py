@@ -261,9 +261,7 @@ class TelemetryService:
                 self._reject_log[key] = (last, suppressed + 1)
                 return
             self._reject_log[key] = (now, 0)
-        self.event(
-            "command_rejected", source="remote", key=key, reason=REMOTE_REJECT_REASON, suppressed=suppressed
-        )
+        self.event("command_rejected", source="remote", key=key, reason=REMOTE_REJECT_REASON, suppressed=suppressed)
 
     def _console_changed(self, alive: bool) -> None:
         if alive:

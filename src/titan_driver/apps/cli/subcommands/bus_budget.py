@@ -16,9 +16,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     add_config_argument(parser)
     parser.add_argument("--rate", type=float, required=True, metavar="HZ", help="control rate")
-    parser.add_argument(
-        "--bitrate", type=int, default=1_000_000, metavar="BPS", help="bit rate (default 1 Mbit/s)"
-    )
+    parser.add_argument("--bitrate", type=int, default=1_000_000, metavar="BPS", help="bit rate (default 1 Mbit/s)")
     parser.add_argument(
         "--approach",
         choices=("position", "torque"),
@@ -38,17 +36,13 @@ def _run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(budget.as_dict(), indent=1))
         return 0
-    print(
-        f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based):"
-    )
+    print(f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based):")
     print(f"  {'frame':<22} {'ID':>6} {'bytes':>5} {'per cycle':>9} {'bits (worst)':>12}  direction")
     for f in budget.frames:
         print(
             f"  {f.name:<22} {f'0x{f.can_id:03X}':>6} {f.dlc:>5} {f.per_cycle:>9.2f} {f.bits_worst:>12}  {f.direction}"
         )
-    print(
-        f"  {'total':<22} {'':>6} {'':>5} {budget.frames_per_cycle:>9.2f} {budget.bits_per_cycle_worst:>12.1f}"
-    )
+    print(f"  {'total':<22} {'':>6} {'':>5} {budget.frames_per_cycle:>9.2f} {budget.bits_per_cycle_worst:>12.1f}")
     period_us = 1e6 / args.rate
     print(
         f"Period {period_us:.0f} us; worst-case bus time {budget.bits_per_cycle_worst / args.bitrate * 1e6:.0f} us; "

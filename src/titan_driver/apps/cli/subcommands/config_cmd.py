@@ -13,9 +13,7 @@ from titan_driver.config import default_config_files, load_config, resolved_dict
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser("config", help="validate and show configuration", description=__doc__)
     sub = parser.add_subparsers(dest="config_command", metavar="COMMAND", required=True)
-    check = sub.add_parser(
-        "check", help="validate FILEs (overlaid on the shipped defaults) and print them in SI"
-    )
+    check = sub.add_parser("check", help="validate FILEs (overlaid on the shipped defaults) and print them in SI")
     check.add_argument("files", nargs="*", metavar="FILE", help="YAML files (default: the shipped ones)")
     check.add_argument(
         "--no-defaults",

@@ -19,9 +19,7 @@ from titan_driver.apps.cli.common import (
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser(
-        "sim", help="run the simulated arm and JR3 on the CAN bus", description=__doc__
-    )
+    parser = subparsers.add_parser("sim", help="run the simulated arm and JR3 on the CAN bus", description=__doc__)
     add_bus_arguments(parser)
     add_config_argument(parser)
     parser.add_argument(
@@ -29,9 +27,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="advance exactly one control period per SYNC (deterministic; tests and experiments)",
     )
-    parser.add_argument(
-        "--rate", type=float, metavar="HZ", help="control rate for lockstep (default: configured)"
-    )
+    parser.add_argument("--rate", type=float, metavar="HZ", help="control rate for lockstep (default: configured)")
     parser.add_argument("--seed", type=int, help="random seed (default: configured)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S simulated seconds")
     parser.add_argument(

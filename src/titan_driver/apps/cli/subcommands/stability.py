@@ -41,9 +41,7 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--b", type=_finite, help="target damping of a point to classify (N s/m); needs --k")
     p.add_argument("--points", type=int, default=20, help="boundary points to list (default 20)")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
-    p.add_argument(
-        "--plot", metavar="FILE.png", help="draw b over k (log-log) for several delays into FILE.png"
-    )
+    p.add_argument("--plot", metavar="FILE.png", help="draw b over k (log-log) for several delays into FILE.png")
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -193,17 +191,13 @@ def _plot(args: argparse.Namespace, verdict: PointVerdict | None) -> None:
         ax.set_ylim(*blim)
         _label_sides(ax, args, curves, klim, blim)
     if verdict is not None and args.k > 0 and args.b > 0:
-        margin = (
-            "no crossover" if verdict.phase_margin_deg is None else f"PM {verdict.phase_margin_deg:.1f} deg"
-        )
+        margin = "no crossover" if verdict.phase_margin_deg is None else f"PM {verdict.phase_margin_deg:.1f} deg"
         state = "stable" if verdict.stable else "unstable"
         ax.plot([args.k], [args.b], "ko", ms=7, zorder=5)
         ax.annotate(f"  point: {state}, {margin}", (args.k, args.b), fontsize=9, va="center")
     j = f", j = {args.j:g} kg" if args.j else ""
     if args.approach == "position":
-        title = (
-            f"position based: $k_m$ = {args.km:g} N/m, $b_m$ = {args.bm:g} N s/m, $m_c$ = {args.mc:g} kg,\n"
-        )
+        title = f"position based: $k_m$ = {args.km:g} N/m, $b_m$ = {args.bm:g} N s/m, $m_c$ = {args.mc:g} kg,\n"
         title += f"$k_e$ = {args.ke:g} N/m{j}"
     else:
         title = f"torque based: m = {args.m:g} kg{j}"
