@@ -51,6 +51,9 @@ def _run(args: argparse.Namespace) -> int:
     else:
         driver_cmd += ["--sim"]
     children.append(_spawn(driver_cmd, workdir / "driver.log"))
+    # A closed terminal (SIGHUP) or a kill (SIGTERM) must stop the station too, not orphan it.
+    for sig in (signal.SIGHUP, signal.SIGTERM):
+        signal.signal(sig, _exit_on_signal)
     try:
         deadline = time.monotonic() + 60
         while not socket.exists():
@@ -82,6 +85,10 @@ def _run(args: argparse.Namespace) -> int:
             except subprocess.TimeoutExpired:
                 os.killpg(child.pid, signal.SIGKILL)
         _ = control_socket_path  # the console's default path when the driver runs elsewhere
+
+
+def _exit_on_signal(signum: int, frame: object) -> None:
+    raise SystemExit(128 + signum)
 
 
 def _spawn(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
