@@ -23,7 +23,7 @@ from sim_device.jr3_node import SimJr3Node
 from sim_device.jr3_sensor import Jr3Params, Jr3SensorModel
 from sim_device.plant import ArmPlant, JointCommands, PlantConfig
 from sim_device.servo_node import SimServoNode
-from titan_driver.arm import READY_Q, ArmGeometry, JointLimits
+from titan_driver.arm import READY_Q, from_arm_config
 from titan_driver.config.models import TitanConfig
 from titan_driver.protocol.ids import NMT_ID, SYNC_ID, Function, Jr3Op
 from titan_driver.transport.network import BusNetwork
@@ -34,14 +34,12 @@ JR3_EVERY = 4
 
 
 def plant_config_from(config: TitanConfig) -> PlantConfig:
-    g = config.arm.geometry
+    geometry, limits = from_arm_config(config.arm)
     plate = config.sim.plate
     return PlantConfig(
         inner_rate_hz=config.sim.inner_rate,
-        geometry=ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
-        limits=JointLimits(
-            np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
-        ),
+        geometry=geometry,
+        limits=limits,
         plate=PlateParams(tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction),
     )
 
@@ -92,6 +90,9 @@ class SimulatedStation:
         send = self.network.send
         lower = [j.lower for j in config.arm.joints]
         upper = [j.upper for j in config.arm.joints]
+        # A joint within 1 mrad of a hard limit is reported at it (TPDO3); fixed, so computed once.
+        self._limit_low = np.array(lower) + 1e-3
+        self._limit_high = np.array(upper) - 1e-3
         self.nodes = [
             SimServoNode(
                 n.node_id,
@@ -174,9 +175,7 @@ class SimulatedStation:
         self.stats.syncs += 1
         q, w = self.plant.q, self.plant.w
         effort = self.plant.actuator_torque
-        lower = np.array([j.lower for j in self.config.arm.joints])
-        upper = np.array([j.upper for j in self.config.arm.joints])
-        at_limit = ((q <= lower + 1e-3) | (q >= upper - 1e-3)).tolist()
+        at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
         ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
         for node in self.nodes:
             node.on_sync(ql, wl, el, at_limit)

@@ -172,7 +172,7 @@ class DriverService:
                 "jr3": "operational" if d.jr3.ready else d.jr3.phase.value,
             },
             jr3_state="ok" if d.jr3.ready and not d.jr3.stale() else ("stale" if d.jr3.ready else d.jr3.phase.value),
-            faults=[d.status()["fault"]] if d.mode == Mode.FAULT else [],
+            faults=[d.fault_reason] if d.fault_reason else [],
             loop_rate_hz=d.stats.rate if not d.lockstep else d.rate,
             deadline_misses=d.stats.deadline_misses,
             worst_cycle_s=d.stats.worst_cycle,

@@ -11,7 +11,14 @@ from titan_driver.arm.dynamics import (
     LINK_NAMES,
     TitanDynamics,
 )
-from titan_driver.arm.geometry import CARTESIAN_NAMES, JOINT_NAMES, READY_Q, ArmGeometry, JointLimits
+from titan_driver.arm.geometry import (
+    CARTESIAN_NAMES,
+    JOINT_NAMES,
+    READY_Q,
+    ArmGeometry,
+    JointLimits,
+    from_arm_config,
+)
 from titan_driver.arm.kinematics import JOINT_AXIS_ROWS, SINGULARITY_NAMES, TitanKinematics
 from titan_driver.arm.pose import (
     Pose,
@@ -37,6 +44,7 @@ __all__ = [
     "Pose",
     "TitanDynamics",
     "TitanKinematics",
+    "from_arm_config",
     "orientation_error",
     "rotation_from_vector",
     "rotation_to_rpy",

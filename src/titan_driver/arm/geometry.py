@@ -146,3 +146,16 @@ elbow up. Far from every singularity: wrist-yaw centre 1.2 m from the waist axis
 75 deg, wrist yaw 0. Treat as read-only (copy before changing).
 """
 READY_Q.setflags(write=False)
+
+
+def from_arm_config(arm: object) -> tuple[ArmGeometry, JointLimits]:
+    """Geometry and joint limits from a validated ``titan_driver.config.ArmConfig``.
+
+    One place for the mapping, so that the driver's model and the simulator's arm come from the
+    configuration the same way.
+    """
+    g = arm.geometry  # type: ignore[attr-defined]
+    joints = arm.joints  # type: ignore[attr-defined]
+    geometry = ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length)
+    limits = JointLimits(np.array([j.lower for j in joints]), np.array([j.upper for j in joints]))
+    return geometry, limits

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from jr3.client import Jr3Client
-from titan_driver.arm import JOINT_NAMES, TitanKinematics
+from titan_driver.arm import JOINT_NAMES, TitanKinematics, from_arm_config
 from titan_driver.clock import Clock, LockstepClock, WallClock
 from titan_driver.config.models import TitanConfig
 from titan_driver.control.cartesian import (
@@ -56,7 +56,7 @@ from titan_driver.devices.servo import ServoProcessorClient
 from titan_driver.errors import CommandRejected, ConfigError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
 from titan_driver.protocol.nmt import NodeState
-from titan_driver.transport.network import BusNetwork, frame_bits_worst
+from titan_driver.transport.network import BusNetwork
 
 log = logging.getLogger(__name__)
 
@@ -130,16 +130,8 @@ class ArmDriver:
         self.stats = LoopStats(self.period, config.control.deadline_slack)
         self.events: list[Event] = []
         self.event_listeners: list[Callable[[Event], None]] = []
-        g = config.arm.geometry
-        from titan_driver.arm import ArmGeometry, JointLimits
-
-        self.limits = JointLimits(
-            np.array([j.lower for j in config.arm.joints]), np.array([j.upper for j in config.arm.joints])
-        )
-        self.kinematics = TitanKinematics(
-            ArmGeometry(g.base_height, g.shoulder_offset, g.upper_arm, g.forearm, g.wrist_link, g.tool_length),
-            self.limits,
-        )
+        geometry, self.limits = from_arm_config(config.arm)
+        self.kinematics = TitanKinematics(geometry, self.limits)
         self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
         self.nodes = [
             ServoProcessorClient(
@@ -399,6 +391,11 @@ class ArmDriver:
         return self.cartesian_controller.report()
 
     # health ----------------------------------------------------------------------------------
+    @property
+    def fault_reason(self) -> str:
+        """Why the arm is in FAULT ("" in any other mode)."""
+        return self._fault_reason if self.mode == Mode.FAULT else ""
+
     def devices_healthy(self) -> bool:
         return all(n.operational for n in self.nodes) and self.jr3.ready
 
@@ -564,7 +561,7 @@ class ArmDriver:
             "mode": self.mode.value,
             "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
             "jr3": self.jr3.phase.value,
-            "fault": self._fault_reason if self.mode == Mode.FAULT else "",
+            "fault": self.fault_reason,
             "joints": {
                 "name": list(JOINT_NAMES),
                 "position": self.q.tolist(),
@@ -592,7 +589,3 @@ class ArmDriver:
                 "state": self.network.health.state.value,
             },
         }
-
-
-def cyclic_bits(dlc: int) -> int:
-    return frame_bits_worst(dlc)

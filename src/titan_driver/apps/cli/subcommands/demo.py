@@ -33,8 +33,6 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from titan_driver.apps.telemetry.endpoints import control_socket_path
-
     config = config_from_args(args)
     workdir = Path(tempfile.mkdtemp(prefix="titan-demo-"))
     socket = workdir / f"titan-{config.arm.name}.sock"
@@ -84,7 +82,6 @@ def _run(args: argparse.Namespace) -> int:
                 child.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 os.killpg(child.pid, signal.SIGKILL)
-        _ = control_socket_path  # the console's default path when the driver runs elsewhere
 
 
 def _exit_on_signal(signum: int, frame: object) -> None:
