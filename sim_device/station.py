@@ -23,6 +23,7 @@ from sim_device.jr3_node import SimJr3Node
 from sim_device.jr3_sensor import Jr3Params, Jr3SensorModel
 from sim_device.plant import ArmPlant, JointCommands, PlantConfig
 from sim_device.servo_node import SimServoNode
+from sim_device.tool import SimTool
 from titan_driver.arm import READY_Q, from_arm_config
 from titan_driver.config.models import TitanConfig
 from titan_driver.protocol.ids import NMT_ID, SYNC_ID, Function, Jr3Op
@@ -41,6 +42,7 @@ def plant_config_from(config: TitanConfig) -> PlantConfig:
         geometry=geometry,
         limits=limits,
         plate=PlateParams(tuple(plate.point), tuple(plate.normal), plate.stiffness, plate.damping, plate.friction),
+        payload_mass=config.sim.tool.mass,  # the tool loads the joints too
     )
 
 
@@ -87,6 +89,7 @@ class SimulatedStation:
             moment_resolution=config.jr3.moment_resolution,
         )
         self.sensor = Jr3SensorModel(jr3_params, seed=seed + 1)
+        self.tool = SimTool(config.sim.tool.mass, config.sim.tool.center_of_mass)
         send = self.network.send
         lower = [j.lower for j in config.arm.joints]
         upper = [j.upper for j in config.arm.joints]
@@ -162,7 +165,10 @@ class SimulatedStation:
         while done < steps:
             n = min(JR3_EVERY, steps - done)
             self.plant.advance(n * chunk, commands)
-            self.sensor.update(n * chunk, self.plant.sensor_wrench())
+            wrench = self.plant.sensor_wrench()
+            if self.tool.mass:
+                wrench = wrench + self.tool.wrench(self.plant.tool_pose().rotation)
+            self.sensor.update(n * chunk, wrench)
             done += n
         self.time += steps * chunk
         for node in self.nodes:
@@ -194,6 +200,7 @@ class SimulatedStation:
             "tool_position": pose.position.tolist(),
             "contact_wrench_tool": self.plant.sensor_wrench().tolist(),
             "contact_wrench_base": self.plant.contact_wrench_base.tolist(),
+            "tool_weight_tool": self.tool.wrench(pose.rotation).tolist(),
             "penetration": self.plant.penetration,
             "modes": [int(n.mode) for n in self.nodes],
             "history": [{"time": t, "jr3_counter": c, "wrench_tool": w} for t, c, w in self.history],

@@ -11,6 +11,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from titan_driver import units
 from titan_driver.config.quantities import (
     Angle,
     AngularVelocity,
@@ -22,6 +23,7 @@ from titan_driver.config.quantities import (
     Force3,
     Frequency,
     Length,
+    Mass,
     Mass6,
     Moment,
     Moment3,
@@ -33,6 +35,8 @@ from titan_driver.config.quantities import (
     Velocity,
     Wrench6,
 )
+
+_MASS_MOMENT = units.Kind("mass moment", "kg m", "kg*m")
 
 JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
 DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
@@ -95,6 +99,44 @@ class ServoNodeConfig(Section):
     joints: list[str] = Field(min_length=1, max_length=3)
 
 
+class ToolConfig(Section):
+    """The tool on the JR3: its weight, which the driver removes from every sample (control.tool_load)."""
+
+    mass: Mass = Field(0.0, ge=0, le=500)
+    """Tool mass below the sensor (kg); 0: no tool (the driver then only tares)."""
+    center_of_mass: Position3 = [0.0, 0.0, 0.0]
+    """Tool centre of mass in the sensor (tool) frame (m); ``titan calibrate tool`` fits it."""
+    weight_matrix: list[list[float]] | None = None
+    """Optional 6 x 3 map from gravity in the sensor frame to the reading (force rows in kg, moment rows in
+    kg m), fitted by ``titan calibrate tool``: it also removes the JR3 cross-coupling the weight excites.
+    None: the weight follows from mass and centre of mass."""
+    rest_force_limit: Force = Field(25.0, gt=0)
+    """Entering cartesian mode is refused while the compensated force at rest exceeds this (N): a wrong
+    tool or a drifting sensor; tare (at rest) re-estimates the offsets."""
+
+    @field_validator("center_of_mass")
+    @classmethod
+    def _near(cls, value: list[float]) -> list[float]:
+        if not all(math.isfinite(v) and abs(v) <= 5.0 for v in value):
+            raise ValueError(f"centre of mass {value} m must be finite and within 5 m of the sensor")
+        return value
+
+    @field_validator("weight_matrix", mode="before")
+    @classmethod
+    def _matrix(cls, value: object) -> object:
+        if value is None:
+            return None
+        if not isinstance(value, list | tuple) or len(value) != 6:
+            raise ValueError("weight_matrix: expected 6 rows (Fx, Fy, Fz, Mx, My, Mz) of 3 values")
+        rows = []
+        for i, row in enumerate(value):
+            if not isinstance(row, list | tuple) or len(row) != 3:
+                raise ValueError(f"weight_matrix: row {i} must have 3 values, got {row!r}")
+            kind = units.MASS if i < 3 else _MASS_MOMENT
+            rows.append([units.to_si(v, kind) for v in row])
+        return rows
+
+
 class ArmConfig(Section):
     """The manipulator: name, geometry, joints, and which servo processor drives which joint."""
 
@@ -111,6 +153,8 @@ class ArmConfig(Section):
     """A servo processor closes its valves (hold) when commands stop for longer than this (s)."""
     ready_position: list[Angle] | None = None
     """Joint angles of the ready pose (rad); None: the kinematics' default ready pose."""
+    tool: ToolConfig = ToolConfig()
+    """The tool the driver compensates the JR3 for."""
 
     @model_validator(mode="after")
     def _consistent(self) -> ArmConfig:
@@ -274,6 +318,22 @@ class PlateConfig(Section):
         return [v / norm for v in value]
 
 
+class SimToolConfig(Section):
+    """The simulated tool: its weight loads the simulated JR3 (and the arm) in every orientation."""
+
+    mass: Mass = Field(0.0, ge=0, le=500)
+    """Tool mass (kg); 0: no tool."""
+    center_of_mass: Position3 = [0.0, 0.0, 0.0]
+    """Centre of mass in the sensor (tool) frame (m)."""
+
+    @field_validator("center_of_mass")
+    @classmethod
+    def _near(cls, value: list[float]) -> list[float]:
+        if not all(math.isfinite(v) and abs(v) <= 5.0 for v in value):
+            raise ValueError(f"centre of mass {value} m must be finite and within 5 m of the sensor")
+        return value
+
+
 class SimConfig(Section):
     """The simulated device."""
 
@@ -287,6 +347,8 @@ class SimConfig(Section):
     """Size of the JR3's power-on offset that zero-offsets removes (N)."""
     boot_time: Duration = Field(0.05, ge=0)
     """Time from power-on to the boot-up frames (s)."""
+    tool: SimToolConfig = SimToolConfig()
+    """The tool mounted on the simulated JR3 (its true weight)."""
 
 
 class ExperimentConfig(Section):

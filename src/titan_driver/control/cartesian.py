@@ -97,7 +97,7 @@ class CartesianController:
         self.approach: Approach = approach or cfg.approach
         self.period = float(driver.period)
         self.kinematics = driver.kinematics
-        self.dynamics = TitanDynamics(self.kinematics)
+        self.dynamics = TitanDynamics(self.kinematics, payload_mass=driver.config.arm.tool.mass)  # the tool's mass
         section = (
             cfg.impedance if self.approach == "position" or cfg.torque_impedance is None else (cfg.torque_impedance)
         )
@@ -244,6 +244,9 @@ class CartesianController:
         tw[3:] = w.torque
         tw -= self.tare
         r = self.pose.rotation  # type: ignore[union-attr]
+        tool = getattr(driver, "tool", None)  # the tool's weight in this orientation (control.tool_load)
+        if tool is not None and tool.mass:
+            tw -= tool.weight(r)
         np.dot(r, tw[:3], out=self.wrench[:3])
         np.dot(r, tw[3:], out=self.wrench[3:])
         return True

@@ -52,6 +52,7 @@ from titan_driver.control.impedance import ImpedanceParams, dof_index
 from titan_driver.control.loop import LoopStats, sleep_until
 from titan_driver.control.stability_guard import StabilityGuard
 from titan_driver.control.stiffness_estimator import StiffnessEstimate
+from titan_driver.control.tool_load import ToolLoad
 from titan_driver.devices.servo import ServoProcessorClient
 from titan_driver.errors import CommandRejected, ConfigError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
@@ -66,6 +67,7 @@ CARTESIAN_DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 
 SETTLE_TOLERANCE = 1e-3  # rad: a joint move has settled when every joint is this close to its target
 SETTLE_TIMEOUT = 1.0  # s
+REST_MOTION = 1e-3  # rad: the arm is at rest once no joint moved more than this for TARE_WINDOW
 
 
 class Mode(Enum):
@@ -177,6 +179,12 @@ class ArmDriver:
         self.bus_load = 0.0
         self._wrench_history: deque[tuple[float, ...]] = deque(maxlen=max(1, round(TARE_WINDOW * self.rate)))
         self._wrench_counter: int | None = None
+        # The tool's weight (control.tool_load): history holds readings minus the weight, so their mean is the
+        # offset; tool_offset is the last tare (None until the arm first rests after the JR3 zeroed).
+        self.tool = ToolLoad.from_config(config.arm.tool)
+        self.tool_offset: np.ndarray | None = None
+        self._rest_q: np.ndarray | None = None
+        self._rest_since = 0.0
         # The stability guard: refuse to start with an impedance outside the boundary (with margin).
         self.stability_guard = self._guard(config.control.approach)
         self.stability_guard.check(self._configured_impedance(config.control.approach))
@@ -193,6 +201,9 @@ class ArmDriver:
 
     def _device_event(self, kind: str, info: dict[str, Any]) -> None:
         self.emit(kind, **info)
+        if kind == "jr3_ready":  # the JR3 zeroed itself: the old offsets no longer hold
+            self.tool_offset = None
+            self._wrench_history.clear()
         if kind == "node_boot" and self.mode not in (Mode.STARTING,):
             self._set_mode(Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted")
 
@@ -289,6 +300,18 @@ class ArmDriver:
         self._move = None
         self._jog[:] = 0
         tare = np.mean(np.array(self._wrench_history), axis=0) if self._wrench_history else None
+        if tare is not None and self.tool_offset is not None:
+            residual = float(np.linalg.norm(tare[:3] - self.tool_offset[:3]))
+            limit = self.config.arm.tool.rest_force_limit
+            if residual > limit:
+                reason = (
+                    f"cartesian mode refused: the tool-compensated force at rest is {residual:.1f} N, more than "
+                    f"{limit:.1f} N (a wrong tool in arm.tool, or a drifting sensor: check the tool, tare at rest)"
+                )
+                self.emit("cartesian_refused", reason=reason, force=round(residual, 3))
+                raise CommandRejected(reason)
+        if tare is not None:
+            self.tool_offset = tare.copy()
         self.cartesian_controller.start(self, tare)
         self._set_mode(Mode.CARTESIAN, f"cartesian ({self.cartesian_controller.approach} based)")
         self.emit(
@@ -362,6 +385,35 @@ class ArmDriver:
         self.cartesian_controller.disengage_force_target()
         self.emit("force_target", dof=None)
 
+    def tare(self) -> None:
+        """Re-estimate the JR3 offsets (tool weight removed) from the last TARE_WINDOW s; only at rest."""
+        if self.mode == Mode.CARTESIAN:
+            raise CommandRejected("tare: leave cartesian mode first (the tool may be in contact)")
+        if not self.jr3.ready or self.jr3.stale():
+            raise CommandRejected("tare: the JR3 is not running")
+        if not self.at_rest or len(self._wrench_history) < (self._wrench_history.maxlen or 1):
+            raise CommandRejected(f"tare: the arm must be at rest for {TARE_WINDOW:g} s first")
+        self.tool_offset = np.mean(np.array(self._wrench_history), axis=0)
+        self.emit("tare", offset=[round(float(v), 4) for v in self.tool_offset], auto=False)
+
+    @property
+    def at_rest(self) -> bool:
+        """No joint moved more than REST_MOTION for the last TARE_WINDOW s."""
+        return self._rest_q is not None and self.clock.now() - self._rest_since >= TARE_WINDOW - 1e-9
+
+    @property
+    def tool_wrench(self) -> np.ndarray:
+        """JR3 wrench compensated for the tool's weight and the tare, sensor frame (N, N m)."""
+        if self.mode == Mode.CARTESIAN:
+            return self.cartesian_controller._tool_wrench.copy()
+        w = self.jr3.wrench
+        if w is None:
+            return np.zeros(6)
+        raw = (*w.force, *w.torque)
+        if self.tool_offset is None:
+            return np.array(raw)  # not tared yet: what the JR3 zeroed itself to
+        return self.tool.compensate(raw, self.tool_pose.rotation, self.tool_offset)
+
     @property
     def tool_pose(self) -> Any:
         """The measured tool pose (titan_driver.arm.Pose) from the last joint feedback."""
@@ -369,14 +421,12 @@ class ArmDriver:
 
     @property
     def base_wrench(self) -> np.ndarray:
-        """Contact wrench on the tool, base frame (N, N m), as cartesian mode sees it (tared)."""
+        """Contact wrench on the tool, base frame (N, N m), as cartesian mode sees it (tool weight removed, tared)."""
         if self.mode == Mode.CARTESIAN:
             return self.cartesian_controller.wrench.copy()
-        w = self.jr3.wrench
-        if w is None:
-            return np.zeros(6)
+        w = self.tool_wrench
         r = self.tool_pose.rotation
-        return np.concatenate([r @ np.array(w.force), r @ np.array(w.torque)])
+        return np.concatenate([r @ w[:3], r @ w[3:]])
 
     @property
     def fma_state(self) -> FmaState:
@@ -460,10 +510,21 @@ class ArmDriver:
                 self.q[i] = fb.positions[k]
                 self.qd[i] = fb.velocities[k]
                 self.effort[i] = fb.efforts[k]
+        now = self.clock.now()
+        if self._rest_q is None or float(np.max(np.abs(self.q - self._rest_q))) > REST_MOTION:
+            self._rest_q = self.q.copy()
+            self._rest_since = now
         w = self.jr3.wrench
         if w is not None and w.counter != self._wrench_counter and self.mode != Mode.CARTESIAN:
             self._wrench_counter = w.counter
-            self._wrench_history.append((*w.force, *w.torque))
+            if self.tool.mass:
+                weight = self.tool.weight(self.kinematics.forward(self.q).rotation)
+                self._wrench_history.append(tuple(a - b for a, b in zip((*w.force, *w.torque), weight.tolist())))
+            else:
+                self._wrench_history.append((*w.force, *w.torque))
+            if self.tool_offset is None and self.at_rest and len(self._wrench_history) == self._wrench_history.maxlen:
+                self.tool_offset = np.mean(np.array(self._wrench_history), axis=0)
+                self.emit("tare", offset=[round(float(v), 4) for v in self.tool_offset], auto=True)
         if not self._have_feedback and all(n.feedback.position_stamp is not None for n in self.nodes):
             self._have_feedback = True
             self.q_command = self.q.copy()
