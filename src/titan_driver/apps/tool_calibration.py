@@ -20,20 +20,23 @@ from titan_driver.control.tool_load import MIN_POSES, ToolFit, fit_tool_load
 from titan_driver.errors import CommandRejected, ConfigError
 
 WRIST_POSES_DEG: tuple[tuple[float, float, float], ...] = (
-    (-75.0, 0.0, 0.0),
-    (-30.0, 0.0, 0.0),
-    (10.0, 0.0, 0.0),
-    (10.0, 0.0, 90.0),
-    (10.0, 0.0, -90.0),
-    (-30.0, 0.0, 120.0),
-    (-30.0, 0.0, -120.0),
-    (-75.0, 60.0, 0.0),
-    (-75.0, -60.0, 0.0),
-    (-30.0, 45.0, 60.0),
-    (-75.0, 0.0, 0.0),
+    (-80.0, 0.0, 0.0),
+    (-40.0, 0.0, 0.0),
+    (0.0, 0.0, 0.0),
+    (45.0, 0.0, 0.0),
+    (80.0, 0.0, 0.0),
+    (0.0, 0.0, 90.0),
+    (0.0, 0.0, -90.0),
+    (45.0, 0.0, 125.0),
+    (45.0, 0.0, -125.0),
+    (-40.0, 75.0, 125.0),
+    (-40.0, -75.0, -125.0),
+    (45.0, 60.0, -60.0),
+    (-80.0, 0.0, 0.0),
 )
 """(wrist_pitch, wrist_yaw, wrist_rotate) in deg: the tool from pointing down to near horizontal and turned
-about its axis both ways; the first pose again at the end, so that the fit separates drift from weight."""
+about its axis both ways, to pointing up, over the wrist's range (+-90, +-90, +-135 deg) with a margin; the first
+pose again at the end, so that the fit separates drift from weight."""
 SETTLE = 1.0
 """Seconds held after a move settled, before averaging (the tool's swing and the JR3 filter die out)."""
 AVERAGE = 0.5

@@ -519,7 +519,9 @@ class ArmDriver:
             self._wrench_counter = w.counter
             if self.tool.mass:
                 weight = self.tool.weight(self.kinematics.forward(self.q).rotation)
-                self._wrench_history.append(tuple(a - b for a, b in zip((*w.force, *w.torque), weight.tolist())))
+                self._wrench_history.append(
+                    tuple(a - b for a, b in zip((*w.force, *w.torque), weight.tolist(), strict=True))
+                )
             else:
                 self._wrench_history.append((*w.force, *w.torque))
             if self.tool_offset is None and self.at_rest and len(self._wrench_history) == self._wrench_history.maxlen:

@@ -206,9 +206,11 @@ def fit_tool_load(
     com = xm[:3] / mass
     # The weight matrix: per axis j, W_ij = g_i . K_j + o_j (+ d_j t_i).
     ak = np.hstack([g, np.ones((n, 1))] + ([t[:, None]] if drift else []))
-    xk = np.column_stack([_solve(ak, w[:, j], "weight matrix from the offsets") for j in range(6)])
-    k = xk[:3].T
-    rk = w - ak @ xk
+    try:  # only where the poses turn gravity through all three sensor axes; else mass and CoM alone
+        xk = np.column_stack([_solve(ak, w[:, j], "weight matrix from the offsets") for j in range(6)])
+        k, rk = xk[:3].T, w - ak @ xk
+    except ConfigError:
+        k, rk = np.zeros((0, 3)), np.full((n, 6), np.nan)
     rf = (w[:, :3].reshape(-1) - af @ xf).reshape(n, 3)
     rm = (w[:, 3:].reshape(-1) - am @ xm).reshape(n, 3)
     return ToolFit(
