@@ -1,0 +1,1 @@
+"""Hand controllers for the console: evdev devices (SpaceMouse-class, gamepads) mapped to Cartesian rates."""
