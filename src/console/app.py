@@ -35,8 +35,12 @@ class TitanConsole(App[None]):
     TITLE = "Titan console"
     ENABLE_COMMAND_PALETTE = False
 
-    def __init__(self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False) -> None:
+    def __init__(
+        self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False, hand: Any = None
+    ) -> None:
         super().__init__()
+        self.hand = hand
+        """The evdev hand controller (console.input.device.HandController), if any."""
         self.settings = settings
         self.read_only = read_only
         self.units = Units(settings.imperial)
@@ -79,6 +83,7 @@ def make_app(
     settings: ConsoleSettings | None = None,
     client_factory: ClientFactory | None = None,
     read_only: bool = False,
+    hand: Any = None,
 ) -> TitanConsole:
     """The console app; without a factory it connects to the local driver's control socket."""
     settings = settings or ConsoleSettings()
@@ -86,4 +91,4 @@ def make_app(
         from console.client import control_client_factory
 
         client_factory = control_client_factory(settings.arm)
-    return TitanConsole(settings, client_factory, read_only=read_only)
+    return TitanConsole(settings, client_factory, read_only=read_only, hand=hand)

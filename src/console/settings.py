@@ -29,6 +29,7 @@ BINDING_DEFAULTS: dict[str, tuple[str, str]] = {
     "faster": ("plus,equals_sign", "jog speed up"),
     "slower": ("minus", "jog speed down"),
     "thresholds": ("t", "edit FMA thresholds"),
+    "tare": ("z", "tare the JR3 (arm at rest, not in cartesian mode)"),
     "mode": ("m", "next driver mode"),
     "help": ("question_mark,f1", "help"),
     "quit": ("ctrl+q", "quit"),
@@ -58,6 +59,8 @@ class ConsoleSettings:
     """Start in lbf, in, in-lbf."""
     freeze_repeat: float = 0.5
     """While frozen because the link is bad, resend freeze this often (s)."""
+    input_rate: float = 50.0
+    """How often a hand controller is read and its rate sent (Hz): the telemetry rate."""
 
     def __post_init__(self) -> None:
         unknown = sorted(set(self.bindings) - set(BINDING_DEFAULTS))

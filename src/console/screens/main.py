@@ -34,6 +34,7 @@ from titan_driver.apps.telemetry.commands import (
     ModeCommand,
     RateCommand,
     ReleaseCommand,
+    TareCommand,
 )
 
 if TYPE_CHECKING:
@@ -46,7 +47,7 @@ _JOG = {  # binding id -> (DOF index, sign)
 }  # fmt: skip
 _GROUPS = {i: Binding.Group(label) for i, label in enumerate(("X", "Y", "Z", "Rx", "Ry", "Rz"))}
 _FOOTER_SHOWN = {"freeze", "release", "help"}
-_COMMAND_ACTIONS = {"jog", "freeze", "release", "thresholds", "mode", "joint_mode", "faster", "slower"}
+_COMMAND_ACTIONS = {"jog", "freeze", "release", "thresholds", "mode", "joint_mode", "faster", "slower", "tare"}
 
 
 def _bindings() -> list[Binding]:
@@ -82,6 +83,7 @@ class MainScreen(Screen[None]):
         self._dirty = False
         self._last_draw = 0.0
         self._last_freeze_sent = 0.0
+        self._hand_rate_sent = False
         self.ready = False
         """True once the panels are mounted (telemetry before that is only stored)."""
 
@@ -100,6 +102,8 @@ class MainScreen(Screen[None]):
             with Vertical(id="mid-left"):
                 yield PosePanel(id="pose")
                 yield JogPanel(id="jog")
+                if self.console.hand is not None:
+                    yield Static(id="hand")
             yield StatusPanel(id="status")
         yield EventLog(id="events")
         yield Footer()
@@ -107,6 +111,10 @@ class MainScreen(Screen[None]):
     def on_mount(self) -> None:
         self.set_interval(0.1, self.check_link)
         self.set_interval(self.REDRAW_PERIOD, self._redraw_if_dirty)
+        if self.console.hand is not None:
+            self.console.hand.on_change = self._hand_changed
+            self.set_interval(1.0 / self.console.settings.input_rate, self.hand_tick)
+            self._hand_changed("input", f"hand controller: {self.console.hand.description}")
         self.ready = True
         self.redraw()
         self.check_link()
@@ -277,6 +285,65 @@ class MainScreen(Screen[None]):
         self.query_one(EventLog).add("release sent")
         self._draw_link()
         self._draw_jog()
+
+    def action_tare(self) -> None:
+        self.console.client.send(TareCommand())
+        self.query_one(EventLog).add("tare requested (the driver accepts it only at rest)")
+
+    # --- the evdev hand controller (console.input) ---------------------------------------------------
+
+    def _hand_changed(self, kind: str, text: str) -> None:
+        if kind == "input_lost" and self._hand_rate_sent:
+            self._send_hand_rate((0.0,) * 6)  # zero at once; the driver's rate expiry would stop it anyway
+        self.query_one(EventLog).add(text.upper() if kind == "input_lost" else text)
+        if kind == "input_lost":
+            self.notify(text, severity="error")
+
+    def _send_hand_rate(self, rate: tuple[float, ...]) -> None:
+        self.seq += 1
+        self.console.client.send(RateCommand("cartesian", rate, seq=self.seq))
+        self._hand_rate_sent = any(rate)
+
+    def hand_tick(self) -> None:
+        """At the telemetry rate: read the device, act on its buttons, send its rate (expiring like any)."""
+        hand = self.console.hand
+        assert hand is not None
+        hand.poll()
+        state = hand.state
+        rate: tuple[float, ...] = (0.0,) * 6
+        if state is not None:
+            for action in state.take_actions():
+                if action == "freeze":
+                    self.action_freeze()
+                elif action == "release":
+                    self.action_release()
+                elif action == "confirm_release":
+                    self.notify("press the release button again within 2 s to release", severity="warning")
+            speed = self.console.settings.speed_levels[self.console.speed_index]
+            rate = state.command(speed)
+        if self.can_jog and not self.console.read_only and (any(rate) or self._hand_rate_sent):
+            self._send_hand_rate(rate)
+        self._draw_hand(rate)
+
+    def _draw_hand(self, rate: tuple[float, ...]) -> None:
+        hand = self.console.hand
+        assert hand is not None
+        text = Text()
+        text.append("hand ", style="bold")
+        text.append(hand.description + "\n")
+        if hand.state is not None:
+            axes = " ".join(f"{a.code}={hand.state.values.get(a.code, a.center):+.0f}" for a in hand.state.mapping.axes)
+            held = "held" if hand.state.deadman_held else "released"
+            text.append(f"axes {axes}\ndead-man {held}\n")
+        units = ("m/s",) * 3 + ("rad/s",) * 3
+        text.append(
+            "command "
+            + " ".join(
+                f"{n} {v:+.4f} {u}"
+                for n, v, u in zip(("X", "Y", "Z", "roll", "pitch", "yaw"), rate, units, strict=True)
+            )
+        )
+        self.query_one("#hand", Static).update(text)
 
     def action_joint_mode(self) -> None:
         self.joint_mode = not self.joint_mode

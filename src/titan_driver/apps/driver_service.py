@@ -23,6 +23,7 @@ from titan_driver.apps.telemetry import (
     ReleaseCommand,
     ServiceSettings,
     StationSnapshot,
+    TareCommand,
     TelemetryService,
 )
 from titan_driver.arm.pose import rotation_to_rpy
@@ -115,6 +116,8 @@ class DriverService:
                 d.freeze("operator")
             elif isinstance(command, ReleaseCommand):
                 d.release()
+            elif isinstance(command, TareCommand):
+                d.tare()
             elif isinstance(command, RateCommand):
                 if command.space == "joint":
                     d.jog_joints(np.array(command.rate))
@@ -151,6 +154,7 @@ class DriverService:
         self._last_q, self._last_t = q, now
         pose = d.kinematics.forward(q)
         wrench = d.jr3.wrench
+        tool_wrench = d.tool_wrench.tolist()  # tool weight and tare removed (what control uses)
         fma = getattr(d, "fma_state", None)
         snap = StationSnapshot(
             stamp=time.time(),
@@ -162,8 +166,10 @@ class DriverService:
             position=pose.position.tolist(),
             orientation=rotation_to_quaternion(pose.rotation),
             rpy=list(rotation_to_rpy(pose.rotation)),
-            force=list(wrench.force) if wrench else [0.0, 0.0, 0.0],
-            torque=list(wrench.torque) if wrench else [0.0, 0.0, 0.0],
+            force=tool_wrench[:3],
+            torque=tool_wrench[3:],
+            raw_force=list(wrench.force) if wrench else [0.0, 0.0, 0.0],
+            raw_torque=list(wrench.torque) if wrench else [0.0, 0.0, 0.0],
             mode=d.mode.value,
             modes=list(MODES),
             frozen=d.mode in (Mode.FROZEN, Mode.FAULT, Mode.STARTING),

@@ -12,6 +12,7 @@ from titan_driver.apps.telemetry.commands import (
     ModeCommand,
     RateCommand,
     ReleaseCommand,
+    TareCommand,
 )
 from titan_driver.apps.telemetry.keys import ArmKeys
 from titan_driver.apps.telemetry.service import ServiceSettings, TelemetryService
@@ -28,5 +29,6 @@ __all__ = [
     "ReleaseCommand",
     "ServiceSettings",
     "StationSnapshot",
+    "TareCommand",
     "TelemetryService",
 ]

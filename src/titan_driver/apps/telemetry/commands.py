@@ -85,13 +85,21 @@ class ReleaseCommand:
 
 
 @dataclass(frozen=True)
+class TareCommand:
+    """Re-estimate the JR3 offsets (tool weight removed); the driver accepts it only at rest."""
+
+    sent: float = 0.0
+    received: float = 0.0
+
+
+@dataclass(frozen=True)
 class ConsoleLost:
     """Not sent by anyone: put in the command queue when the console's liveliness token vanishes."""
 
     received: float = field(default_factory=time.monotonic)
 
 
-Command = RateCommand | ModeCommand | FmaThresholdCommand | FreezeCommand | ReleaseCommand
+Command = RateCommand | ModeCommand | FmaThresholdCommand | FreezeCommand | ReleaseCommand | TareCommand
 
 
 def _number(body: dict[str, Any], name: str, kind: str) -> float:
@@ -188,6 +196,8 @@ def parse_command(
         return FreezeCommand(str(reason)[:200], sent, received)
     if kind == "release":
         return ReleaseCommand(sent, received)
+    if kind == "tare":
+        return TareCommand(sent, received)
     raise CommandRejected(f'unknown command kind "{kind}"')
 
 
@@ -204,6 +214,8 @@ def command_payload(command: Command) -> tuple[str, bytes]:
         kind, body = "freeze", {"reason": command.reason}
     elif isinstance(command, ReleaseCommand):
         kind, body = "release", {}
+    elif isinstance(command, TareCommand):
+        kind, body = "tare", {}
     else:
         raise TypeError(f"not a command: {command!r}")
     body["stamp"] = now
@@ -220,4 +232,6 @@ def describe(command: Command) -> dict[str, Any]:
         return {"command": "fma", "dof": command.dof_name, "threshold": command.threshold}
     if isinstance(command, FreezeCommand):
         return {"command": "freeze", "reason": command.reason}
+    if isinstance(command, TareCommand):
+        return {"command": "tare"}
     return {"command": "release"}

@@ -61,8 +61,12 @@ def joints_payload(s: StationSnapshot) -> dict[str, Any]:
 
 
 def wrench_payload(s: StationSnapshot) -> dict[str, Any]:
-    """geometry_msgs/WrenchStamped in the tool frame."""
-    return {"header": header(s.stamp, "tool"), "wrench": {"force": xyz(s.force), "torque": xyz(s.torque)}}
+    """geometry_msgs/WrenchStamped in the tool frame (tool weight removed), plus the raw JR3 reading."""
+    return {
+        "header": header(s.stamp, "tool"),
+        "wrench": {"force": xyz(s.force), "torque": xyz(s.torque)},
+        "raw": {"force": xyz(s.raw_force), "torque": xyz(s.raw_torque)},
+    }
 
 
 def pose_payload(s: StationSnapshot) -> dict[str, Any]:

@@ -42,9 +42,11 @@ class StationSnapshot:
     rpy: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Roll, pitch, yaw (rad) of the same orientation, for people."""
 
-    # wrench measured by the JR3, in the tool frame
+    # wrench measured by the JR3, in the tool frame: tool weight and tare removed (control.tool_load), and raw
     force: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     torque: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    raw_force: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    raw_torque: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
     # FMA supervisor, per Cartesian DOF (DOF_NAMES order)
     fma_threshold: list[float] = field(default_factory=_six)
