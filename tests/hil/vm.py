@@ -175,6 +175,7 @@ def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Pat
         f"    echo {VCAN_FAILED}; exit 97\n"
         "fi\n"
         f"echo {VCAN_UP}\n"
+        "modprobe uinput || echo 'modprobe uinput failed: the hand-controller tests will say so'\n"
         f"{exports}"
         f"export {INSIDE_VM_ENV}=1 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp\n"
         f"cd {shlex.quote(str(rootdir))} || exit 98\n"

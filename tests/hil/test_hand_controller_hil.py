@@ -1,0 +1,195 @@
+"""Hand controllers as real kernel input devices (uinput) driving the arm through the console.
+
+A python-evdev ``UInput`` device with the axes and buttons of a SpaceMouse, and one of a gamepad, is read by
+the console (``console.input``) like any evdev device; the console sends its rates on the driver's local
+control socket. The station runs in lockstep in this process (the software-emulated VM is far slower than
+real time), so rates, stop times and expiry are measured on the driver's clock. Skipped with the reason where
+/dev/uinput cannot be had; under CI=true that is a failure (the VM loads uinput).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from console.app import make_app
+from console.client import control_client_factory
+from console.input.device import HandController
+from console.settings import ConsoleSettings
+from titan_driver.apps.station import Station
+from titan_driver.apps.telemetry import ArmKeys, ModeCommand
+from titan_driver.apps.telemetry.commands import command_payload
+from titan_driver.apps.telemetry.endpoints import open_control_client
+from titan_driver.config import load_config
+
+pytestmark = pytest.mark.hil
+
+INCH = 0.0254
+SPEED = 0.25  # the console's default speed level (speed_levels[2])
+EXPECTED_RATE = 2 * INCH * SPEED  # both profiles map full Z deflection to 2 in/s
+
+
+def _uinput_or_skip() -> Any:
+    evdev = pytest.importorskip("evdev", reason="python-evdev not installed")
+    why = None
+    if not os.path.exists("/dev/uinput"):
+        why = "no /dev/uinput (modprobe uinput)"
+    elif not os.access("/dev/uinput", os.W_OK):
+        why = "/dev/uinput is not writable here"
+    if why:
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"{why} [CI=true: the hand-controller device tests must run]")
+        pytest.skip(why)
+    return evdev
+
+
+def _device(evdev: Any, kind: str) -> tuple[Any, dict[str, Any]]:
+    e = evdev.ecodes
+    if kind == "spacemouse":
+        caps = {e.EV_REL: [e.REL_X, e.REL_Y, e.REL_Z, e.REL_RX, e.REL_RY, e.REL_RZ], e.EV_KEY: [e.BTN_0, e.BTN_1]}
+        ui = evdev.UInput(caps, name="3Dconnexion SpaceMouse Pro", vendor=0x256F, product=0xC62B, bustype=e.BUS_USB)
+        return ui, {"axis": (e.EV_REL, e.REL_Z, -350), "deadman": e.BTN_0, "spec": "auto"}
+    stick = evdev.AbsInfo(value=0, min=-32768, max=32767, fuzz=16, flat=128, resolution=0)
+    trigger = evdev.AbsInfo(value=0, min=0, max=255, fuzz=0, flat=0, resolution=0)
+    caps = {
+        e.EV_ABS: [(e.ABS_X, stick), (e.ABS_Y, stick), (e.ABS_RX, stick), (e.ABS_RY, stick),
+                   (e.ABS_Z, trigger), (e.ABS_RZ, trigger)],
+        e.EV_KEY: [e.BTN_SOUTH, e.BTN_EAST, e.BTN_NORTH, e.BTN_WEST, e.BTN_TL, e.BTN_TR, e.BTN_START, e.BTN_SELECT],
+    }  # fmt: skip
+    ui = evdev.UInput(caps, name="Microsoft X-Box 360 pad", vendor=0x045E, product=0x028E, bustype=e.BUS_USB)
+    return ui, {"axis": (e.EV_ABS, e.ABS_RY, -32767), "deadman": e.BTN_TR, "spec": ui.device.path}
+
+
+class Recorder:
+    """(driver time, tool z, mode) every control cycle."""
+
+    def __init__(self) -> None:
+        self.samples: list[tuple[float, float, str]] = []
+        self.lock = threading.Lock()
+
+    def __call__(self, driver: Any) -> None:
+        with self.lock:
+            self.samples.append((driver.clock.now(), float(driver.tool_pose.position[2]), driver.mode.value))
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        with self.lock:
+            s = list(self.samples)
+        return np.array([x[0] for x in s]), np.array([x[1] for x in s])
+
+
+def _rate(t: np.ndarray, z: np.ndarray, t0: float, t1: float) -> float:
+    sel = (t >= t0) & (t <= t1)
+    return float(np.polyfit(t[sel], z[sel], 1)[0])
+
+
+def _stop_time(t: np.ndarray, z: np.ndarray, t_event: float) -> float:
+    """Driver seconds from ``t_event`` until the tool's Z speed stays below 10 % of the mapped rate."""
+    v = np.gradient(z, t)
+    moving = np.flatnonzero((t >= t_event) & (np.abs(v) > 0.1 * EXPECTED_RATE))
+    return float(t[moving[-1]] - t_event) if len(moving) else 0.0
+
+
+async def _driver_time_passes(pilot: Any, driver: Any, seconds: float, feed: Any = None) -> None:
+    end = driver.clock.now() + seconds
+    deadline = time.monotonic() + 120.0 + 60.0 * seconds
+    while driver.clock.now() < end:
+        assert time.monotonic() < deadline, "the station stopped advancing"
+        if feed is not None:
+            feed()
+        await pilot.pause(0.02)
+
+
+@pytest.mark.parametrize("kind", ["spacemouse", "gamepad"])
+async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug_stop_it(
+    kind: str, tmp_path: Path
+) -> None:
+    evdev = _uinput_or_skip()
+    from tests.station_fixture import free_port
+
+    cfg = load_config()
+    sock = tmp_path / "run" / "titan-arm0.sock"
+    station = Station.create(
+        cfg, in_process_sim=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"], control_socket=str(sock)
+    )
+    rec = Recorder()
+    stop = threading.Event()
+    thread = threading.Thread(target=station.run, args=(None, stop, rec), daemon=True)
+    thread.start()
+    d = station.driver
+    ui, spec = _device(evdev, kind)
+    try:
+        deadline = time.monotonic() + 300
+        while d.mode.value != "hold":
+            assert time.monotonic() < deadline, "the driver never came up"
+            time.sleep(0.05)
+        client = open_control_client(sock)
+        kind_, body = command_payload(ModeCommand("cartesian"))
+        client.put(ArmKeys("arm0").cmd(kind_), body)
+        while d.mode.value != "cartesian":
+            assert time.monotonic() < deadline, "no cartesian mode"
+            time.sleep(0.05)
+        client.close()
+        messages: list[str] = []
+        hand = HandController(spec["spec"])
+        assert hand.device is not None, f"the console did not find the {kind}"
+        app = make_app(ConsoleSettings(arm="arm0"), control_client_factory("arm0", str(sock)), hand=hand)
+        ev_type, axis, full = spec["axis"]
+
+        def deflect() -> None:
+            ui.write(ev_type, axis, full)
+            ui.syn()
+
+        async with app.run_test(size=(100, 40)) as pilot:
+            while getattr(app.screen, "link_state", None) != "OK":
+                assert time.monotonic() < deadline, "the console never saw live telemetry"
+                await pilot.pause(0.05)
+            orig = hand.on_change  # the main screen's handler (event log, notification)
+            hand.on_change = lambda k, text: (messages.append(text), orig(k, text))
+            # dead-man held, full Z deflection: the tool rises at the mapped rate
+            ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
+            deflect()
+            t_start = d.clock.now()
+            await _driver_time_passes(pilot, d, 3.0, deflect)
+            t_release = d.clock.now()
+            ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 0)  # released, still deflected
+            deflect()
+            await _driver_time_passes(pilot, d, 1.5, deflect)
+            t, z = rec.arrays()
+            rate = _rate(t, z, t_start + 1.0, t_release)
+            stop_deadman = _stop_time(t, z, t_release)
+            z_after_release = z[-1]
+            # again, then unplug while moving
+            ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
+            deflect()
+            await _driver_time_passes(pilot, d, 1.5, deflect)
+            t_unplug = d.clock.now()
+            ui.close()
+            await _driver_time_passes(pilot, d, 1.5)
+            t, z = rec.arrays()
+            stop_unplug = _stop_time(t, z, t_unplug)
+            moved_again = float(z[-1] - z_after_release)
+            log = " | ".join(messages)
+        expiry = cfg.control.rate_expiry
+        print(
+            f"{kind}: Z rate {rate * 1000:.2f} mm/s vs mapped {EXPECTED_RATE * 1000:.2f} mm/s "
+            f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); stop after dead-man release {stop_deadman:.3f} s, "
+            f"after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); console: {log}"
+        )
+        assert rate == pytest.approx(EXPECTED_RATE, rel=0.10)
+        assert stop_deadman <= expiry
+        assert moved_again > 0.005  # the re-pressed dead-man moved it again before the unplug
+        assert stop_unplug <= expiry
+        assert any("lost" in m for m in messages), messages
+    finally:
+        stop.set()
+        thread.join(timeout=10)
+        station.close()
+        with contextlib.suppress(Exception):  # already closed by the unplug
+            ui.close()
