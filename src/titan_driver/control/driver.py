@@ -16,12 +16,15 @@ construction (the driver refuses to start with a StabilityError naming the DOF) 
 change. The operator API for it, used by the zenoh service:
 
 * ``enter_cartesian(approach=None)``: hand-controller mode from HOLD/JOINT; tares the JR3 with the
-  last ``TARE_WINDOW`` s of free-space readings;
+  last ``TARE_WINDOW`` s of free-space readings (tool weight removed, ``control.tool_load``); refused when
+  their compensated force differs from the last tare by more than ``arm.tool.rest_force_limit``;
+* ``tare()``: re-estimate the JR3 offsets at rest, outside cartesian mode (also automatic, once, the first
+  time the arm rests after the JR3 zeroed itself);
 * ``set_cartesian_rate(rates6)``: m/s, rad/s in the base frame; expires after ``control.rate_expiry``;
 * ``set_fma_threshold(dof, value)``: N or N m, 0 = unsupervised;
 * ``set_impedance(params, ramp_time=None)``: ramped; StabilityError if the guard refuses it;
 * ``set_force_target(dof, surface, force, press_direction=-1, estimate=False)`` / ``clear_force_target()``;
-* properties ``tool_pose``, ``base_wrench``, ``fma_state``, ``estimator_report``, ``cartesian_report``.
+* properties ``tool_pose``, ``base_wrench``, ``tool_wrench`` (compensated, sensor frame), ``fma_state``, ``estimator_report``, ``cartesian_report``.
 """
 
 from __future__ import annotations
