@@ -3,8 +3,8 @@
 One :meth:`CartesianController.cycle` per control period, called by ``ArmDriver._compute_and_send``:
 
 1. the JR3 wrench (tool frame) minus the tare taken on entry and minus the tool's weight in the present
-   orientation (``control.tool_load``), so it reads contact only, rotated into the base frame with the measured tool rotation; stale or saturated
-   data freezes the arm (event ``jr3_stale`` / ``jr3_saturated``);
+   orientation (``control.tool_load``), so it reads contact only, rotated into the base frame with the
+   measured tool rotation; stale or saturated data freezes the arm (event ``jr3_stale`` / ``jr3_saturated``);
 2. the FMA supervisor (``control.fma``): trips and releases are ``fma_trip`` / ``fma_release`` events; a
    freeze trip holds that DOF's virtual trajectory, accommodation adds its correction to ``x_v``;
 3. the force target (if engaged): its contact setpoint bounds ``x_v`` along its DOF, so one constant

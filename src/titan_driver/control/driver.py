@@ -24,7 +24,8 @@ change. The operator API for it, used by the zenoh service:
 * ``set_fma_threshold(dof, value)``: N or N m, 0 = unsupervised;
 * ``set_impedance(params, ramp_time=None)``: ramped; StabilityError if the guard refuses it;
 * ``set_force_target(dof, surface, force, press_direction=-1, estimate=False)`` / ``clear_force_target()``;
-* properties ``tool_pose``, ``base_wrench``, ``tool_wrench`` (compensated, sensor frame), ``fma_state``, ``estimator_report``, ``cartesian_report``.
+* properties ``tool_pose``, ``base_wrench``, ``tool_wrench`` (compensated, sensor frame), ``fma_state``,
+  ``estimator_report``, ``cartesian_report``.
 """
 
 from __future__ import annotations
