@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -114,7 +116,9 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
     from tests.station_fixture import free_port
 
     cfg = load_config()
-    sock = tmp_path / "run" / "titan-arm0.sock"
+    # Not under tmp_path: in the VM that is a 9p share, where a unix socket cannot be created.
+    run_dir = Path(tempfile.mkdtemp(prefix="titan-hand-", dir="/dev/shm" if os.path.isdir("/dev/shm") else None))
+    sock = run_dir / "titan-arm0.sock"
     station = Station.create(
         cfg, in_process_sim=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"], control_socket=str(sock)
     )
@@ -193,3 +197,4 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
         station.close()
         with contextlib.suppress(Exception):  # already closed by the unplug
             ui.close()
+        shutil.rmtree(run_dir, ignore_errors=True)
