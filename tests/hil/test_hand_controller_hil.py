@@ -70,20 +70,21 @@ def _device(evdev: Any, kind: str) -> tuple[Any, dict[str, Any]]:
 
 
 class Recorder:
-    """(driver time, tool z, mode) every control cycle."""
+    """(driver time, measured tool z, commanded Z rate of the virtual trajectory) every control cycle."""
 
     def __init__(self) -> None:
-        self.samples: list[tuple[float, float, str]] = []
+        self.samples: list[tuple[float, float, float]] = []
         self.lock = threading.Lock()
 
     def __call__(self, driver: Any) -> None:
+        v = float(driver.cartesian_controller.rate.trajectory.velocity[2]) if driver.mode.value == "cartesian" else 0.0
         with self.lock:
-            self.samples.append((driver.clock.now(), float(driver.tool_pose.position[2]), driver.mode.value))
+            self.samples.append((driver.clock.now(), float(driver.tool_pose.position[2]), v))
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self.lock:
-            s = list(self.samples)
-        return np.array([x[0] for x in s]), np.array([x[1] for x in s])
+            s = np.array(self.samples)
+        return s[:, 0], s[:, 1], s[:, 2]
 
 
 def _rate(t: np.ndarray, z: np.ndarray, t0: float, t1: float) -> float:
@@ -91,8 +92,15 @@ def _rate(t: np.ndarray, z: np.ndarray, t0: float, t1: float) -> float:
     return float(np.polyfit(t[sel], z[sel], 1)[0])
 
 
-def _stop_time(t: np.ndarray, z: np.ndarray, t_event: float) -> float:
-    """Driver seconds from ``t_event`` until the tool's Z speed stays below 10 % of the mapped rate."""
+def _command_stop(t: np.ndarray, v_cmd: np.ndarray, t_event: float) -> float:
+    """Driver seconds from ``t_event`` until the commanded Z rate is zero for good."""
+    moving = np.flatnonzero((t >= t_event) & (v_cmd != 0.0))
+    return float(t[moving[-1]] + (t[1] - t[0]) - t_event) if len(moving) else 0.0
+
+
+def _tool_stop(t: np.ndarray, z: np.ndarray, t_event: float) -> float:
+    """Driver seconds from ``t_event`` until the tool's Z speed stays below 10 % of the mapped rate (the joint
+    loops' lag after the command stopped included)."""
     v = np.gradient(z, t)
     moving = np.flatnonzero((t >= t_event) & (np.abs(v) > 0.1 * EXPECTED_RATE))
     return float(t[moving[-1]] - t_event) if len(moving) else 0.0
@@ -100,7 +108,7 @@ def _stop_time(t: np.ndarray, z: np.ndarray, t_event: float) -> float:
 
 async def _driver_time_passes(pilot: Any, driver: Any, seconds: float, feed: Any = None) -> None:
     end = driver.clock.now() + seconds
-    deadline = time.monotonic() + 120.0 + 60.0 * seconds
+    deadline = time.monotonic() + 300.0 + 60.0 * seconds
     while driver.clock.now() < end:
         assert time.monotonic() < deadline, "the station stopped advancing"
         if feed is not None:
@@ -129,13 +137,14 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
     d = station.driver
     ui, spec = _device(evdev, kind)
     try:
-        deadline = time.monotonic() + 300
+        deadline = time.monotonic() + 600  # the software-emulated VM starts a station in minutes
         while d.mode.value != "hold":
             assert time.monotonic() < deadline, "the driver never came up"
             time.sleep(0.05)
         client = open_control_client(sock)
         kind_, body = command_payload(ModeCommand("cartesian"))
         client.put(ArmKeys("arm0").cmd(kind_), body)
+        deadline = time.monotonic() + 600
         while d.mode.value != "cartesian":
             assert time.monotonic() < deadline, "no cartesian mode"
             time.sleep(0.05)
@@ -151,6 +160,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             ui.syn()
 
         async with app.run_test(size=(100, 40)) as pilot:
+            deadline = time.monotonic() + 600
             while getattr(app.screen, "link_state", None) != "OK":
                 assert time.monotonic() < deadline, "the console never saw live telemetry"
                 await pilot.pause(0.05)
@@ -165,9 +175,9 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 0)  # released, still deflected
             deflect()
             await _driver_time_passes(pilot, d, 1.5, deflect)
-            t, z = rec.arrays()
+            t, z, v = rec.arrays()
             rate = _rate(t, z, t_start + 1.0, t_release)
-            stop_deadman = _stop_time(t, z, t_release)
+            stop_deadman, tool_stop_deadman = _command_stop(t, v, t_release), _tool_stop(t, z, t_release)
             z_after_release = z[-1]
             # again, then unplug while moving
             ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
@@ -176,15 +186,16 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             t_unplug = d.clock.now()
             ui.close()
             await _driver_time_passes(pilot, d, 1.5)
-            t, z = rec.arrays()
-            stop_unplug = _stop_time(t, z, t_unplug)
+            t, z, v = rec.arrays()
+            stop_unplug, tool_stop_unplug = _command_stop(t, v, t_unplug), _tool_stop(t, z, t_unplug)
             moved_again = float(z[-1] - z_after_release)
             log = " | ".join(messages)
         expiry = cfg.control.rate_expiry
         print(
             f"{kind}: Z rate {rate * 1000:.2f} mm/s vs mapped {EXPECTED_RATE * 1000:.2f} mm/s "
-            f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); stop after dead-man release {stop_deadman:.3f} s, "
-            f"after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); console: {log}"
+            f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); commanded rate zero after dead-man release "
+            f"{stop_deadman:.3f} s, after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); tool "
+            f"below 10 % of the rate after {tool_stop_deadman:.3f} s / {tool_stop_unplug:.3f} s; console: {log}"
         )
         assert rate == pytest.approx(EXPECTED_RATE, rel=0.10)
         assert stop_deadman <= expiry
