@@ -36,5 +36,12 @@ control:
     phase_margin_deg: 30
   rate_limits: [2 in/s, 2 in/s, 2 in/s, 10 deg/s, 10 deg/s, 10 deg/s]
   joint_jog_limit: 10 deg/s
+  # Operator limits (console and control socket): 50 lbf keeps FMA supervision meaningful (the thesis ran
+  # 10 and 20 lbf; the JR3's Z rating is 4000 lbf); moments: 50 lbf at the 0.22 m tool lever.
+  limits:
+    fma_max: [50 lbf, 50 lbf, 50 lbf, 50 N*m, 50 N*m, 50 N*m]
+    max_move_speed_fraction: 1.0
+    release_confirm_distance: 2 deg
+  rejected_frames_freeze: 5   # cyclic frames of one node (or the JR3) rejected in a row -> freeze
   rate_expiry: 200 ms
   parameter_ramp_time: 500 ms

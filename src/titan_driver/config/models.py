@@ -218,6 +218,32 @@ class StabilityConfig(Section):
     """Required phase margin (deg)."""
 
 
+class OperatorLimits(Section):
+    """What an operator command may ask for (console and control socket alike); beyond it: rejected.
+
+    The FMA limits keep supervision meaningful: the thesis ran 10 and 20 lbf; 50 lbf (222 N) leaves room for
+    its experiments at 2.5 times that while staying at 1.2 % of the JR3's Z rating (17.8 kN), which an
+    unbounded threshold would in effect switch off. The moment limits are the force limit at the tool's
+    lever (222 N x 0.22 m, about 50 N m).
+    """
+
+    fma_max: Wrench6 = [222.41108, 222.41108, 222.41108, 50.0, 50.0, 50.0]
+    """Largest FMA threshold per DOF (N for X, Y, Z; N m for roll, pitch, yaw)."""
+    max_move_speed_fraction: float = Field(1.0, gt=0, le=1)
+    """Largest fraction of each joint's max_velocity a joint move may ask for."""
+    release_confirm_distance: Angle = Field(0.034906585, gt=0)
+    """A release needs the operator's confirmation when a joint is farther than this from its command (rad);
+    a node that comes back from a fault this far from its command is itself a fault."""
+
+    @field_validator("fma_max")
+    @classmethod
+    def _positive(cls, value: list[float]) -> list[float]:
+        for dof, v in zip(DOF_NAMES, value, strict=True):
+            if not math.isfinite(v) or v <= 0:
+                raise ValueError(f"DOF {dof}: FMA threshold limit {v} must be finite and > 0")
+        return value
+
+
 class ControlConfig(Section):
     """The control loop, impedance, FMA, the operator's rate limits and the stability guard."""
 
@@ -235,10 +261,21 @@ class ControlConfig(Section):
     """Largest joint jog rate (rad/s)."""
     rate_expiry: Duration = Field(0.2, gt=0)
     """A rate command older than this counts as zero (s)."""
+    limits: OperatorLimits = OperatorLimits()
+    """Operator limits on FMA thresholds, joint moves and releases."""
+    rejected_frames_freeze: int = Field(5, ge=1)
+    """Freeze when a servo node or the JR3 had more than this many cyclic frames rejected in a row."""
     parameter_ramp_time: Duration = Field(0.5, ge=0)
     """Run-time changes of impedance, thresholds and targets ramp over this time (s)."""
     deadline_slack: float = Field(0.1, ge=0, le=1)
     """A cycle counts as a deadline miss when it ends later than (1 + slack) periods after it began."""
+
+    @model_validator(mode="after")
+    def _fma_within_limits(self) -> ControlConfig:
+        for dof, v, top in zip(DOF_NAMES, self.fma.thresholds, self.limits.fma_max, strict=True):
+            if v > top:
+                raise ValueError(f"fma: DOF {dof}: threshold {v:g} is above the operator limit {top:g} (limits.fma_max)")
+        return self
 
 
 class TelemetryConfig(Section):

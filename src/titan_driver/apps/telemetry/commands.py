@@ -14,27 +14,42 @@ from typing import Any, Literal
 
 from titan_driver.apps.telemetry.snapshot import DOF_NAMES, JOINT_NAMES
 from titan_driver.errors import CommandRejected
+from titan_driver.units import INCH, LBF
 
 RateSpace = Literal["cartesian", "joint"]
 
-#: JR3 ratings (Fx, Fy 1000 lbf; Fz 4000 lbf; moments 4000 in-lbf) in N and N m: no threshold above them.
-JR3_RATING = (4448.2, 4448.2, 17792.9, 451.9, 451.9, 451.9)
+#: The shipped operator limits (config/control.yaml, ``control.rate_limits``, ``joint_jog_limit`` and
+#: ``limits.fma_max``) for a parser built without a configuration; the driver uses :meth:`CommandLimits.from_config`.
+_DEG = math.pi / 180.0
 
 
 @dataclass(frozen=True)
 class CommandLimits:
     """What a command may ask for; anything beyond is rejected, never clipped silently."""
 
-    max_linear_rate: float = 0.25
-    """Cartesian X, Y, Z rate, m/s."""
-    max_angular_rate: float = 0.5
-    """Cartesian roll, pitch, yaw rate, rad/s."""
-    max_joint_rate: float = 0.5
+    max_rate: tuple[float, ...] = (2 * INCH,) * 3 + (10 * _DEG,) * 3
+    """Cartesian rate per DOF: X, Y, Z in m/s, roll, pitch, yaw in rad/s."""
+    max_joint_rate: float = 10 * _DEG
     """Joint jog rate, rad/s."""
-    fma_max: tuple[float, ...] = JR3_RATING
+    fma_max: tuple[float, ...] = (50 * LBF,) * 3 + (50.0,) * 3
     """Largest FMA threshold per DOF (N for X, Y, Z; N m for roll, pitch, yaw)."""
     modes: tuple[str, ...] | None = None
     """Modes a mode command may name; None accepts any non-empty name (the driver checks)."""
+
+    @classmethod
+    def from_config(cls, config: Any, modes: tuple[str, ...] | None = None) -> CommandLimits:
+        """The operator limits of a ``TitanConfig`` (its ``control`` section): the same as the driver's."""
+        c = config.control
+        return cls(
+            max_rate=tuple(float(v) for v in c.rate_limits),
+            max_joint_rate=float(c.joint_jog_limit),
+            fma_max=tuple(float(v) for v in c.limits.fma_max),
+            modes=modes,
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        """For the status topic, so that the console applies the same limits."""
+        return {"rate": list(self.max_rate), "joint_rate": self.max_joint_rate, "fma_max": list(self.fma_max)}
 
 
 @dataclass(frozen=True)
@@ -80,6 +95,10 @@ class FreezeCommand:
 
 @dataclass(frozen=True)
 class ReleaseCommand:
+    """Release a freeze or fault; ``confirm``: the operator accepts that a joint far from its command
+    is driven back to it (the driver refuses an unconfirmed release then, and says how far)."""
+
+    confirm: bool = False
     sent: float = 0.0
     received: float = 0.0
 
@@ -107,7 +126,7 @@ def _number(body: dict[str, Any], name: str, kind: str) -> float:
 def _rate_limits(space: str, limits: CommandLimits) -> tuple[float, ...]:
     if space == "joint":
         return (limits.max_joint_rate,) * 6
-    return (limits.max_linear_rate,) * 3 + (limits.max_angular_rate,) * 3
+    return tuple(limits.max_rate)
 
 
 def _parse_rate(body: dict[str, Any], limits: CommandLimits, received: float) -> RateCommand:
@@ -153,7 +172,7 @@ def _parse_fma(body: dict[str, Any], limits: CommandLimits, received: float) -> 
     if threshold > limits.fma_max[index]:
         raise CommandRejected(
             f'fma command: field "threshold" for {DOF_NAMES[index]} = {threshold:g} {unit} exceeds the '
-            f"JR3 rating {limits.fma_max[index]:g} {unit}"
+            f"operator limit {limits.fma_max[index]:g} {unit} (control.limits.fma_max)"
         )
     return FmaThresholdCommand(index, threshold, float(body.get("stamp", 0.0) or 0.0), received)
 
@@ -187,7 +206,10 @@ def parse_command(
         reason = body.get("reason", "operator")
         return FreezeCommand(str(reason)[:200], sent, received)
     if kind == "release":
-        return ReleaseCommand(sent, received)
+        confirm = body.get("confirm", False)
+        if not isinstance(confirm, bool):
+            raise CommandRejected(f'release command: field "confirm" must be true or false, got {confirm!r}')
+        return ReleaseCommand(confirm, sent, received)
     raise CommandRejected(f'unknown command kind "{kind}"')
 
 
@@ -203,7 +225,7 @@ def command_payload(command: Command) -> tuple[str, bytes]:
     elif isinstance(command, FreezeCommand):
         kind, body = "freeze", {"reason": command.reason}
     elif isinstance(command, ReleaseCommand):
-        kind, body = "release", {}
+        kind, body = "release", {"confirm": command.confirm}
     else:
         raise TypeError(f"not a command: {command!r}")
     body["stamp"] = now
@@ -220,4 +242,4 @@ def describe(command: Command) -> dict[str, Any]:
         return {"command": "fma", "dof": command.dof_name, "threshold": command.threshold}
     if isinstance(command, FreezeCommand):
         return {"command": "freeze", "reason": command.reason}
-    return {"command": "release"}
+    return {"command": "release", "confirm": command.confirm}

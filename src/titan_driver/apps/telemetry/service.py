@@ -81,6 +81,7 @@ class ServiceSettings:
             "connect": tuple(t.connect),
             "telemetry_rate_hz": float(t.telemetry_rate),
             "status_rate_hz": float(t.status_rate),
+            "limits": CommandLimits.from_config(config),
         }
         values.update({k: v for k, v in overrides.items() if v is not None})
         return cls(**values)
