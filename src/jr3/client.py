@@ -74,6 +74,7 @@ class Jr3Client:
         stale_timeout: float,
         reply_timeout: float = 0.5,
         on_event: Callable[[str, dict[str, object]], None] | None = None,
+        zero_allowed: Callable[[], bool] | None = None,
     ) -> None:
         self.network = network
         self.frames = Jr3Frames(node_id)
@@ -83,6 +84,10 @@ class Jr3Client:
         self.stale_timeout = stale_timeout
         self.reply_timeout = reply_timeout
         self._on_event = on_event or (lambda kind, info: None)
+        self.zero_allowed = zero_allowed or (lambda: True)
+        """Whether a (re-)initialisation may zero the offsets; the driver says no in cartesian mode."""
+        self.rejected_in_a_row = 0
+        self.fault_reason: str | None = None
         self.phase = Jr3Phase.PING
         self.sensor_state: Jr3State | None = None
         self.force_full_scales: tuple[int, int, int] | None = None
@@ -120,10 +125,17 @@ class Jr3Client:
         if self.phase == Jr3Phase.RUNNING:
             return
         if self.phase == Jr3Phase.SETTLE:
-            if now >= self._settle_until:
-                self.phase = Jr3Phase.ZERO
-            else:
+            if now < self._settle_until:
                 return
+            if not self.zero_allowed():  # keep the offsets: the tool may be in contact
+                self.phase = Jr3Phase.RUNNING
+                self._waiting_since = None
+                self.initialisations += 1
+                self._on_event(
+                    "jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations, "zeroed": False}
+                )
+                return
+            self.phase = Jr3Phase.ZERO
         if self._waiting_since is not None:
             if now - self._waiting_since < self.reply_timeout:
                 return

@@ -11,6 +11,7 @@
      +-- KinematicsError (ValueError)      a pose out of reach or near a singularity
      +-- StabilityError (ValueError)       an impedance outside the stability boundary
      +-- CommandRejected (ValueError)      an operator command beyond limits or not permitted
+     +-- ControlError                      the control cycle produced something it must not send
 
 Each error also inherits the matching built-in, so callers may catch either.
 """
@@ -50,3 +51,7 @@ class StabilityError(TitanError, ValueError):
 
 class CommandRejected(TitanError, ValueError):
     """An operator command is beyond limits or not permitted; the arm does not move."""
+
+
+class ControlError(TitanError):
+    """The control cycle produced something it must never send (NaN setpoint, unknown mode): it faults."""

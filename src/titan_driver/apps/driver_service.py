@@ -28,12 +28,10 @@ from titan_driver.apps.telemetry import (
 from titan_driver.arm.pose import rotation_to_rpy
 from titan_driver.config import resolved_dict
 from titan_driver.config.models import TitanConfig
-from titan_driver.control.driver import ArmDriver, Event, Mode
-from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.control.driver import MODES, ArmDriver, Event, Mode
+from titan_driver.errors import TitanError
 
 log = logging.getLogger(__name__)
-
-MODES = ("joint", "cartesian")
 
 
 def rotation_to_quaternion(r: np.ndarray) -> list[float]:
@@ -114,7 +112,7 @@ class DriverService:
             elif isinstance(command, FreezeCommand):
                 d.freeze("operator")
             elif isinstance(command, ReleaseCommand):
-                d.release()
+                d.release(confirm=command.confirm)
             elif isinstance(command, RateCommand):
                 if command.space == "joint":
                     d.jog_joints(np.array(command.rate))
@@ -130,13 +128,7 @@ class DriverService:
             self.telemetry.reject(command, str(exc))  # type: ignore[arg-type]
 
     def _set_mode(self, mode: str) -> None:
-        d = self.driver
-        if mode == "cartesian":
-            d.enter_cartesian()
-        elif mode == "joint":
-            d.jog_joints(np.zeros(6))
-        else:
-            raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+        self.driver.request_mode(mode)
 
     def snapshot(self) -> StationSnapshot:
         d = self.driver

@@ -274,7 +274,9 @@ class ControlConfig(Section):
     def _fma_within_limits(self) -> ControlConfig:
         for dof, v, top in zip(DOF_NAMES, self.fma.thresholds, self.limits.fma_max, strict=True):
             if v > top:
-                raise ValueError(f"fma: DOF {dof}: threshold {v:g} is above the operator limit {top:g} (limits.fma_max)")
+                raise ValueError(
+                    f"fma: DOF {dof}: threshold {v:g} is above the operator limit {top:g} (limits.fma_max)"
+                )
         return self
 
 

@@ -12,7 +12,11 @@ One :meth:`CartesianController.cycle` per control period, called by ``ArmDriver.
    with ``estimate=True`` the stiffness estimator's ``K_e`` places the setpoint so the force is ``F_d``;
 4. the rate command (expires after ``control.rate_expiry``) integrates into ``x_v``;
 5. position based: ``x_c = x_v + x_a`` -> inverse kinematics seeded with the last command ->
-   ``send_positions``; torque based: TIRT tracking -> ``send_torques``.
+   ``send_positions``; an IK solution that needs any joint to move more than its ``max_velocity`` x period
+   in one cycle (a branch flip, a singularity) freezes the arm with the reason instead;
+   torque based: TIRT tracking -> ``send_torques``.
+
+Entry takes the *commanded* pose (forward kinematics of ``q_command``) as ``x_v``, never the measured one.
 
 Pose representation: ``x = [p, r]`` with ``p`` the tool point (base frame, m) and ``r`` the rotation
 vector of ``R R_0^T`` (base axes, rad), ``R_0`` the tool rotation on entry. ``wrench`` is the wrench the
@@ -27,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from titan_driver.arm import Pose, TitanDynamics, rotation_from_vector, rotation_vector
+from titan_driver.arm import JOINT_NAMES, Pose, TitanDynamics, rotation_from_vector, rotation_vector
 from titan_driver.control.fma import FmaEvent, FmaState, FmaSupervisor
 from titan_driver.control.force_target import ForceTarget
 from titan_driver.control.impedance import CARTESIAN_DOFS, N_DOF, ImpedanceParams, dof_index
@@ -43,8 +47,6 @@ Approach = Literal["position", "torque"]
 
 TARE_WINDOW = 0.5
 """Seconds of free-space JR3 readings averaged into the tare taken on entry."""
-MAX_JOINT_STEP = 0.05
-"""Largest joint change (rad) one IK solution may ask for in one cycle: more is a branch flip."""
 TORQUE_RATE_ACCEL = (0.05, 0.05, 0.05, 0.5, 0.5, 0.5)
 """Slew of the hand-controller rate in the torque-based approach (m/s^2, rad/s^2): 0.5 in/s in 0.25 s. The
 torque law feeds ``x_v''`` forward, so an unslewed rate step is a one-sample acceleration impulse on the arm;
@@ -139,7 +141,7 @@ class CartesianController:
     def start(self, driver: Any, tare: np.ndarray | None = None) -> None:
         """Take the present pose as ``x_v`` (at rest) and the given free-space wrench as the tare."""
         self.active = False
-        pose = self.kinematics.forward(driver.q)
+        pose = self.kinematics.forward(np.asarray(driver.q_command, dtype=float))
         self.r0 = pose.rotation.copy()
         self.pose = pose
         self.x[:3] = pose.position
@@ -331,13 +333,18 @@ class CartesianController:
                 position=[round(float(v), 6) for v in x_c[:3]],
             )
             return
-        jump = float(np.max(np.abs(q_c - self._q_last)))
-        if jump > MAX_JOINT_STEP:
+        step = np.abs(q_c - self._q_last)
+        over = step / driver.max_joint_step
+        if not (over <= 1.0 + 1e-9).all():  # NaN counts as over
+            j = int(np.argmax(np.nan_to_num(over, nan=np.inf)))
+            name = JOINT_NAMES[j]
             self._freeze(
                 driver,
                 "kinematics_error",
-                f"cartesian command needs a joint step of {math.degrees(jump):.2f} deg in one cycle",
+                f"cartesian command needs joint {name} to move {math.degrees(float(step[j])):.2f} deg in one cycle "
+                f"(limit {math.degrees(float(driver.max_joint_step[j])):.2f} deg: its max_velocity x period)",
                 position=[round(float(v), 6) for v in x_c[:3]],
+                joint=name,
             )
             return
         self._q_last = q_c
@@ -355,7 +362,7 @@ class CartesianController:
         self.x_c[:] = ref.position if ref is not None else self.x_v
         if any(cmd.saturated.tolist()):
             driver.emit("torque_saturated", joints=[int(i) for i in np.flatnonzero(cmd.saturated)])
-        driver.q_command = np.array(q, dtype=float)
+        driver.track_measured()
         driver.send_torques(cmd.torque)
 
     # reports ---------------------------------------------------------------------------------

@@ -5,11 +5,27 @@ lockstep (the simulator advances one period per SYNC; ``run()`` then goes as fas
 
 Fail-safe rules, applied every cycle before any motion is computed:
 
-* a servo node without heartbeat for ``heartbeat_timeout`` -> FAULT: every node is told to hold
-  (valves closed, ``enable = 0``), nothing moves until the operator releases;
-* a node that boots again (boot-up heartbeat) is restarted (NMT start) and the JR3 is re-initialised
-  on its boot-up frame; after recovery the arm stays FROZEN until released;
-* stale or saturated JR3 data in a force-controlled mode -> FROZEN (hold position).
+* trusted holds: ``q_command`` is the last position the operator or the controller commanded. Only the
+  very first feedback (start-up, nothing commanded yet) becomes a command; hold, freeze, fault, recovery
+  and re-initialisation keep ``q_command`` and never take it from measured feedback;
+* a servo node without heartbeat for ``heartbeat_timeout``, or one whose heartbeat says anything but
+  operational (after start-up, outside its own reboot) -> FAULT: every node is told to hold with its
+  valves closed (``enable = 0``, the commanded setpoint unchanged);
+* a servo processor's own fault (``fault_reason``: EMCY or the STATUS fault bit) -> FAULT with its reason;
+* recovery from a lost node -> FROZEN with the valves still closed ("valves held": ``enable = 0`` and the
+  commanded setpoint on the wire), never motion by itself. Only the operator's :meth:`ArmDriver.release`
+  opens the valves, and it needs ``confirm=True`` when a joint is farther than
+  ``control.limits.release_confirm_distance`` from its command (the servo then drives it back to the
+  command). A node that comes back that far is itself a FAULT naming the node and joint;
+* a node that boots again (boot-up heartbeat) is restarted (NMT start) -> FROZEN with valves held; the
+  JR3 is re-initialised on its boot-up frame (in cartesian mode: FROZEN, and no re-zero);
+* more than ``control.rejected_frames_freeze`` cyclic frames of one node (or the JR3) rejected in a row
+  -> FROZEN with the reason;
+* stale or saturated JR3 data in a force-controlled mode -> FROZEN (hold position);
+* every setpoint sent passes one final guard (:meth:`ArmDriver.send_positions`): finite, within the
+  joint limits, and no joint changes by more than its ``max_velocity`` x period per cycle, whatever
+  produced it; torques finite and within ``max_torque``;
+* any exception in a cycle: hold with valves closed, event ``cycle_error``, FAULT.
 
 Cartesian mode (``control.cartesian``): the stability guard checks the configured impedance at
 construction (the driver refuses to start with a StabilityError naming the DOF) and every run-time
@@ -27,6 +43,7 @@ change. The operator API for it, used by the zenoh service:
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections import deque
 from collections.abc import Callable
@@ -53,7 +70,7 @@ from titan_driver.control.loop import LoopStats, sleep_until
 from titan_driver.control.stability_guard import StabilityGuard
 from titan_driver.control.stiffness_estimator import StiffnessEstimate
 from titan_driver.devices.servo import ServoProcessorClient
-from titan_driver.errors import CommandRejected, ConfigError, StabilityError
+from titan_driver.errors import CommandRejected, ConfigError, ControlError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
 from titan_driver.protocol.nmt import NodeState
 from titan_driver.transport.network import BusNetwork
@@ -66,6 +83,14 @@ CARTESIAN_DOF_NAMES = ("X", "Y", "Z", "roll", "pitch", "yaw")
 
 SETTLE_TOLERANCE = 1e-3  # rad: a joint move has settled when every joint is this close to its target
 SETTLE_TIMEOUT = 1.0  # s
+STEP_TOLERANCE = 1e-9  # relative: floating-point slack of the per-cycle setpoint bound
+_BOOTING = (NodeState.BOOT_UP, NodeState.PRE_OPERATIONAL)
+MODES = ("joint", "cartesian")
+"""Modes an operator may ask for by name (:meth:`ArmDriver.request_mode`)."""
+
+
+class SetpointError(ControlError):
+    """A setpoint that must never reach the encoder (NaN, inf, wrong shape): the cycle faults."""
 
 
 class Mode(Enum):
@@ -133,6 +158,10 @@ class ArmDriver:
         geometry, self.limits = from_arm_config(config.arm)
         self.kinematics = TitanKinematics(geometry, self.limits)
         self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
+        self.max_joint_step = self.max_joint_speed * self.period
+        """Largest setpoint change per cycle (rad): each joint's max_velocity x period."""
+        self.max_torque = np.array([j.max_torque for j in config.arm.joints])
+        self.operator_limits = config.control.limits
         self.nodes = [
             ServoProcessorClient(
                 network,
@@ -159,6 +188,7 @@ class ArmDriver:
             zero_delay=config.jr3.zero_delay,
             stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
             on_event=self._device_event,
+            zero_allowed=self._jr3_zero_allowed,
         )
         self.mode = Mode.STARTING
         self.q = np.zeros(6)
@@ -173,6 +203,14 @@ class ArmDriver:
         self._jog = np.zeros(6)
         self._jog_stamp = -1.0
         self._fault_reason = ""
+        self._fault_recoverable = False  # a lost node that comes back: FROZEN (valves held); others latch
+        self._valves_closed = False  # FROZEN after a fault or a reboot: enable = 0 until the operator's release
+        self._last_sent: np.ndarray | None = None  # the last position setpoint on the wire (the guard's origin)
+        self._rebooting: set[int] = set()  # nodes between their boot-up and operational again
+        self._jr3_zero_blocked = False  # the JR3 rebooted in cartesian mode: no re-zero (contact load)
+        self.setpoint_limited = 0  # cycles in which the final guard bounded a setpoint
+        self.torque_limited = 0  # cycles in which the final guard clipped a torque
+        self.cycle_errors = 0
         self._bits_cycle_start = 0
         self.bus_load = 0.0
         self._wrench_history: deque[tuple[float, ...]] = deque(maxlen=max(1, round(TARE_WINDOW * self.rate)))
@@ -193,8 +231,42 @@ class ArmDriver:
 
     def _device_event(self, kind: str, info: dict[str, Any]) -> None:
         self.emit(kind, **info)
-        if kind == "node_boot" and self.mode not in (Mode.STARTING,):
-            self._set_mode(Mode.FROZEN if self.mode != Mode.FAULT else Mode.FAULT, f"node {info['node']} rebooted")
+        if self.mode == Mode.STARTING:
+            return
+        if kind == "node_boot":
+            self._rebooting.add(int(info["node"]))  # type: ignore[call-overload]
+            self._close_valves(f"servo node {info['node']} rebooted: release to move")
+        elif kind in ("jr3_boot", "jr3_reboot"):
+            if self.mode == Mode.CARTESIAN:
+                self._jr3_zero_blocked = True
+                self.freeze("JR3 rebooted in cartesian mode")
+            else:
+                self._jr3_zero_blocked = False
+
+    def _jr3_zero_allowed(self) -> bool:
+        """The JR3 may zero its offsets: never in cartesian mode (the tool may be in contact)."""
+        return self.mode != Mode.CARTESIAN and not self._jr3_zero_blocked
+
+    def _close_valves(self, reason: str) -> None:
+        """FROZEN with the valves held (enable = 0, setpoint unchanged) until the operator's release."""
+        self._move = None
+        self._jog[:] = 0
+        self._valves_closed = True
+        if self.mode != Mode.FAULT:
+            self._set_mode(Mode.FROZEN, reason)
+
+    def _fault(self, reason: str, *, recoverable: bool = False, kind: str = "fault", **info: Any) -> None:
+        """FAULT (valves closed) with ``reason``; a second fault while in FAULT keeps the first reason."""
+        self._move = None
+        self._jog[:] = 0
+        if self.mode == Mode.FAULT:
+            if not recoverable:
+                self._fault_recoverable = False
+            return
+        self._fault_reason = reason
+        self._fault_recoverable = recoverable
+        self.emit(kind, reason=reason, **info)
+        self._set_mode(Mode.FAULT, reason)
 
     def _set_mode(self, mode: Mode, reason: str = "") -> None:
         if mode != self.mode:
@@ -203,8 +275,20 @@ class ArmDriver:
 
     # operator API ----------------------------------------------------------------------------
     def move_joints(self, target: np.ndarray, speed_fraction: float = 0.5) -> None:
-        """Move to ``target`` (rad) along a straight joint-space line; rejected beyond limits."""
-        target = np.asarray(target, dtype=float)
+        """Move to ``target`` (rad) along a straight joint-space line at ``speed_fraction`` of each joint's
+        max_velocity (0 < f <= control.limits.max_move_speed_fraction); rejected beyond limits."""
+        top = self.operator_limits.max_move_speed_fraction
+        if (
+            isinstance(speed_fraction, bool)
+            or not isinstance(speed_fraction, int | float | np.floating)
+            or not math.isfinite(speed_fraction)
+            or not 0.0 < speed_fraction <= top
+        ):
+            raise CommandRejected(f"joint move speed fraction must be a number in (0, {top:g}], got {speed_fraction!r}")
+        try:
+            target = np.asarray(target, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CommandRejected(f"a joint target needs 6 finite angles, got {target!r}") from exc
         if target.shape != (6,) or not np.isfinite(target).all():
             raise CommandRejected(f"a joint target needs 6 finite angles, got {target!r}")
         for i, name in enumerate(JOINT_NAMES):
@@ -215,7 +299,7 @@ class ArmDriver:
                 )
         if self.mode in (Mode.FAULT, Mode.FROZEN, Mode.STARTING):
             raise CommandRejected(f"the arm is {self.mode.value}: release it first")
-        self._move = JointMove(self.q_command, target, self.max_joint_speed * speed_fraction)
+        self._move = JointMove(self.q_command, target, self.max_joint_speed * float(speed_fraction))
         self._set_mode(Mode.JOINT, "joint move")
         self.emit("command_accepted", command="move_joints", target=[round(float(t), 6) for t in target])
 
@@ -225,10 +309,20 @@ class ArmDriver:
         return self._move
 
     def jog_joints(self, rates: np.ndarray) -> None:
-        rates = np.asarray(rates, dtype=float)
+        """Joint rates (rad/s), each within control.joint_jog_limit, valid for control.rate_expiry."""
+        try:
+            rates = np.asarray(rates, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise CommandRejected(f"joint jog rates must be 6 numbers (rad/s), got {rates!r}") from exc
         limit = self.config.control.joint_jog_limit
-        if rates.shape != (6,) or not np.isfinite(rates).all() or np.abs(rates).max() > limit:
-            raise CommandRejected(f"joint jog rates must be 6 values within ±{limit:.3f} rad/s")
+        if rates.shape != (6,) or not np.isfinite(rates).all():
+            raise CommandRejected(f"joint jog rates must be 6 finite numbers (rad/s), got {rates!r}")
+        for i, name in enumerate(JOINT_NAMES):
+            if abs(rates[i]) > limit:
+                raise CommandRejected(
+                    f"joint jog {name}: {rates[i]:g} rad/s exceeds the limit {limit:.4g} rad/s "
+                    f"({math.degrees(limit):.1f} deg/s, control.joint_jog_limit)"
+                )
         if self.mode in (Mode.FAULT, Mode.FROZEN, Mode.STARTING):
             raise CommandRejected(f"the arm is {self.mode.value}: release it first")
         self._move = None
@@ -237,27 +331,73 @@ class ArmDriver:
         self._set_mode(Mode.JOINT, "joint jog")
 
     def freeze(self, reason: str = "operator") -> None:
-        """Hold position now; works in every mode, even during a fault (it then stays closed)."""
+        """Hold the commanded position now; works in every mode, even during a fault (it then stays closed).
+
+        The hold is the last commanded position (``q_command``), never the measured one.
+        """
         self._move = None
         self._jog[:] = 0
         if self.mode != Mode.FAULT:
-            self.q_command = self.q.copy() if self._have_feedback else self.q_command
             self._set_mode(Mode.FROZEN, reason)
         self.emit("freeze", reason=reason)
 
-    def release(self) -> None:
-        if self.mode == Mode.FAULT and not self.devices_healthy():
-            raise CommandRejected(f"cannot release: {self._fault_reason}")
-        if self.mode in (Mode.FROZEN, Mode.FAULT):
-            self.q_command = self.q.copy()
-            self._set_mode(Mode.HOLD, "released")
-            self.emit("release")
+    def far_joints(self) -> list[tuple[int, str, float]]:
+        """(node, joint, distance rad) of every joint farther from its command than the release limit."""
+        limit = self.operator_limits.release_confirm_distance
+        out = []
+        for node in self.nodes:
+            for i in node.joint_indices:
+                d = abs(float(self.q[i] - self.q_command[i]))
+                if not d <= limit:  # NaN counts as far
+                    out.append((node.node_id, JOINT_NAMES[i], d))
+        return out
+
+    def release(self, confirm: bool = False) -> None:
+        """Release a freeze or a fault: the valves open on the commanded position (``q_command``).
+
+        Refused (CommandRejected) while a device is unhealthy, and without ``confirm`` while a joint is
+        farther than ``control.limits.release_confirm_distance`` from its command: the servo would drive it back.
+        """
+        if self.mode not in (Mode.FROZEN, Mode.FAULT):
+            return
+        if self.mode == Mode.FAULT:
+            for node in self.nodes:
+                clear = getattr(node, "clear_fault", None)
+                if clear is not None:
+                    clear()
+            if not self.devices_healthy():
+                raise CommandRejected(f"cannot release: {self._fault_reason} ({self._health_problem()})")
+        far = self.far_joints()
+        if far and not confirm:
+            node, joint, d = max(far, key=lambda f: f[2])
+            limit = self.operator_limits.release_confirm_distance
+            raise CommandRejected(
+                f"cannot release without confirmation: joint {joint} (servo node {node}) is {math.degrees(d):.1f} deg "
+                f"from its commanded position (limit {math.degrees(limit):.1f} deg); release with confirm to drive "
+                f"{'it' if len(far) == 1 else f'these {len(far)} joints'} back to the command"
+            )
+        self._valves_closed = False
+        self._fault_recoverable = False
+        self._rebooting.clear()
+        self._set_mode(Mode.HOLD, "released (confirmed)" if far else "released")
+        self.emit(
+            "release", confirm=bool(confirm), far=[{"node": n, "joint": j, "distance": round(d, 6)} for n, j, d in far]
+        )
+
+    def request_mode(self, mode: str) -> None:
+        """The operator's mode command by name (``MODES``); CommandRejected for anything else."""
+        if mode == "cartesian":
+            self.enter_cartesian()
+        elif mode == "joint":
+            self.jog_joints(np.zeros(6))
+        else:
+            raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
 
     # cartesian mode (control.cartesian) ------------------------------------------------------
     def _guard(self, approach: str) -> StabilityGuard:
         """The guard of an approach (see ``control.cartesian.tracking_guard`` for the torque based one)."""
         if approach not in ("position", "torque"):
-            raise ConfigError(f"control approach {approach!r} must be 'position' or 'torque'")
+            raise CommandRejected(f"control approach {approach!r} must be 'position' or 'torque'")
         if approach == "torque":
             return tracking_guard(self.config.control.stability, self.period)
         return StabilityGuard.from_config(self.config.control.stability, "position", self.period)
@@ -312,6 +452,13 @@ class ArmDriver:
         """
         try:
             i = dof_index(dof)
+            top = self.operator_limits.fma_max[i]
+            if isinstance(value, int | float) and not isinstance(value, bool) and value > top:
+                unit = "N" if i < 3 else "N m"
+                raise CommandRejected(
+                    f"FMA threshold of DOF {CARTESIAN_DOF_NAMES[i]}: {value:g} {unit} exceeds the operator limit "
+                    f"{top:g} {unit} (control.limits.fma_max)"
+                )
             ramp = None if self.mode == Mode.CARTESIAN else 0.0
             events = self.cartesian_controller.fma.set_threshold(i, value, ramp_time=ramp)
         except ConfigError as exc:
@@ -397,21 +544,63 @@ class ArmDriver:
         return self._fault_reason if self.mode == Mode.FAULT else ""
 
     def devices_healthy(self) -> bool:
-        return all(n.operational for n in self.nodes) and self.jr3.ready
+        return all(n.operational and getattr(n, "fault_reason", None) is None for n in self.nodes) and self.jr3.ready
+
+    def _health_problem(self) -> str:
+        for n in self.nodes:
+            reason = getattr(n, "fault_reason", None)
+            if reason:
+                return f"servo node {n.node_id}: {reason}"
+            if not n.operational:
+                return f"servo node {n.node_id} is {n.state.name.lower() if n.state is not None else 'lost'}"
+        return "JR3 not ready" if not self.jr3.ready else "devices healthy"
 
     def _check_watchdogs(self) -> None:
+        """Heartbeats, node states, servo faults and rejected frames (see the module docstring)."""
+        now = self.clock.now()
         for node in self.nodes:
             alive = node.watchdog.check()
             if not alive and node.watchdog.lost_at is not None and node.state is not None:
-                if self.mode != Mode.FAULT:
-                    self._fault_reason = f"servo node {node.node_id} lost (no heartbeat)"
-                    self.emit(
-                        "heartbeat_lost",
-                        node=node.node_id,
-                        silent_for=round(self.clock.now() - (node.watchdog.last_seen or 0.0), 6),
-                    )
-                    self._set_mode(Mode.FAULT, self._fault_reason)
+                silent = round(now - (node.watchdog.last_seen or 0.0), 6)
+                self._fault(
+                    f"servo node {node.node_id} lost (no heartbeat for {silent:.3f} s)",
+                    recoverable=True,
+                    kind="heartbeat_lost",
+                    node=node.node_id,
+                    silent_for=silent,
+                )
                 node.state = None  # so that a fresh boot-up or heartbeat brings it back
+            elif node.state == NodeState.OPERATIONAL:
+                self._rebooting.discard(node.node_id)
+            elif (
+                node.state is not None
+                and self.mode != Mode.STARTING
+                and not (
+                    node.node_id in self._rebooting and node.state in (NodeState.BOOT_UP, NodeState.PRE_OPERATIONAL)
+                )
+            ):
+                state = node.state.name.lower()
+                self._fault(
+                    f"servo node {node.node_id} reported state {state} (not operational): counted as lost",
+                    recoverable=True,
+                    kind="heartbeat_lost",
+                    node=node.node_id,
+                    state=state,
+                )
+            reason = getattr(node, "fault_reason", None)
+            if reason:
+                self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
+            self._check_rejected(f"servo node {node.node_id}", getattr(node, "rejected_in_a_row", 0))
+        self._check_rejected("JR3", getattr(self.jr3, "rejected_in_a_row", 0))
+        jr3_fault = getattr(self.jr3, "fault_reason", None)
+        if jr3_fault and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
+            self.freeze(f"JR3: {jr3_fault}")
+
+    def _check_rejected(self, who: str, in_a_row: int) -> None:
+        limit = self.config.control.rejected_frames_freeze
+        if in_a_row > limit and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
+            self.emit("rejected_frames", source=who, in_a_row=in_a_row, limit=limit)
+            self.freeze(f"{who}: {in_a_row} cyclic frames rejected in a row (limit {limit})")
 
     # the cycle -------------------------------------------------------------------------------
     def _start_nodes(self) -> None:
@@ -465,10 +654,61 @@ class ArmDriver:
             self._wrench_counter = w.counter
             self._wrench_history.append((*w.force, *w.torque))
         if not self._have_feedback and all(n.feedback.position_stamp is not None for n in self.nodes):
+            # Start-up, nothing commanded yet: the only time a measured position becomes the command.
             self._have_feedback = True
             self.q_command = self.q.copy()
+            self._last_sent = self.q_command.copy()
 
     def cycle(self) -> None:
+        """One control period; any exception in it holds with valves closed and faults (never raises)."""
+        try:
+            self._cycle()
+        except Exception as exc:  # the last line of defence: never leave the arm to the command timeout
+            self._cycle_failed(exc)
+
+    def _cycle_failed(self, exc: BaseException) -> None:
+        self.cycle_errors += 1
+        log.exception("control cycle failed")
+        hold = self._last_sent if self._last_sent is not None else self.q_command
+        for node in self.nodes:
+            try:
+                node.send_positions([float(hold[i]) for i in node.joint_indices], False)
+            except Exception:
+                log.exception("hold of servo node %s failed", node.node_id)
+        reason = f"exception in the control cycle: {exc!r}"
+        try:
+            self._fault(reason, kind="cycle_error", error=repr(exc))
+        except Exception:
+            log.exception("reporting the cycle error failed")
+            self.mode = Mode.FAULT
+            self._fault_reason = reason
+
+    def _recover(self) -> None:
+        """A lost node is back: FROZEN with valves held, unless a joint came back far from its command."""
+        now = self.clock.now()
+        fresh = all(
+            n.feedback.position_stamp is not None and now - n.feedback.position_stamp <= 2.5 * self.period
+            for n in self.nodes
+        )
+        if not fresh:
+            return  # judge the positions only on fresh feedback of every node
+        far = self.far_joints()
+        if far:
+            node, joint, d = max(far, key=lambda f: f[2])
+            reason = (
+                f"servo node {node} came back with joint {joint} {d:.3f} rad ({math.degrees(d):.1f} deg) from "
+                "its commanded position"
+            )
+            self.emit("node_far", node=node, joint=joint, distance=round(d, 6), reason=reason)
+            self._fault_reason = reason
+            self._fault_recoverable = False
+            return
+        self.emit("recovered", reason=self._fault_reason)
+        self._valves_closed = True
+        self._fault_recoverable = False
+        self._set_mode(Mode.FROZEN, "recovered from fault: valves held, release to move")
+
+    def _cycle(self) -> None:
         start = time.monotonic()
         fresh_before = [n.cycles_fresh for n in self.nodes]
         bits0 = self.network.bits_sent + self.network.bits_received
@@ -482,10 +722,8 @@ class ArmDriver:
         self._start_nodes()
         if self.mode == Mode.STARTING and self.devices_healthy() and self._have_feedback:
             self._set_mode(Mode.HOLD, "all nodes operational, JR3 ready")
-        elif self.mode == Mode.FAULT and self.devices_healthy() and self._have_feedback:
-            self.emit("recovered", reason=self._fault_reason)
-            self.q_command = self.q.copy()
-            self._set_mode(Mode.FROZEN, "recovered from fault: release to move")
+        elif self.mode == Mode.FAULT and self._fault_recoverable and self.devices_healthy() and self._have_feedback:
+            self._recover()
         self._compute_and_send()
         end = time.monotonic()
         self.stats.record(start, end - work_start, end, lockstep=self.lockstep)
@@ -494,7 +732,7 @@ class ArmDriver:
 
     def _compute_and_send(self) -> None:
         enable = True
-        if self.mode in (Mode.STARTING, Mode.FAULT) or not self._have_feedback:
+        if self.mode in (Mode.STARTING, Mode.FAULT) or not self._have_feedback or self._valves_closed:
             enable = False
         elif self.mode == Mode.JOINT:
             if self._move is not None:
@@ -517,20 +755,75 @@ class ArmDriver:
                     )
             if self._move is None and self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry:
                 self.q_command = self.limits.clip(self.q_command + self._jog * self.period)
-        elif self.mode == Mode.CARTESIAN and self.cartesian_controller is not None:
+        elif self.mode == Mode.CARTESIAN:
             self.cartesian_controller.cycle(self)
             return
+        elif self.mode not in (Mode.STARTING, Mode.HOLD, Mode.FROZEN, Mode.FAULT):
+            raise ControlError(f"unknown driver mode {self.mode!r}")
         self.send_positions(self.q_command, enable)
 
+    def _guard_setpoint(self, q: Any) -> np.ndarray:
+        """The final guard of every position setpoint: finite, within limits, bounded step per cycle."""
+        try:
+            target = np.array(q, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise SetpointError(f"joint setpoint {q!r} is not 6 numbers") from exc
+        if target.shape != (6,) or not np.isfinite(target).all():
+            raise SetpointError(f"joint setpoint {target!r} refused: not 6 finite angles")
+        target = self.limits.clip(target)
+        last = self._last_sent
+        if last is not None:
+            step = target - last
+            top = self.max_joint_step * (1.0 + STEP_TOLERANCE)
+            if (np.abs(step) > top).any():
+                worst = int(np.argmax(np.abs(step) / self.max_joint_step))
+                if self.setpoint_limited == 0 or self.events[-1].kind != "setpoint_limited":
+                    self.emit(
+                        "setpoint_limited",
+                        joint=JOINT_NAMES[worst],
+                        step=round(float(step[worst]), 6),
+                        limit=round(float(self.max_joint_step[worst]), 6),
+                    )
+                self.setpoint_limited += 1
+                target = last + np.clip(step, -self.max_joint_step, self.max_joint_step)
+        return target
+
+    def track_measured(self) -> None:
+        """Torque mode: the hold position follows the measured one, at most max_velocity x period per cycle,
+        so that a freeze holds where the arm is but one forged frame moves it by one bounded step at most."""
+        step = np.clip(self.q - self.q_command, -self.max_joint_step, self.max_joint_step)
+        step[~np.isfinite(step)] = 0.0
+        self.q_command = self.limits.clip(self.q_command + step)
+        self._last_sent = self.q_command.copy()
+
     def send_positions(self, q: np.ndarray, enable: bool = True) -> None:
+        """Send a position setpoint (rad) through the final guard; what is sent becomes ``q_command``."""
+        target = self._guard_setpoint(q) if self._have_feedback else self.q_command
+        if self._have_feedback:
+            self._last_sent = target
+            self.q_command = target.copy()
+        if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
+            enable = False
         for node in self.nodes:
             if node.state == NodeState.OPERATIONAL:
-                node.send_positions([float(q[i]) for i in node.joint_indices], enable)
+                node.send_positions([float(target[i]) for i in node.joint_indices], enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
+        """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted)."""
+        try:
+            torque = np.array(tau, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise SetpointError(f"joint torques {tau!r} are not 6 numbers") from exc
+        if torque.shape != (6,) or not np.isfinite(torque).all():
+            raise SetpointError(f"joint torques {torque!r} refused: not 6 finite values")
+        clipped = np.clip(torque, -self.max_torque, self.max_torque)
+        if (clipped != torque).any():
+            self.torque_limited += 1
+        if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
+            enable = False
         for node in self.nodes:
             if node.state == NodeState.OPERATIONAL:
-                node.send_torques([float(tau[i]) for i in node.joint_indices], enable)
+                node.send_torques([float(clipped[i]) for i in node.joint_indices], enable)
 
     # running ---------------------------------------------------------------------------------
     def run(
@@ -547,7 +840,10 @@ class ArmDriver:
                 break
             self.cycle()
             if on_cycle is not None:
-                on_cycle(self)
+                try:
+                    on_cycle(self)
+                except Exception as exc:  # a hook's failure is a cycle's failure: hold, valves closed, FAULT
+                    self._cycle_failed(exc)
             if not self.lockstep:
                 next_start += self.period
                 if time.monotonic() > next_start + self.period:

@@ -71,6 +71,13 @@ class ServoProcessorClient:
         self._on_event = on_event or (lambda kind, info: None)
         self.cycles_fresh = 0
         self.heartbeats = 0
+        # The driver's safety API (helper "e2e" owns the receive checks that feed these):
+        self.fault_reason: str | None = None
+        """The servo processor's own fault: latched by an EMCY with a code, or a STATUS with Fault=1."""
+        self.rejected_in_a_row = 0
+        """Cyclic feedback frames rejected since the last accepted one."""
+        self.suspicious = 0
+        """State frames (boot-up, heartbeat) that disagree with the node's other traffic."""
         for can_id, handler in (
             (self.frames.heartbeat_id, self._on_heartbeat),
             (self.frames.emcy_id, self._on_emcy),
@@ -119,8 +126,14 @@ class ServoProcessorClient:
             self._on_event("node_state", {"node": self.node_id, "state": state.name.lower()})
         self.state = state
 
+    def clear_fault(self) -> None:
+        """Forget the latched fault (the operator's release); a fault still present latches again."""
+        self.fault_reason = None
+
     def _on_emcy(self, msg: can.Message) -> None:
         emcy = self.frames.parse_emergency(bytes(msg.data))
+        if emcy.code != 0:
+            self.fault_reason = f"EMCY {emcy.description}"
         self.feedback.emergencies.append(emcy)
         del self.feedback.emergencies[:-16]
         self._on_event(
@@ -130,7 +143,9 @@ class ServoProcessorClient:
 
     def _admit(self, msg: can.Message, counter: int) -> bool:
         if self._gates[msg.arbitration_id].admit(counter):
+            self.rejected_in_a_row = 0
             return True
+        self.rejected_in_a_row += 1
         self.network.drops.drop(
             msg.arbitration_id,
             DropReason.COUNTER_JUMP,
@@ -158,6 +173,8 @@ class ServoProcessorClient:
     def _on_status(self, msg: can.Message) -> None:
         status = self.frames.parse_status(bytes(msg.data))
         if self._admit(msg, status.counter):
+            if status.fault:
+                self.fault_reason = "STATUS fault bit set"
             self.feedback.status = status
             self.feedback.efforts[:] = status.efforts[: len(self.joint_indices)]
 

@@ -115,7 +115,7 @@ def test_control_command_is_accepted_and_applied(source, settings):
         rej = col.wait_for(lambda s: s[1] == keys.events and s[2]["kind"] == "command_rejected")
     assert hit, "threshold edit not seen in the next fma sample"
     assert [c.threshold for c in source.applied if isinstance(c, FmaThresholdCommand)] == [120.0]
-    assert "exceeds the JR3 rating" in rej[0][2]["reason"] and rej[0][2]["source"] == "console"
+    assert "exceeds the operator limit" in rej[0][2]["reason"] and rej[0][2]["source"] == "console"
 
 
 def test_config_queryable_answers_with_json(source, settings):
