@@ -26,6 +26,11 @@ from titan_driver.protocol.ids import Jr3Op
 from titan_driver.transport.drops import DropReason
 from titan_driver.transport.network import BusNetwork
 
+SATURATION_FRACTION = 0.95
+"""Counts at or beyond this fraction of full scale count as saturated: the board subtracts its zero offset (a
+few % of full scale at power-on) from the transducer's clipped counts, so a saturated axis reads full scale
+minus the offset, and never full scale itself."""
+
 
 class Jr3Phase(enum.Enum):
     PING = "ping"
@@ -208,7 +213,7 @@ class Jr3Client:
         if not self.ready or self.force_full_scales is None or self.moment_full_scales is None:
             self.network.drops.drop(msg.arbitration_id, DropReason.STALE_NODE, "JR3 data before start-up finished")
             return
-        limit = FULL_SCALE_COUNTS
+        limit = SATURATION_FRACTION * FULL_SCALE_COUNTS
         saturated = tuple(abs(c) >= limit for c in (*f, *m))
         self.wrench = Wrench(
             counts_to_forces(f, self.force_full_scales),

@@ -73,6 +73,7 @@ from titan_driver.devices.servo import ServoProcessorClient
 from titan_driver.errors import CommandRejected, ConfigError, ControlError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
 from titan_driver.protocol.nmt import NodeState
+from titan_driver.transport.drops import DropReason
 from titan_driver.transport.network import BusNetwork
 
 log = logging.getLogger(__name__)
@@ -805,7 +806,8 @@ class ArmDriver:
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
         for node in self.nodes:
-            if node.state == NodeState.OPERATIONAL:
+            # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
+            if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
                 node.send_positions([float(target[i]) for i in node.joint_indices], enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
@@ -850,6 +852,17 @@ class ArmDriver:
                     next_start = time.monotonic()  # overran badly: do not try to catch up in a burst
                 sleep_until(next_start)
 
+    def rejected_counts(self) -> dict[str, int]:
+        """Frames rejected by CRC, by counter, by plausibility, and suspicious state frames (since start)."""
+        counts = self.network.drops.counts
+        suspicious = counts[DropReason.SUSPICIOUS] + sum(int(getattr(n, "suspicious", 0)) for n in self.nodes)
+        return {
+            "crc": counts[DropReason.CRC],
+            "counter": counts[DropReason.COUNTER_JUMP],
+            "implausible": counts[DropReason.IMPLAUSIBLE] + counts[DropReason.OUT_OF_RANGE],
+            "suspicious": suspicious + int(getattr(self.jr3, "suspicious", 0)),
+        }
+
     def status(self) -> dict[str, Any]:
         pct = self.stats.work_percentiles()
         return {
@@ -858,6 +871,9 @@ class ArmDriver:
             "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
             "jr3": self.jr3.phase.value,
             "fault": self.fault_reason,
+            "valves_held": self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING),
+            "guard": {"setpoint_limited": self.setpoint_limited, "torque_limited": self.torque_limited},
+            "cycle_errors": self.cycle_errors,
             "joints": {
                 "name": list(JOINT_NAMES),
                 "position": self.q.tolist(),
@@ -881,6 +897,11 @@ class ArmDriver:
             "bus": {
                 "load": self.bus_load,
                 "drops": self.network.drops.as_dict(),
+                "rejected": self.rejected_counts(),
+                "rejected_in_a_row": {
+                    **{str(n.node_id): int(getattr(n, "rejected_in_a_row", 0)) for n in self.nodes},
+                    "jr3": int(getattr(self.jr3, "rejected_in_a_row", 0)),
+                },
                 "error_frames": self.network.health.error_frames,
                 "state": self.network.health.state.value,
             },
