@@ -196,7 +196,8 @@ def test_halves_pair_only_when_counters_match(rig: Rig) -> None:
 
 def test_saturation_flags(rig: Rig) -> None:
     start(rig)
-    inject(rig, Jr3Op.FORCES, (16383, -16384, 0), 900)
+    # 95 % of full scale (15564.8 counts) and beyond: the board's zero offset keeps a clipped axis below 16384
+    inject(rig, Jr3Op.FORCES, (15564, -15565, 0), 900)
     inject(rig, Jr3Op.MOMENTS, (0, 0, 16384), 900)
     w = rig.client.wrench
     assert w is not None

@@ -16,7 +16,7 @@ from textual.widgets import Footer, Static
 from console.display import Units
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
 from console.screens.help import HelpScreen
-from console.screens.thresholds import ThresholdScreen
+from console.screens.thresholds import ConfirmScreen, ThresholdScreen
 from console.settings import BINDING_DEFAULTS
 from console.widgets.panels import (
     DOF_LABELS,
@@ -126,7 +126,23 @@ class MainScreen(Screen[None]):
             self.redraw()
 
     def on_event_arrived(self, message: EventArrived) -> None:
-        self.query_one(EventLog).add(format_event(message.event))
+        event = message.event
+        self.query_one(EventLog).add(format_event(event))
+        reason = str(event.get("reason", ""))
+        if (
+            event.get("kind") == "command_rejected"
+            and event.get("command") == "release"
+            and event.get("source") == "console"
+            and "confirm" in reason
+            and not self.console.read_only
+        ):
+            question = f"{reason}\n\nRelease and let the servos drive the arm back to its command?"
+            self.app.push_screen(ConfirmScreen(question), self._release_confirmed)
+
+    def _release_confirmed(self, yes: bool | None) -> None:
+        if yes:
+            self.console.client.send(ReleaseCommand(confirm=True))
+            self.query_one(EventLog).add("release (confirmed) sent")
 
     def on_driver_liveliness(self, message: DriverLiveliness) -> None:
         self.driver_alive = message.alive
@@ -238,6 +254,11 @@ class MainScreen(Screen[None]):
         speed = s.speed_levels[self.console.speed_index]
         linear_or_angular = s.max_linear_rate if dof < 3 else s.max_angular_rate
         top = s.max_joint_rate if self.joint_mode else linear_or_angular
+        # the driver's own limits (status "limits"): the console never asks for more than it would accept
+        limits = self.data.get("status", {}).get("limits") or {}
+        driver_top = limits.get("joint_rate") if self.joint_mode else (limits.get("rate") or [None] * 6)[dof]
+        if driver_top is not None:
+            top = min(top, float(driver_top))
         rate = [0.0] * 6
         rate[dof] = sign * speed * top
         return tuple(rate)
@@ -307,7 +328,8 @@ class MainScreen(Screen[None]):
     def action_thresholds(self) -> None:
         fma = self.console.client.take_latest().get("fma")
         current = [d["threshold"] for d in fma["dofs"]] if fma else [None] * 6
-        self.app.push_screen(ThresholdScreen(current, self.console.units), self._thresholds_chosen)
+        limits = (self.data.get("status", {}).get("limits") or {}).get("fma_max")
+        self.app.push_screen(ThresholdScreen(current, self.console.units, limits), self._thresholds_chosen)
 
     def _thresholds_chosen(self, changes: dict[int, float] | None) -> None:
         if not changes:

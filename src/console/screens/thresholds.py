@@ -38,10 +38,14 @@ class ThresholdScreen(ModalScreen[dict[int, float] | None]):
 
     BINDINGS: ClassVar[list[BindingType]] = [Binding("escape", "cancel", "cancel")]
 
-    def __init__(self, thresholds_si: list[float | None], units: Units) -> None:
+    def __init__(
+        self, thresholds_si: list[float | None], units: Units, limits_si: list[float] | None = None
+    ) -> None:
         super().__init__()
         self.current = thresholds_si
         self.units = units
+        self.limits = limits_si
+        """The driver's largest threshold per DOF (SI, from its status), None: not known yet."""
 
     def compose(self) -> ComposeResult:
         with Vertical(id="thr-box"):
@@ -71,6 +75,12 @@ class ThresholdScreen(ModalScreen[dict[int, float] | None]):
                 return f"{DOF_LABELS[i]}: {raw!r} is not a number"
             if si < 0:
                 return f"{DOF_LABELS[i]}: the threshold must be >= 0 (0 leaves the DOF unsupervised)"
+            if self.limits is not None and si > self.limits[i]:
+                unit = self.units.dof_unit(i)
+                return (
+                    f"{DOF_LABELS[i]}: {self.units.dof(i, si):.2f} {unit} exceeds the driver's limit "
+                    f"{self.units.dof(i, self.limits[i]):.2f} {unit}"
+                )
             old = self.current[i]
             if old is None or abs(si - old) > 1e-6 * max(1.0, abs(old)):
                 changes[i] = si

@@ -13,6 +13,8 @@ from console.display import Units, fill_bar, limit_bar, num, sparkline
 
 SHORT_JOINTS = ("waist", "shoulder", "elbow", "w.pitch", "w.yaw", "w.rot")
 DOF_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+#: (status key, label) of the frames the driver's receive checks rejected.
+REJECT_LABELS = (("crc", "crc"), ("counter", "ctr"), ("implausible", "impl"), ("suspicious", "susp"))
 
 Payloads = dict[str, dict[str, Any]]
 
@@ -153,6 +155,10 @@ class StatusPanel(Panel):
         faults = ", ".join(s["faults"]) or "none"
         text.append(f"bus {num(None if bus is None else bus * 100, '{:4.0f}', 4)}%  faults: ")
         text.append(faults, style="bold red" if s["faults"] else "")
+        rejected = s.get("rejected")
+        if rejected is not None:
+            counts = "  ".join(f"{label} {rejected.get(key, 0)}" for key, label in REJECT_LABELS)
+            text.append(f"\nrejected {counts}", style="yellow" if any(rejected.values()) else "")
         return text
 
 

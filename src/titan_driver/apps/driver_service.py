@@ -18,6 +18,7 @@ from titan_driver.apps.telemetry import (
     ConsoleLost,
     FmaThresholdCommand,
     FreezeCommand,
+    CommandLimits,
     ModeCommand,
     RateCommand,
     ReleaseCommand,
@@ -66,6 +67,7 @@ class DriverService:
         self.publish_cost = 0.0
         self.commands_applied = 0
         self.commands_rejected = 0
+        self._limits = CommandLimits.from_config(config).as_dict()
         driver.event_listeners.append(self._forward_event)
 
     @classmethod
@@ -170,6 +172,9 @@ class DriverService:
             worst_cycle_s=d.stats.worst_cycle,
             bus_load=d.bus_load,
             console_present=self.telemetry.console_present,
+            frames_rejected=d.rejected_counts(),
+            valves_held=bool(d.status_valves_held),
+            operator_limits=self._limits,
         )
         if fma is not None:
             snap.fma_threshold = [float(v) for v in fma.threshold]

@@ -852,6 +852,11 @@ class ArmDriver:
                     next_start = time.monotonic()  # overran badly: do not try to catch up in a burst
                 sleep_until(next_start)
 
+    @property
+    def status_valves_held(self) -> bool:
+        """Whether the hold goes out with the valves closed (enable = 0)."""
+        return self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING)
+
     def rejected_counts(self) -> dict[str, int]:
         """Frames rejected by CRC, by counter, by plausibility, and suspicious state frames (since start)."""
         counts = self.network.drops.counts
@@ -871,7 +876,7 @@ class ArmDriver:
             "nodes": {str(n.node_id): (n.state.name.lower() if n.state is not None else "lost") for n in self.nodes},
             "jr3": self.jr3.phase.value,
             "fault": self.fault_reason,
-            "valves_held": self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING),
+            "valves_held": self.status_valves_held,
             "guard": {"setpoint_limited": self.setpoint_limited, "torque_limited": self.torque_limited},
             "cycle_errors": self.cycle_errors,
             "joints": {

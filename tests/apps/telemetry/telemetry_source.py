@@ -63,6 +63,8 @@ def demo_snapshot(t: float = 0.0, stamp: float = 1_700_000_000.25) -> StationSna
         worst_cycle_s=0.0012,
         bus_load=0.31,
         console_present=True,
+        frames_rejected={"crc": 12, "counter": 3, "implausible": 1, "suspicious": 0},
+        valves_held=False,
     )
 
 

@@ -111,6 +111,9 @@ def status_payload(s: StationSnapshot) -> dict[str, Any]:
             "worst_cycle_s": finite(s.worst_cycle_s),
         },
         "bus_load": finite(s.bus_load),
+        "rejected": {k: int(v) for k, v in s.frames_rejected.items()},
+        "valves_held": s.valves_held,
+        "limits": dict(s.operator_limits),
         "console_present": s.console_present,
         "joint_limits": {
             "name": _JOINT_NAMES,

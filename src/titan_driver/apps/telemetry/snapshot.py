@@ -14,6 +14,8 @@ from titan_driver.arm.geometry import JOINT_NAMES as JOINT_NAMES  # re-exported 
 DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
 
 _ZERO6 = (0.0,) * 6
+#: The receive checks whose rejections the status topic counts.
+REJECT_KINDS = ("crc", "counter", "implausible", "suspicious")
 
 
 def _six() -> list[float]:
@@ -67,3 +69,9 @@ class StationSnapshot:
     bus_load: float = 0.0
     """Fraction of the bus bandwidth in use, 0..1."""
     console_present: bool = False
+    frames_rejected: dict[str, int] = field(default_factory=lambda: dict.fromkeys(REJECT_KINDS, 0))
+    """Frames rejected since start, by check: CRC, counter, plausibility; and suspicious state frames."""
+    valves_held: bool = True
+    """The driver sends its hold with the valves closed (enable = 0): FAULT, or FROZEN after a fault or reboot."""
+    operator_limits: dict[str, list[float] | float] = field(default_factory=dict)
+    """What a command may ask for (``CommandLimits.as_dict``): the console applies the same limits."""
