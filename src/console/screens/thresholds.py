@@ -38,9 +38,7 @@ class ThresholdScreen(ModalScreen[dict[int, float] | None]):
 
     BINDINGS: ClassVar[list[BindingType]] = [Binding("escape", "cancel", "cancel")]
 
-    def __init__(
-        self, thresholds_si: list[float | None], units: Units, limits_si: list[float] | None = None
-    ) -> None:
+    def __init__(self, thresholds_si: list[float | None], units: Units, limits_si: list[float] | None = None) -> None:
         super().__init__()
         self.current = thresholds_si
         self.units = units

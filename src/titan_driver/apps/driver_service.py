@@ -15,10 +15,10 @@ import time
 import numpy as np
 
 from titan_driver.apps.telemetry import (
+    CommandLimits,
     ConsoleLost,
     FmaThresholdCommand,
     FreezeCommand,
-    CommandLimits,
     ModeCommand,
     RateCommand,
     ReleaseCommand,
