@@ -411,7 +411,8 @@ def test_jogs_beyond_the_limit_are_refused_and_a_jog_expires() -> None:
         d.jog_joints(rates)
         r.cycles(50)  # 1 s, the jog expires after rate_expiry
         moved = d.q_command[2] - start[2]
-        assert moved == pytest.approx(limit * (d.config.control.rate_expiry + d.period), abs=limit * d.period)
+        live = round(d.config.control.rate_expiry / d.period)  # cycles within the expiry (10 at 50 Hz)
+        assert moved == pytest.approx(live * limit * d.period, abs=1e-9)
         q, _ = r.wire()
         assert q[2] == pytest.approx(d.q_command[2], abs=2e-6)
 

@@ -754,7 +754,7 @@ class ArmDriver:
                         settle_time=round(waited, 6),
                         within_tolerance=error < SETTLE_TOLERANCE,
                     )
-            if self._move is None and self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry:
+            if self._move is None and self.clock.now() - self._jog_stamp <= self.config.control.rate_expiry + 1e-9:
                 self.q_command = self.limits.clip(self.q_command + self._jog * self.period)
         elif self.mode == Mode.CARTESIAN:
             self.cartesian_controller.cycle(self)
