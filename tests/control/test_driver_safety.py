@@ -13,7 +13,6 @@ import pytest
 
 from jr3.protocol import Jr3Frames
 from tests.control.driver_harness import Rig, kinds, rig
-from titan_driver.arm import JOINT_NAMES
 from titan_driver.config import load_config
 from titan_driver.control.driver import Mode
 from titan_driver.errors import CommandRejected, StabilityError
@@ -161,12 +160,14 @@ def test_oversized_ik_joint_step_freezes_naming_the_joint() -> None:
         d.enter_cartesian()
         r.cycles(3)
         before = d.q_command.copy()
-        d.cartesian_controller.rate.trajectory.position[2] -= 0.05  # 5 cm in one cycle: reachable, too fast
+        # 2 cm in one cycle (1 m/s): reachable, but elbow_pitch would step 1.0 deg where 30 deg/s allows 0.6 deg
+        # (the old fixed 0.05 rad bound let it through)
+        d.cartesian_controller.rate.trajectory.position[2] -= 0.02
         d.cycle()
         assert d.mode == Mode.FROZEN
         ev = next(e for e in d.events if e.kind == "kinematics_error")
-        assert "in one cycle" in ev.info["reason"] and ev.info["joint"] in JOINT_NAMES
-        assert f"joint {ev.info['joint']} to move" in ev.info["reason"]
+        assert ev.info["joint"] == "elbow_pitch"
+        assert "needs joint elbow_pitch to move 1.0" in ev.info["reason"] and "(limit 0.60 deg" in ev.info["reason"]
         assert_hold_on_wire(r, before, enabled=True)
 
 
