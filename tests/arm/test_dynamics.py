@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -170,22 +169,3 @@ def test_payload_can_change() -> None:
     dyn.payload_mass = 10.0
     after = dyn.mass_matrix(np.zeros(6))[0, 0]
     assert after - before == pytest.approx(10.0 * G.reach**2, rel=1e-12)
-
-
-def test_print_per_call_timing() -> None:
-    q = READY_Q.copy()
-    n = 2000
-    results = {}
-    for label, fn in (
-        ("mass_and_gravity", lambda: DYN.mass_and_gravity(q)),
-        ("cartesian_mass", lambda: DYN.cartesian_mass(q)),
-    ):
-        best = math.inf
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            best = min(best, (time.perf_counter() - t0) / n)
-        results[label] = best
-    print("\n" + ", ".join(f"{k}: {v * 1e6:.1f} us/call" for k, v in results.items()))
-    assert all(v > 0 for v in results.values())

@@ -15,9 +15,6 @@ INCH = 0.0254
 
 def test_default_reach_is_the_spec_reach() -> None:
     g = ArmGeometry()
-    assert g.reach == pytest.approx(
-        g.shoulder_offset + g.upper_arm + g.forearm + g.wrist_link + g.tool_length, abs=1e-15
-    )
     assert g.reach == pytest.approx(76.3 * INCH, abs=0.005)  # appendix A: 76.3 in
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -326,26 +325,3 @@ def test_inverse_rejects_bad_pose_and_seed() -> None:
         KIN.inverse(Pose(np.array([1.0, 0.0, 0.5]), np.ones((3, 3))))
     with pytest.raises(KinematicsError, match="shape"):
         KIN.inverse(KIN.forward(READY_Q), q_seed=[0.0, 1.0])
-
-
-# -- timing (printed, not asserted) ----------------------------------------------------------------
-
-
-def test_print_per_call_timing() -> None:
-    q = READY_Q.copy()
-    n = 2000
-    results = {}
-    for label, fn in (
-        ("forward+jacobian", lambda: (KIN.forward(q), KIN.jacobian(q))),
-        ("forward_jacobian", lambda: KIN.forward_jacobian(q)),
-        ("inverse", lambda: KIN.inverse(KIN.forward(q))),
-    ):
-        best = math.inf
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                fn()
-            best = min(best, (time.perf_counter() - t0) / n)
-        results[label] = best
-    print("\n" + ", ".join(f"{k}: {v * 1e6:.1f} us/call" for k, v in results.items()))
-    assert all(v > 0 for v in results.values())

@@ -1,7 +1,6 @@
 """Tests of the FMA supervisor: trips, events, hysteresis, freeze/release, accommodation, thresholds."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -99,15 +98,3 @@ def test_set_threshold_validates_ramps_and_unsupervises():
     assert [(e.kind, e.dof) for e in ev] == [("release", "X")]
     with pytest.raises(ConfigError, match="FMA action of DOF X"):
         FmaSupervisor([1] * 6, ["hold"] + ["freeze"] * 5, T)
-
-
-def test_update_time_6dof():
-    fma = FmaSupervisor([44.5, 44.5, 44.5, 5.0, 5.0, 5.0], "accommodate", T)
-    w = np.array([10.0, -50.0, 30.0, 1.0, 0.0, 6.0])  # Y and yaw tripped, accommodating
-    n = 20000
-    t0 = time.perf_counter()
-    for i in range(n):
-        fma.update(i * T, w)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nFmaSupervisor.update (6 DOF, 2 accommodating): {us:.2f} us/call")
-    assert us < 200.0

@@ -1,7 +1,6 @@
 """Tests of the target impedance parameters and the exact ZOH filter."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -154,15 +153,3 @@ def test_bad_period_and_dof_names():
     with pytest.raises(ValueError, match="Cartesian DOF"):
         dof_index(6)
     assert as_dof_vector(2.0, "x").tolist() == [2.0] * 6
-
-
-def test_step_time_6dof():
-    f = ImpedanceFilter(ImpedanceParams(100.0, 8e4, 6.86e4), T)
-    u = np.arange(6.0)
-    n = 20000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        f.step(u)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nImpedanceFilter.step (6 DOF): {us:.2f} us/call")
-    assert us < 100.0

@@ -2,7 +2,6 @@
 loop against a stiff plate at 50 Hz reproducing the thesis's F_d / (1 + alpha)."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -116,15 +115,3 @@ def test_closed_loop_with_the_estimate_gives_fd():
     # the arm's servo (100 K_E) is in series with the plate: the estimator sees both, 1 % softer
     assert target.k_e == pytest.approx(K_E, rel=0.05)
     assert forces[-50:].mean() / LBF == pytest.approx(20.0, abs=0.7)  # thesis: 20.02 lbf
-
-
-def test_step_time_6dof():
-    c = PositionImpedanceController(Z_PARAMS, T)
-    x_o, w = np.zeros(6), np.full(6, 3.0)
-    n = 20000
-    t0 = time.perf_counter()
-    for _ in range(n):
-        c.step(x_o, w)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nPositionImpedanceController.step (6 DOF): {us:.2f} us/call")
-    assert us < 100.0

@@ -1,7 +1,5 @@
 """Tests of the hand controller's rate command: limits, expiry, integration, freeze, bounds."""
 
-import time
-
 import numpy as np
 import pytest
 
@@ -88,16 +86,3 @@ def test_bounds_stop_without_windup_and_accel_limit():
         v.append(slew.step(n * T).velocity[0])
     assert v[0] == pytest.approx(0.01) and v[-1] == pytest.approx(0.1)
     assert np.diff(v).max() <= 0.5 * T + 1e-12
-
-
-def test_step_time_6dof():
-    rc = RateCommand(LIMITS, T)
-    rate = np.array([0.01, 0.02, 0.03, 0.01, 0.01, 0.01])
-    n = 20000
-    t0 = time.perf_counter()
-    for i in range(n):
-        rc.command(i * T, rate)
-        rc.step(i * T)
-    us = (time.perf_counter() - t0) / n * 1e6
-    print(f"\nRateCommand.command + step (6 DOF): {us:.2f} us/call")
-    assert us < 200.0

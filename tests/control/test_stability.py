@@ -343,8 +343,8 @@ def test_marginal_point_has_zero_margin():
 def test_no_crossover_gives_none_and_stable():
     v = classify_position(POS, 0.0, 1e8, 1e3)  # |L| <= k_e / k < 1 with a well damped joint loop
     assert v.stable and v.phase_margin_deg is None and v.crossover_omega is None
-    assert classify_torque(TRQ, 30.0, 0.0, 0.0) == classify_torque(TRQ, 30.0, 0.0, 0.0)
-    assert classify_torque(TRQ, 30.0, 0.0, 0.0).phase_margin_deg is None
+    v = classify_torque(TRQ, 30.0, 0.0, 0.0)
+    assert v.stable and v.phase_margin_deg is None and v.crossover_omega is None
 
 
 # --- verdicts against the time domain ----------------------------------------------------------------

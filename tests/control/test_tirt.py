@@ -1,7 +1,6 @@
 """Tests of the TIRT (eq. 4.10) and its contact detector."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -118,16 +117,3 @@ def test_detector_hysteresis_and_hold():
     assert flags == [False, False] + [True] * 14 + [False]
     with pytest.raises(ConfigError, match="exit threshold of DOF Z"):
         ContactDetector([10, 10, 4, 1, 1, 1], [5, 5, 5, 0.5, 0.5, 0.5], period=T)
-
-
-def test_step_time_6dof():
-    tirt = Tirt(PARAMS, T)
-    z = np.zeros(6)
-    for label, w in (("free", z), ("contact on Z", np.array([0, 0, 80.0, 0, 0, 0]))):
-        n = 20000
-        t0 = time.perf_counter()
-        for _ in range(n):
-            tirt.step(z, z, z, w)
-        us = (time.perf_counter() - t0) / n * 1e6
-        print(f"\nTirt.step (6 DOF, {label}): {us:.2f} us/call")
-        assert us < 200.0

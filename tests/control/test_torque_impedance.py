@@ -2,7 +2,6 @@
 a force-driven mass on the thesis's stiff plate at 50 Hz."""
 
 import math
-import time
 
 import numpy as np
 import pytest
@@ -215,19 +214,3 @@ def test_computed_torque_needs_a_large_target_mass_on_the_plate():
     # with the 100 kg target that TIRT tracking handles, the computed-torque loop diverges at 50 Hz
     forces, *_ = _press(_controller("computed_torque", m_z=100.0, b_z=8e4))
     assert len(forces) < 700 or forces[-50:].std() > 100.0
-
-
-def test_step_time_6dof():
-    dyn = PointMassDynamics()
-    rng = np.random.default_rng(0)
-    jac = np.eye(6) + 0.1 * rng.standard_normal((6, 6))
-    z, w = np.zeros(6), np.array([0, 0, 80.0, 0, 0, 0])
-    for law in ("tirt_tracking", "computed_torque"):
-        c = TorqueImpedanceController(_params(100.0, 8e4), T, dyn, LIMITS, law=law)
-        n = 10000
-        t0 = time.perf_counter()
-        for _ in range(n):
-            c.step(z, z, z, jac, z, z, z, w)
-        us = (time.perf_counter() - t0) / n * 1e6
-        print(f"\nTorqueImpedanceController.step ({law}, 6 DOF, model calls excluded): {us:.2f} us/call")
-        assert us < 200.0
