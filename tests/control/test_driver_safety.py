@@ -495,3 +495,68 @@ def test_fma_threshold_beyond_the_operator_limit_is_refused() -> None:
             d.set_fma_threshold("roll", 60.0)
         d.set_fma_threshold("Z", 40 * LBF)
         assert d.fma_state.threshold[2] == pytest.approx(40 * LBF)
+
+
+def test_torques_are_clipped_to_max_torque_and_nan_torque_faults() -> None:
+    cfg = load_config()
+    cfg.control.approach = "torque"
+    with rig(cfg) as r:
+        d = r.driver
+        d.enter_cartesian()
+        r.cycles(3)
+        ctl = d.cartesian_controller.torque
+        real_step = ctl.step
+
+        def huge(*args):
+            cmd = real_step(*args)
+            cmd.torque[:] = 1e6  # a faulty law
+            return cmd
+
+        ctl.step = huge
+        d.cycle()
+        sent, en = r.wire()  # in torque mode the servo processors' setpoints are the torques
+        np.testing.assert_allclose(sent, d.max_torque, rtol=1e-3)
+        assert d.torque_limited == 1 and en == [True] * len(en)
+
+        def nan(*args):
+            cmd = real_step(*args)
+            cmd.torque[1] = math.nan
+            return cmd
+
+        ctl.step = nan
+        d.cycle()
+        assert d.mode == Mode.FAULT and "not 6 finite values" in d.fault_reason
+        # The hold with valves closed went out instead. (The servo processor's gate drops the first position
+        # frame after torque frames: the client's one command counter jumped on that ID. Next cycle's passes.)
+        d.cycle()
+        sent, en = r.wire()
+        assert en == [False] * len(en) and np.isfinite(sent).all()
+
+
+def test_a_failing_cycle_hook_of_the_loop_faults_with_valves_closed() -> None:
+    with rig() as r:
+        d = r.driver
+        held = d.q_command.copy()
+
+        def hook(driver) -> None:
+            raise KeyError("telemetry bug")
+
+        d.run(duration=0.1, on_cycle=hook)  # returns: the loop survives its hook
+        assert d.mode == Mode.FAULT and "KeyError('telemetry bug')" in d.fault_reason
+        assert_hold_on_wire(r, held, enabled=False)
+
+
+def test_status_counts_rejected_frames_by_check() -> None:
+    with rig() as r:
+        d = r.driver
+        node = r.sim.nodes[0]
+        before = d.status()["bus"]["rejected"]
+        assert set(before) == {"crc", "counter", "implausible", "suspicious"}
+        stale = node.frames.position_feedback([0.0] * len(node.joint_indices), 0)  # an old counter
+        for _ in range(3):
+            r.tap.send(*stale)
+            d.cycle()
+        after = d.status()["bus"]["rejected"]
+        assert after["counter"] - before["counter"] >= 2  # (one may happen to be the next counter)
+        assert d.status()["bus"]["rejected_in_a_row"][str(node.node_id)] == 0  # genuine frames in between
+        assert d.mode == Mode.HOLD

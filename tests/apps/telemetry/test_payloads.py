@@ -57,6 +57,8 @@ def test_status_carries_loop_statistics_and_limits():
     assert p["bus_load"] == 0.31
     assert p["joint_limits"]["upper"][1] == 1.745
     assert p["nodes"]["jr3"] == "operational"
+    assert p["rejected"] == {"crc": 12, "counter": 3, "implausible": 1, "suspicious": 0}
+    assert p["valves_held"] is False
 
 
 def test_non_finite_values_become_null_not_an_encoding_error():
