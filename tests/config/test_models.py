@@ -214,3 +214,16 @@ def test_assignment_is_validated() -> None:
     assert bus.bitrate == 500_000
     with pytest.raises(ValueError, match="less than or equal to 1000000"):
         bus.bitrate = 2e6
+
+
+def test_operator_limits_with_units_and_thresholds_within_them(tmp_path: Path) -> None:
+    cfg = load_config([overlay(tmp_path, "control:\n  limits:\n    release_confirm_distance: 3 deg\n")])
+    assert cfg.control.limits.release_confirm_distance == pytest.approx(math.radians(3))
+    assert cfg.control.limits.fma_max[2] == pytest.approx(50 * 4.4482216152605)  # shipped: 50 lbf
+    assert cfg.control.fma.thresholds[2] <= cfg.control.limits.fma_max[2]
+    found = problems(tmp_path, "control:\n  fma:\n    thresholds: [0 N, 0 N, 300 lbf, 0 N*m, 0 N*m, 0 N*m]\n")
+    assert any("control.fma: DOF Z: threshold 1334.47 N is above the operator limit 222.411 N" in p for p in found), (
+        found
+    )
+    found = problems(tmp_path, "control:\n  limits:\n    max_move_speed_fraction: 1.5\n")
+    assert any("max_move_speed_fraction" in p for p in found), found

@@ -272,10 +272,12 @@ class ControlConfig(Section):
 
     @model_validator(mode="after")
     def _fma_within_limits(self) -> ControlConfig:
-        for dof, v, top in zip(DOF_NAMES, self.fma.thresholds, self.limits.fma_max, strict=True):
+        for i, (dof, v, top) in enumerate(zip(DOF_NAMES, self.fma.thresholds, self.limits.fma_max, strict=True)):
             if v > top:
+                unit = "N" if i < 3 else "N m"
                 raise ValueError(
-                    f"fma: DOF {dof}: threshold {v:g} is above the operator limit {top:g} (limits.fma_max)"
+                    f"fma: DOF {dof}: threshold {v:g} {unit} is above the operator limit {top:g} {unit} "
+                    "(control.limits.fma_max)"
                 )
         return self
 
