@@ -158,10 +158,12 @@ class ArmDriver:
         self.event_listeners: list[Callable[[Event], None]] = []
         geometry, self.limits = from_arm_config(config.arm)
         self.kinematics = TitanKinematics(geometry, self.limits)
+        self._lower, self._upper = self.limits.lower.tolist(), self.limits.upper.tolist()
         self.max_joint_speed = np.array([j.max_velocity for j in config.arm.joints])
         self.max_joint_step = self.max_joint_speed * self.period
         """Largest setpoint change per cycle (rad): each joint's max_velocity x period."""
         self.max_torque = np.array([j.max_torque for j in config.arm.joints])
+        self._step = self.max_joint_step.tolist()  # the guard's per-cycle bound, as floats
         self.operator_limits = config.control.limits
         self.nodes = [
             ServoProcessorClient(
@@ -764,37 +766,50 @@ class ArmDriver:
         self.send_positions(self.q_command, enable)
 
     def _guard_setpoint(self, q: Any) -> np.ndarray:
-        """The final guard of every position setpoint: finite, within limits, bounded step per cycle."""
+        """The final guard of every position setpoint: finite, within limits, bounded step per cycle.
+
+        On Python floats (six of them: a dozen numpy calls on 6-vectors would cost more than the checks).
+        """
         try:
-            target = np.array(q, dtype=float)
+            values = [float(v) for v in q]
         except (TypeError, ValueError) as exc:
             raise SetpointError(f"joint setpoint {q!r} is not 6 numbers") from exc
-        if target.shape != (6,) or not np.isfinite(target).all():
-            raise SetpointError(f"joint setpoint {target!r} refused: not 6 finite angles")
-        target = self.limits.clip(target)
-        last = self._last_sent
-        if last is not None:
-            step = target - last
-            top = self.max_joint_step * (1.0 + STEP_TOLERANCE)
-            if (np.abs(step) > top).any():
-                worst = int(np.argmax(np.abs(step) / self.max_joint_step))
-                if self.setpoint_limited == 0 or self.events[-1].kind != "setpoint_limited":
-                    self.emit(
-                        "setpoint_limited",
-                        joint=JOINT_NAMES[worst],
-                        step=round(float(step[worst]), 6),
-                        limit=round(float(self.max_joint_step[worst]), 6),
-                    )
-                self.setpoint_limited += 1
-                target = last + np.clip(step, -self.max_joint_step, self.max_joint_step)
-        return target
+        if len(values) != 6 or not all(map(math.isfinite, values)):
+            raise SetpointError(f"joint setpoint {values!r} refused: not 6 finite angles")
+        lower, upper, top = self._lower, self._upper, self._step
+        last = None if self._last_sent is None else self._last_sent.tolist()
+        worst, worst_ratio = -1, 0.0
+        for i in range(6):
+            v = min(max(values[i], lower[i]), upper[i])
+            if last is not None:
+                step = v - last[i]
+                ratio = abs(step) / top[i]
+                if ratio > 1.0 + STEP_TOLERANCE:
+                    v = last[i] + (top[i] if step > 0 else -top[i])
+                    if ratio > worst_ratio:
+                        worst, worst_ratio = i, ratio
+            values[i] = v
+        if worst >= 0:
+            if self.setpoint_limited == 0 or self.events[-1].kind != "setpoint_limited":
+                self.emit(
+                    "setpoint_limited",
+                    joint=JOINT_NAMES[worst],
+                    ratio=round(worst_ratio, 3),
+                    limit=round(top[worst], 6),
+                )
+            self.setpoint_limited += 1
+        return np.array(values)
 
     def track_measured(self) -> None:
         """Torque mode: the hold position follows the measured one, at most max_velocity x period per cycle,
         so that a freeze holds where the arm is but one forged frame moves it by one bounded step at most."""
-        step = np.clip(self.q - self.q_command, -self.max_joint_step, self.max_joint_step)
-        step[~np.isfinite(step)] = 0.0
-        self.q_command = self.limits.clip(self.q_command + step)
+        cmd, q, top = self.q_command.tolist(), self.q.tolist(), self._step
+        lower, upper = self._lower, self._upper
+        for i in range(6):
+            d = q[i] - cmd[i]
+            if math.isfinite(d):
+                cmd[i] = min(max(cmd[i] + min(max(d, -top[i]), top[i]), lower[i]), upper[i])
+        self.q_command[:] = cmd
         self._last_sent = self.q_command.copy()
 
     def send_positions(self, q: np.ndarray, enable: bool = True) -> None:
