@@ -27,7 +27,7 @@ def _find_config_dir() -> Path:
 
 
 DEFAULT_CONFIG_DIR = _find_config_dir()
-SECTION_FILES = ("bus", "arm", "jr3", "control", "telemetry", "sim", "experiment")
+SECTION_FILES = ("bus", "arm", "jr3", "control", "telemetry", "sim", "experiment", "record")
 
 
 def default_config_files() -> list[Path]:

@@ -7,9 +7,10 @@ Each field's docstring says what it is for. Values may be written with units in 
 from __future__ import annotations
 
 import math
-from typing import Literal
+import re
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 from titan_driver.config.quantities import (
     Angle,
@@ -252,6 +253,62 @@ class TelemetryConfig(Section):
     """The console freezes when telemetry is older than this (s)."""
 
 
+def _data_size(value: object) -> int:
+    """Bytes from an int or a string such as "500 MB" or "2 GiB" (SI and binary prefixes)."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a size in bytes (e.g. '500 MB' or '2 GiB'), got {value!r}")
+    if isinstance(value, int | float):
+        number, unit = float(value), "B"
+    elif isinstance(value, str):
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]i?B|B)?\s*", value)
+        if m is None:
+            raise ValueError(f"cannot read {value!r} as a size: expected e.g. '500 MB', '2 GiB' or a number of bytes")
+        number, unit = float(m.group(1)), m.group(2) or "B"
+    else:
+        raise ValueError(f"expected a size in bytes (e.g. '500 MB' or '2 GiB'), got {value!r}")
+    scale = {"B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12}
+    scale |= {"KiB": 2**10, "MiB": 2**20, "GiB": 2**30, "TiB": 2**40}
+    if not math.isfinite(number):
+        raise ValueError(f"{value!r} is not a finite size")
+    return round(number * scale[unit])
+
+
+DataSize = Annotated[int, BeforeValidator(_data_size)]
+
+
+class RecordConfig(Section):
+    """The flight recorder (``titan record``, ``--record DIR``): where, how files rotate, how much disk."""
+
+    directory: str = "recordings"
+    """Where sessions are written (relative paths: from the working directory); ``--record DIR`` overrides."""
+    rotate_size: DataSize = Field(100_000_000, ge=1_000_000)
+    """A new segment (a .log + .mcap pair) once the current one holds this many bytes."""
+    rotate_duration: Duration = Field(600.0, ge=1.0)
+    """A new segment after this long (s)."""
+    budget: DataSize = Field(2_000_000_000, ge=2_000_000)
+    """Disk budget of the directory's sessions; past it the oldest segments are deleted."""
+    flush_interval: Duration = Field(0.05, gt=0, le=0.1)
+    """Files are flushed at least this often (s): at most this much is lost after a kill -9."""
+    black_box_window: Duration = Field(30.0, ge=1.0, le=600.0)
+    """How much the black box keeps in memory before an incident (s)."""
+    black_box_after: Duration = Field(10.0, ge=0.0, le=120.0)
+    """How long after the incident it keeps writing (s)."""
+    incident_directory: str = "recordings/incidents"
+    incident_budget: DataSize = Field(500_000_000, ge=1_000_000)
+    """Disk budget of the incident files; past it the oldest go, the newest are kept."""
+    incident_triggers: list[str] = ["fma_trip", "fault", "freeze", "node_boot", "jr3_saturated", "jr3_reboot"]
+    """Event kinds that write an incident ("fault" = the mode becoming fault)."""
+
+    @model_validator(mode="after")
+    def _budget_holds_a_segment(self) -> RecordConfig:
+        if self.budget < 2 * self.rotate_size:
+            raise ValueError(
+                f"record.budget ({self.budget} B) must hold at least two segments of record.rotate_size "
+                f"({self.rotate_size} B)"
+            )
+        return self
+
+
 class PlateConfig(Section):
     """The contact environment: a clamped 1/2-inch steel plate (thesis 4.4.1)."""
 
@@ -313,6 +370,7 @@ class TitanConfig(Section):
     telemetry: TelemetryConfig = TelemetryConfig()
     sim: SimConfig
     experiment: ExperimentConfig = ExperimentConfig()
+    record: RecordConfig = RecordConfig()
 
     @model_validator(mode="after")
     def _node_ids_distinct(self) -> TitanConfig:

@@ -29,6 +29,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT", help="zenoh endpoint for monitors (default: configured)")
     parser.add_argument("--imperial", action="store_true", help="start the console in lbf, in, in-lbf")
     parser.add_argument("--no-console", action="store_true", help="run sim and driver only (until Ctrl-C)")
+    parser.add_argument("--record", metavar="DIR", help="record the session into DIR (`titan record`, its own process)")
     parser.set_defaults(func=_run)
 
 
@@ -43,6 +44,8 @@ def _run(args: argparse.Namespace) -> int:
         driver_cmd += ["--rate", str(args.rate)]
     if args.listen:
         driver_cmd += ["--listen", args.listen]
+    if args.record:
+        driver_cmd += ["--record", args.record]
     if args.bus:
         children.append(_spawn([*TITAN, "sim", "--bus", args.bus, *common], workdir / "sim.log"))
         driver_cmd += ["--bus", args.bus]

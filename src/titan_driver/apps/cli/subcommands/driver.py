@@ -65,6 +65,13 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         default="hold",
         help="the mode to enter once every node is ready (default: hold)",
     )
+    parser.add_argument(
+        "--record", type=Path, metavar="DIR",
+        help="start `titan record` as a separate process writing into DIR (CAN log + MCAP; black box on)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--black-box", action="store_true", help="start `titan record --black-box-only` (incident files only)"
+    )
     parser.set_defaults(func=_run)
 
 
@@ -104,6 +111,16 @@ def _run(args: argparse.Namespace) -> int:
         control_socket=args.control_socket,
     )
     driver = station.driver
+    recorder = None
+    if args.record or args.black_box:
+        from titan_driver.apps.recorder.spawn import spawn_recorder
+
+        recorder = spawn_recorder(
+            config_files=args.config,
+            directory=args.record,
+            bus=None if args.sim else str(station.bus_spec),
+            connect=list(args.listen or config.telemetry.listen),
+        )
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = threading.Event()
@@ -163,6 +180,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
         station.close()
+        if recorder is not None:
+            recorder.stop()
     return 0
 
 

@@ -1,0 +1,68 @@
+"""``titan record``: the flight recorder as its own process: raw CAN (candump .log) + telemetry (MCAP), black box."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, config_from_args
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("record", help="record CAN and telemetry to disk; keep the black box", description=__doc__)
+    add_bus_arguments(parser)
+    add_config_argument(parser)
+    parser.add_argument("--dir", type=Path, metavar="DIR", help="where sessions go (default: record.directory)")
+    parser.add_argument(
+        "--black-box-only", action="store_true", help="write nothing but incident files (the last 30 s in memory)"
+    )
+    parser.add_argument("--no-can", action="store_true", help="do not join the CAN bus (telemetry only)")
+    parser.add_argument(
+        "--connect", action="append", metavar="ENDPOINT", help="the driver's zenoh endpoint (default: telemetry.listen)"
+    )
+    parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from titan_driver.apps.recorder.process import RecorderProcess
+    from titan_driver.transport.bus import resolve_bus
+
+    config = config_from_args(args)
+    directory = None if args.black_box_only else (args.dir or Path(config.record.directory))
+    bus = None if args.no_can else resolve_bus(args.bus, config.bus)
+    connect = args.connect or list(config.telemetry.listen)
+    stop = threading.Event()
+    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
+    proc = RecorderProcess(config, directory=directory, bus=bus, connect=connect).start()
+    where = f"into {directory}" if directory else "black box only"
+    print(
+        f"titan record: {where}; CAN {bus or 'off'}; zenoh {', '.join(connect)}; incidents in "
+        f"{config.record.incident_directory}",
+        file=sys.stderr,
+        flush=True,
+    )
+    t_end = None if args.duration is None else time.monotonic() + args.duration
+    try:
+        while not stop.wait(0.2):
+            if t_end is not None and time.monotonic() >= t_end:
+                break
+            if proc.recorder.error is not None:
+                print(f"error: recording failed: {proc.recorder.error}", file=sys.stderr)
+                return 1
+    finally:
+        proc.close()
+        r = proc.recorder
+        total = r.session.total_bytes if r.session else 0
+        print(
+            f"titan record: {r.frames} CAN frames, {r.messages} telemetry messages, {total} B written, "
+            f"{len(r.incidents)} incident file(s)",
+            file=sys.stderr,
+            flush=True,
+        )
+    return 0
