@@ -37,12 +37,16 @@ class Station:
         listen: list[str] | None = None,
         connect: list[str] | None = None,
         control_socket: str | None = None,
+        on_bus: Callable[[BusSpec], None] | None = None,
     ) -> Station:
+        """``on_bus`` is called with the chosen bus before anything joins it (a recorder's listener)."""
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
             spec = BusSpec("virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim")
         else:
             spec = resolve_bus(bus_argument, config.bus)
+        if on_bus is not None:
+            on_bus(spec)
         network = BusNetwork(open_bus(spec))
         station = cls(config, spec, ArmDriver(config, network, lockstep=lockstep, rate=rate))
         if in_process_sim:

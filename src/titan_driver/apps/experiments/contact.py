@@ -16,13 +16,17 @@ from __future__ import annotations
 
 import math
 import time
+import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from titan_driver.config.models import TitanConfig
 from titan_driver.errors import TitanError
+from titan_driver.transport.bus import BusSpec
 from titan_driver.units import LBF, LBF_PER_IN
 
 CONTACT_FORCE = 10.0
@@ -79,6 +83,7 @@ class ContactResult:
     wall_time_s: float = 0.0
     frozen: str = ""
     trace: Trace | None = None
+    recording: Any = None
 
     JSON_KEYS = (
         "approach",
@@ -130,8 +135,15 @@ def run_contact(
     rate: float | None = None,
     record: bool = True,
     slide_time: float | None = None,
+    record_dir: Path | None = None,
+    device: Callable[[BusSpec], Any] | None = None,
 ) -> ContactResult:
-    """Run the experiment in lockstep and measure it (see the module docstring)."""
+    """Run the experiment in lockstep and measure it (see the module docstring).
+
+    ``record_dir``: record the run (candump .log + MCAP) there. ``device``: instead of the simulator,
+    something that answers on the bus it is given (a recording played back frame for frame); it must
+    have ``close()``.
+    """
     from titan_driver.apps.station import Station
 
     if approach not in ("position", "torque"):
@@ -140,9 +152,30 @@ def run_contact(
     exp = cfg.experiment
     slide = exp.slide_time if slide_time is None else slide_time
     wall0 = time.perf_counter()
-    station = Station.create(cfg, in_process_sim=True, lockstep=True, zenoh=False)
+    taps: list[Any] = []
+
+    def on_bus(spec: BusSpec) -> None:
+        if record_dir is not None:
+            from titan_driver.apps.recorder.local import LocalRecording
+
+            taps.append(LocalRecording.before_start(cfg, spec, Path(record_dir)))
+        if device is not None:
+            taps.append(device(spec))
+
+    bus_argument = None if device is None else f"virtual:titan-replay-{uuid.uuid4().hex[:8]}"
+    station = Station.create(
+        cfg, in_process_sim=device is None, bus_argument=bus_argument, lockstep=True, zenoh=False, on_bus=on_bus
+    )
+    for tap in taps:
+        if hasattr(tap, "start"):
+            tap.start()
+    recording = next((t for t in taps if hasattr(t, "attach")), None)
+    if recording is not None:
+        recording.attach(station)
     try:
         driver = station.driver
+        if recording is not None:
+            driver.cycle = _recorded_cycle(driver, recording)  # type: ignore[method-assign]
         _start(driver)
         surface = float(cfg.sim.plate.point[2])
         driver.enter_cartesian(approach)
@@ -181,14 +214,31 @@ def run_contact(
                 trace.x_c.append(ctl.x_c.tolist())
                 trace.wrench.append(ctl.wrench.tolist())
                 trace.rate.append(rates.tolist())
-                trace.true_force.append(float(station.sim.plant.contact_wrench_base[2]))
+                trace.true_force.append(
+                    float(station.sim.plant.contact_wrench_base[2]) if station.sim is not None else math.nan
+                )
         result = _analyse(cfg, approach, estimate_stiffness, trace, contact_at, driver, slide)
         result.frozen = frozen
         result.trace = trace if record else None
     finally:
         station.close()
+        for tap in taps:
+            tap.close()
+        if recording is not None:
+            result.recording = recording.recorder
     result.wall_time_s = time.perf_counter() - wall0
     return result
+
+
+def _recorded_cycle(driver: Any, recording: Any) -> Callable[[], None]:
+    """The driver's cycle followed by the recorder's (telemetry at its rate, in cycles)."""
+    cycle = driver.cycle
+
+    def recorded() -> None:
+        cycle()
+        recording.on_cycle(driver)
+
+    return recorded
 
 
 def _start(driver: Any) -> None:

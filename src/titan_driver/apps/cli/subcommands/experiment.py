@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -39,6 +40,12 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     contact.add_argument("--rate", type=_rate, help="control loop rate (Hz; default: config)")
     contact.add_argument("--json", action="store_true", help="print the result as JSON")
     contact.add_argument("--plot", metavar="DIR", help="write the figures (PNG) into DIR")
+    contact.add_argument("--record", metavar="DIR", help="record the run into DIR (candump .log + MCAP)")
+    contact.add_argument(
+        "--against", metavar="FILE.log",
+        help="regression: instead of the simulator, play the device side of a recorded run (same options) and "
+        "check that the driver sends the recorded commands bit for bit",
+    )  # fmt: skip
     contact.add_argument(
         "--slide-time", type=_seconds, metavar="S", help="seconds of sliding along X (default: config)"
     )
@@ -82,17 +89,36 @@ def _contact(args: argparse.Namespace) -> int:
     from titan_driver.apps.experiments.contact import run_contact
     from titan_driver.config import load_config
 
+    regression = None
+    device = None
+    if args.against:
+        from titan_driver.apps.recorder.reading import read_canlog
+        from titan_driver.apps.recorder.regression import RecordedDevice, driver_ids
+
+        log = read_canlog(args.against)
+        ids = driver_ids()
+        played: list[Any] = []
+
+        def device(spec: Any) -> Any:
+            played.append(RecordedDevice(log.frames, spec, ids))
+            return played[-1]
+
     result = run_contact(
         load_config(),
+        device=device,
         approach=args.approach,
         estimate_stiffness=args.estimate_stiffness,
         rate=args.rate,
         record=bool(args.plot),
         slide_time=args.slide_time,
+        record_dir=Path(args.record) if args.record else None,
     )
     if args.plot:
         _plot(result, Path(args.plot))
     out = result.as_json()
+    if args.against:
+        regression = played[0].result
+        out["regression"] = regression.as_dict()
     if args.json:
         print(json.dumps(out, indent=2))
     else:
@@ -100,6 +126,9 @@ def _contact(args: argparse.Namespace) -> int:
             print(f"{key:32} {value}")
         if result.lost_contact:
             print("contact was lost after the first touch")
+    if regression is not None and not regression.bit_exact:
+        print(f"regression against {args.against}: NOT bit-exact: {regression.first_mismatch}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,0 +1,109 @@
+"""Recording a station that runs in this process in lockstep (the thesis experiment): no deadline to miss.
+
+A real-time station is recorded by the ``titan record`` process; a lockstep run (``titan experiment
+contact --record DIR``) has no deadlines, so here a listener on the same python-can channel takes every
+frame of both sides, and the driver's telemetry payloads (the same builders as on zenoh) are handed
+to the recorder at the telemetry rate, counted in cycles.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+from titan_driver.apps.recorder.core import Recorder
+from titan_driver.apps.recorder.files import describe_config
+from titan_driver.apps.telemetry import payloads
+from titan_driver.apps.telemetry.keys import ArmKeys
+from titan_driver.config import resolved_dict
+from titan_driver.transport.bus import BusSpec, open_bus
+
+
+class _LocalTelemetry:
+    """What :class:`DriverService` needs of a telemetry service, writing to a recorder instead of zenoh."""
+
+    console_present = False
+
+    def __init__(self, recorder: Recorder, keys: ArmKeys, status_every: int) -> None:
+        self.recorder = recorder
+        self.keys = keys
+        self.status_every = max(1, status_every)
+        self._n = 0
+
+    def submit(self, snapshot: Any) -> None:
+        ns = round(snapshot.stamp * 1e9)
+        for topic, build in payloads.FAST_BUILDERS.items():
+            self.recorder.telemetry(self.keys.topic(topic), payloads.encode(build(snapshot)), ns)
+        if self._n % self.status_every == 0:
+            self.recorder.telemetry(self.keys.status, payloads.encode(payloads.status_payload(snapshot)), ns)
+        self._n += 1
+
+    def event(self, kind: str, **fields: Any) -> None:
+        import time
+
+        body = payloads.event_payload(time.time(), kind, **fields)
+        self.recorder.telemetry(self.keys.events, payloads.encode(body))
+
+    def drain_commands(self) -> list[Any]:
+        return []
+
+    def reject(self, command: Any, reason: str) -> None:
+        self.event("command_rejected", source="local", reason=reason)
+
+    def close(self) -> None:
+        pass
+
+
+class LocalRecording:
+    """Attach to an in-process lockstep station: a bus listener thread and the driver's payloads."""
+
+    def __init__(self, cfg: Any, spec: BusSpec, directory: Path) -> None:
+        self.config = cfg
+        self.keys = ArmKeys(cfg.arm.name)
+        self.recorder = Recorder(
+            cfg.record,
+            cfg.arm.name,
+            directory=directory,
+            can_channel=str(spec.channel),
+            metadata={**describe_config(cfg), "bus": str(spec), "lockstep": "true"},
+            black_box=False,
+        ).start()
+        self.recorder.telemetry(self.keys.config, payloads.encode(resolved_dict(cfg)))
+        self.bus = open_bus(spec)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True, name="titan-record-can")
+        self._thread.start()
+        self.service: Any = None
+
+    @classmethod
+    def before_start(cls, cfg: Any, spec: BusSpec, directory: Path) -> LocalRecording:
+        """Join the bus before the simulator and the driver do, so the boot-up frames are in the log."""
+        return cls(cfg, spec, directory)
+
+    def attach(self, station: Any) -> None:
+        from titan_driver.apps.driver_service import DriverService
+
+        cfg = self.config
+        status_every = round(float(cfg.telemetry.telemetry_rate) / float(cfg.telemetry.status_rate))
+        self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every)
+        self.service = DriverService(cfg, station.driver, self.telemetry)  # type: ignore[arg-type]
+
+    def on_cycle(self, driver: Any) -> None:
+        if self.service is not None:
+            self.service.on_cycle(driver)
+
+    def _read(self) -> None:
+        while not self._stop.is_set():
+            msg = self.bus.recv(0.05)
+            if msg is not None:
+                self.recorder.frame(msg)
+
+    def close(self) -> Recorder:
+        self._stop.set()
+        self._thread.join(timeout=2)
+        while (msg := self.bus.recv(0.0)) is not None:  # what was still queued at the end
+            self.recorder.frame(msg)
+        self.bus.shutdown()
+        self.recorder.close()
+        return self.recorder
