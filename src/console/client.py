@@ -125,6 +125,17 @@ class ConsoleClient:
         self.sent += 1
         return True
 
+    def send_replay(self, body: dict[str, Any]) -> bool:
+        """Pause, speed or seek a replay (``titan/<arm>/replay/control``); a live driver has no such key."""
+        if self.session is None:
+            return False
+        try:
+            self.session.put(self.keys.topic("replay/control"), json.dumps(body).encode())
+        except zenoh.ZError as exc:
+            log.warning("replay control not sent: %s", exc)
+            return False
+        return True
+
 
 def control_client_factory(
     arm: str, socket_path: str | None = None

@@ -34,6 +34,16 @@ BINDING_DEFAULTS: dict[str, tuple[str, str]] = {
     "quit": ("ctrl+q", "quit"),
 }
 
+#: Keys for a replay (``titan replay``); sent on ``titan/<arm>/replay/control``, ignored by a live driver.
+REPLAY_BINDINGS: dict[str, tuple[str, str]] = {
+    "replay_pause": ("p", "replay: pause / resume"),
+    "replay_slower": ("comma", "replay: slower"),
+    "replay_faster": ("full_stop", "replay: faster"),
+    "replay_back": ("left_square_bracket", "replay: back 5 s"),
+    "replay_forward": ("right_square_bracket", "replay: forward 5 s"),
+}
+REPLAY_SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 10.0)
+
 JOG_IDS = tuple(k for k in BINDING_DEFAULTS if k.startswith("jog_"))
 
 

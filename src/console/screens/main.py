@@ -17,7 +17,7 @@ from console.display import Units
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
 from console.screens.help import HelpScreen
 from console.screens.thresholds import ThresholdScreen
-from console.settings import BINDING_DEFAULTS
+from console.settings import BINDING_DEFAULTS, REPLAY_BINDINGS, REPLAY_SPEEDS
 from console.widgets.panels import (
     DOF_LABELS,
     EventLog,
@@ -61,6 +61,8 @@ def _bindings() -> list[Binding]:
                 Binding(key, binding_id, label, id=binding_id, show=binding_id in _FOOTER_SHOWN,
                         priority=binding_id == "freeze")
             )  # fmt: skip
+    for binding_id, (key, description) in REPLAY_BINDINGS.items():
+        out.append(Binding(key, binding_id, description, id=binding_id, show=False))
     return out
 
 
@@ -315,6 +317,38 @@ class MainScreen(Screen[None]):
         for dof, value in changes.items():
             self.console.client.send(FmaThresholdCommand(dof, value))
             self.query_one(EventLog).add(f"FMA {DOF_LABELS[dof]} threshold {value:.2f} SI sent")
+
+    # --- a replay (titan replay): pause, speed, seek ------------------------------------------------
+    def _replay(self) -> dict | None:
+        info = self.data.get("status", {}).get("replay")
+        if not info:
+            self.notify("not a replay: the replay keys act on `titan replay` only", severity="warning")
+        return info
+
+    def action_replay_pause(self) -> None:
+        if (info := self._replay()) is not None:
+            self.console.client.send_replay({"pause": not info.get("paused", False)})
+
+    def _replay_speed(self, step: int) -> None:
+        if (info := self._replay()) is not None:
+            now = float(info.get("speed", 1.0))
+            i = min(range(len(REPLAY_SPEEDS)), key=lambda k: abs(REPLAY_SPEEDS[k] - now))
+            speed = REPLAY_SPEEDS[max(0, min(len(REPLAY_SPEEDS) - 1, i + step))]
+            self.console.client.send_replay({"speed": speed})
+
+    def action_replay_slower(self) -> None:
+        self._replay_speed(-1)
+
+    def action_replay_faster(self) -> None:
+        self._replay_speed(1)
+
+    def action_replay_back(self) -> None:
+        if self._replay() is not None:
+            self.console.client.send_replay({"skip": -5.0})
+
+    def action_replay_forward(self) -> None:
+        if self._replay() is not None:
+            self.console.client.send_replay({"skip": 5.0})
 
     def action_help(self) -> None:
         self.app.push_screen(HelpScreen(self.console.settings, self.console.read_only))

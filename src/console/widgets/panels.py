@@ -138,6 +138,14 @@ class StatusPanel(Panel):
         if s is None:
             return Text("waiting for status", style="dim")
         text = Text()
+        replay = s.get("replay")
+        if replay:
+            paused = "  PAUSED" if replay.get("paused") else ""
+            text.append(
+                f"REPLAY {replay.get('file', '?')}  {num(replay.get('time_s'), '{:.1f}', 1)} / "
+                f"{num(replay.get('duration_s'), '{:.1f}', 1)} s  x{replay.get('speed', 1.0):g}{paused}\n",
+                style="bold magenta",
+            )
         text.append(f"mode {s['mode']}  ")
         text.append("FROZEN" if s["frozen"] else "active", style="bold red" if s["frozen"] else "bold green")
         text.append(f"  jr3 {s['jr3']}\n")

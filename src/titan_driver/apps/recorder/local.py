@@ -3,12 +3,14 @@
 A real-time station is recorded by the ``titan record`` process; a lockstep run (``titan experiment
 contact --record DIR``) has no deadlines, so here a listener on the same python-can channel takes every
 frame of both sides, and the driver's telemetry payloads (the same builders as on zenoh) are handed
-to the recorder at the telemetry rate, counted in cycles.
+to the recorder at the telemetry rate, counted in cycles, stamped (log and publish time) with the
+driver's lockstep clock; CAN frames keep the bus's (wall-clock) timestamps.
 """
 
 from __future__ import annotations
 
 import threading
+import time
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +27,17 @@ class _LocalTelemetry:
 
     console_present = False
 
-    def __init__(self, recorder: Recorder, keys: ArmKeys, status_every: int) -> None:
+    def __init__(self, recorder: Recorder, keys: ArmKeys, status_every: int, clock: Any) -> None:
         self.recorder = recorder
+        self.clock = clock
+        self.epoch = time.time() - clock.now()
+        """Driver time 0 on the wall clock: stamps are the driver's (lockstep) cycle times."""
         self.keys = keys
         self.status_every = max(1, status_every)
         self._n = 0
 
     def submit(self, snapshot: Any) -> None:
+        snapshot.stamp = self.epoch + self.clock.now()
         ns = round(snapshot.stamp * 1e9)
         for topic, build in payloads.FAST_BUILDERS.items():
             self.recorder.telemetry(self.keys.topic(topic), payloads.encode(build(snapshot)), ns)
@@ -40,10 +46,9 @@ class _LocalTelemetry:
         self._n += 1
 
     def event(self, kind: str, **fields: Any) -> None:
-        import time
-
-        body = payloads.event_payload(time.time(), kind, **fields)
-        self.recorder.telemetry(self.keys.events, payloads.encode(body))
+        stamp = self.epoch + float(fields.get("driver_time", self.clock.now()))
+        body = payloads.event_payload(stamp, kind, **fields)
+        self.recorder.telemetry(self.keys.events, payloads.encode(body), round(stamp * 1e9))
 
     def drain_commands(self) -> list[Any]:
         return []
@@ -86,7 +91,7 @@ class LocalRecording:
 
         cfg = self.config
         status_every = round(float(cfg.telemetry.telemetry_rate) / float(cfg.telemetry.status_rate))
-        self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every)
+        self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every, station.driver.clock)
         self.service = DriverService(cfg, station.driver, self.telemetry)  # type: ignore[arg-type]
 
     def on_cycle(self, driver: Any) -> None:

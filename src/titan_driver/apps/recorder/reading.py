@@ -107,7 +107,9 @@ def read_mcap(path: str | Path) -> Recording:
     path = Path(path)
     head = _check_file(path)
     if not head.startswith(MCAP_MAGIC[: min(len(head), 8)]) or len(head) < 8:
-        raise RecordingError(f"{path}: not an MCAP file (it starts with {head[:8]!r}, an MCAP file with {MCAP_MAGIC!r})")
+        raise RecordingError(
+            f"{path}: not an MCAP file (it starts with {head[:8]!r}, an MCAP file with {MCAP_MAGIC!r})"
+        )
     rec = Recording(path)
     channels: dict[int, Channel] = {}
     schemas: dict[int, Schema] = {}
@@ -126,7 +128,9 @@ def read_mcap(path: str | Path) -> Recording:
                 elif isinstance(record, Message):
                     ch = channels.get(record.channel_id)
                     if ch is None:
-                        raise RecordingError(f"{path}: corrupted: a message on channel {record.channel_id}, never declared")
+                        raise RecordingError(
+                            f"{path}: corrupted: a message on channel {record.channel_id}, never declared"
+                        )
                     rec.messages.append(Recorded(ch.topic, record.log_time, record.publish_time, record.data))
                 elif isinstance(record, Metadata):
                     rec.metadata[record.name] = dict(record.metadata)

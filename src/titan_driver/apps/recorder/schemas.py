@@ -31,15 +31,23 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "joints": _obj(
         "titan.JointState",
         "sensor_msgs/JointState: rad, rad/s, N m",
-        {"header": _HEADER, "name": {"type": "array", "items": {"type": "string"}}, "position": _NUMS,
-         "velocity": _NUMS, "effort": _NUMS},
+        {
+            "header": _HEADER,
+            "name": {"type": "array", "items": {"type": "string"}},
+            "position": _NUMS,
+            "velocity": _NUMS,
+            "effort": _NUMS,
+        },
         ["header", "position"],
     ),  # fmt: skip
     "wrench": _obj(
         "titan.WrenchStamped",
         "geometry_msgs/WrenchStamped in the tool frame: N, N m (raw and compensated when there is a compensation)",
-        {"header": _HEADER, "wrench": {"type": "object", "properties": {"force": _XYZ, "torque": _XYZ}},
-         "raw": {"type": "object"}},
+        {
+            "header": _HEADER,
+            "wrench": {"type": "object", "properties": {"force": _XYZ, "torque": _XYZ}},
+            "raw": {"type": "object"},
+        },
         ["header", "wrench"],
     ),  # fmt: skip
     "pose": _obj(
@@ -70,8 +78,14 @@ SCHEMAS: dict[str, dict[str, Any]] = {
     "can": _obj(
         "titan.CanFrame",
         "a raw CAN frame as seen on the bus: timestamp (s), id, data as hex",
-        {"timestamp": {"type": "number"}, "id": {"type": "integer"}, "extended": {"type": "boolean"},
-         "dlc": {"type": "integer"}, "data": {"type": "string"}, "channel": {"type": "string"}},
+        {
+            "timestamp": {"type": "number"},
+            "id": {"type": "integer"},
+            "extended": {"type": "boolean"},
+            "dlc": {"type": "integer"},
+            "data": {"type": "string"},
+            "channel": {"type": "string"},
+        },
         ["timestamp", "id", "data"],
     ),  # fmt: skip
     "recorder": _obj(

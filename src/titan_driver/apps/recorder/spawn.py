@@ -28,9 +28,7 @@ class RecorderChild:
         return self.process.returncode
 
 
-def recorder_argv(
-    *, config_files: list[str], directory: Path | None, bus: str | None, connect: list[str]
-) -> list[str]:
+def recorder_argv(*, config_files: list[str], directory: Path | None, bus: str | None, connect: list[str]) -> list[str]:
     argv = [*TITAN, "record", *[a for path in config_files for a in ("--config", path)]]
     argv += ["--dir", str(directory)] if directory is not None else ["--black-box-only"]
     argv += ["--bus", bus] if bus else ["--no-can"]

@@ -133,31 +133,18 @@ def _contact(args: argparse.Namespace) -> int:
 
 
 def _plot(result: Any, folder: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """The thesis's figures, drawn by the same code as ``titan report --plot``."""
     import numpy as np
 
+    from titan_driver.apps.recorder.plots import Axes, figure
     from titan_driver.units import LBF, LBF_IN
 
-    folder.mkdir(parents=True, exist_ok=True)
     a = result.trace.arrays()
     t, w = a["t"], a["wrench"]
     contact = result.contact_time_s
 
     def save(name: str, x: np.ndarray, ys: list[tuple[np.ndarray, str]], ylabel: str, title: str) -> None:
-        fig, ax = plt.subplots(figsize=(8, 4))
-        for y, label in ys:
-            ax.plot(x, y, label=label)
-        ax.set_xlabel("time (s)")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title)
-        ax.grid(True)
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(folder / name)
-        plt.close(fig)
+        figure(folder / name, [Axes(ylabel, [(x, y, label) for y, label in ys])], title)
 
     save(
         "command.png",

@@ -13,7 +13,9 @@ from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument,
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("record", help="record CAN and telemetry to disk; keep the black box", description=__doc__)
+    parser = subparsers.add_parser(
+        "record", help="record CAN and telemetry to disk; keep the black box", description=__doc__
+    )
     add_bus_arguments(parser)
     add_config_argument(parser)
     parser.add_argument("--dir", type=Path, metavar="DIR", help="where sessions go (default: record.directory)")

@@ -22,13 +22,17 @@ def _speed(text: str) -> float:
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("replay", help="serve a recording on zenoh (read-only), or its CAN on a bus", description=__doc__)
+    parser = subparsers.add_parser(
+        "replay", help="serve a recording on zenoh (read-only), or its CAN on a bus", description=__doc__
+    )
     add_config_argument(parser)
     parser.add_argument("file", type=Path, metavar="FILE", help="an .mcap recording (or a .log with --to-bus)")
     parser.add_argument("--speed", type=_speed, default=1.0, metavar="X", help="0.25 to 10 (default 1)")
     parser.add_argument("--start", type=float, default=0.0, metavar="S", help="start S seconds into the recording")
     parser.add_argument("--loop", action="store_true", help="start again at the end")
-    parser.add_argument("--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint (default: telemetry.listen)")
+    parser.add_argument(
+        "--listen", action="append", metavar="ENDPOINT", help="zenoh endpoint (default: telemetry.listen)"
+    )
     parser.add_argument(
         "--control-socket", metavar="PATH",
         help="where `titan console` finds it (default: $XDG_RUNTIME_DIR/titan/titan-<arm>.sock)",
