@@ -1,4 +1,4 @@
-"""The black box: the last N seconds of CAN and telemetry in memory; on an incident, a file from N s before to M s after.
+"""The black box: the last N s of CAN and telemetry in memory; on an incident, a file from N s before to M s after.
 
 Several triggers close together (an FMA trip is followed by its freeze and a mode change) make one
 incident: a trigger that arrives while an incident is still being collected joins it.

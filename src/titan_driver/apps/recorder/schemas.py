@@ -39,7 +39,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "effort": _NUMS,
         },
         ["header", "position"],
-    ),  # fmt: skip
+    ),
     "wrench": _obj(
         "titan.WrenchStamped",
         "geometry_msgs/WrenchStamped in the tool frame: N, N m (raw and compensated when there is a compensation)",
@@ -49,7 +49,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "raw": {"type": "object"},
         },
         ["header", "wrench"],
-    ),  # fmt: skip
+    ),
     "pose": _obj(
         "titan.PoseStamped",
         "geometry_msgs/PoseStamped of the tool in the base frame: m, quaternion; rpy in rad",
@@ -87,7 +87,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
             "channel": {"type": "string"},
         },
         ["timestamp", "id", "data"],
-    ),  # fmt: skip
+    ),
     "recorder": _obj(
         "titan.RecorderEvent",
         "the recorder's own notes: incidents written, segments rotated, drops",

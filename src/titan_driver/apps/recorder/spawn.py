@@ -42,11 +42,9 @@ def spawn_recorder(
 ) -> RecorderChild:
     """``bus`` None: the bus is private to this process (python-can's in-process virtual bus): telemetry only."""
     if bus is None:
-        print(
+        sys.stderr.write(
             "titan driver: the simulator shares an in-process virtual bus: the recorder gets telemetry only, "
-            "no raw CAN (use --bus with a bus other processes can join)",
-            file=sys.stderr,
-            flush=True,
+            "no raw CAN (use --bus with a bus other processes can join)\n"
         )
     argv = recorder_argv(config_files=config_files, directory=directory, bus=bus, connect=connect)
     return RecorderChild(subprocess.Popen(argv, stdin=subprocess.DEVNULL))
