@@ -425,12 +425,17 @@ class ArmDriver:
 
         pairs = list(zip(self.nodes, fresh_before, strict=True))
         operational = NodeState.OPERATIONAL
+        # In lockstep the JR3's reading of this SYNC is awaited too: it follows the servo frames, and
+        # whether the final poll caught it was a race between threads, so the same feedback could give
+        # different commands (seen by the recorder's bit-exact regression). In real time it stays optional.
+        jr3 = self.jr3
+        wrench_before = jr3.wrench if self.lockstep and jr3.ready else False
 
         def complete() -> bool:  # called once per frame received: a plain loop, no generator
             for n, f in pairs:  # noqa: SIM110
                 if n.cycles_fresh <= f and n.state == operational:
                     return False
-            return True
+            return wrench_before is False or jr3.wrench is not wrench_before
 
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:

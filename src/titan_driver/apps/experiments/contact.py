@@ -84,6 +84,9 @@ class ContactResult:
     frozen: str = ""
     trace: Trace | None = None
     recording: Any = None
+    cycles: int = 0
+    frames_sent_driver: int = 0
+    frames_sent_device: int = 0
 
     JSON_KEYS = (
         "approach",
@@ -137,10 +140,12 @@ def run_contact(
     slide_time: float | None = None,
     record_dir: Path | None = None,
     device: Callable[[BusSpec], Any] | None = None,
+    black_box: bool = False,
 ) -> ContactResult:
     """Run the experiment in lockstep and measure it (see the module docstring).
 
-    ``record_dir``: record the run (candump .log + MCAP) there. ``device``: instead of the simulator,
+    ``record_dir``: record the run (candump .log + MCAP) there, with the black box when ``black_box``
+    (incident files in ``record.incident_directory``). ``device``: instead of the simulator,
     something that answers on the bus it is given (a recording played back frame for frame); it must
     have ``close()``.
     """
@@ -158,7 +163,7 @@ def run_contact(
         if record_dir is not None:
             from titan_driver.apps.recorder.local import LocalRecording
 
-            taps.append(LocalRecording.before_start(cfg, spec, Path(record_dir)))
+            taps.append(LocalRecording.before_start(cfg, spec, Path(record_dir), black_box=black_box))
         if device is not None:
             taps.append(device(spec))
 
@@ -220,6 +225,9 @@ def run_contact(
         result = _analyse(cfg, approach, estimate_stiffness, trace, contact_at, driver, slide)
         result.frozen = frozen
         result.trace = trace if record else None
+        result.cycles = driver.stats.cycles
+        result.frames_sent_driver = driver.network.frames_sent
+        result.frames_sent_device = station.sim.network.frames_sent if station.sim is not None else 0
     finally:
         station.close()
         for tap in taps:

@@ -85,6 +85,7 @@ class Recorder:
         self.incidents: list[Path] = []
         self.error: BaseException | None = None
         self._thread: threading.Thread | None = None
+        self._last_arrival = time.monotonic()
 
     # --- any thread ------------------------------------------------------------------------------
     def frame(self, msg: can.Message) -> None:
@@ -148,6 +149,7 @@ class Recorder:
         return True
 
     def _handle(self, item: Any) -> None:
+        self._last_arrival = time.monotonic()
         if isinstance(item, can.Message):
             self.frames += 1
             if self.session is not None:
@@ -194,9 +196,10 @@ class Recorder:
     def _flush(self) -> None:
         if self.session is not None:
             self.session.flush()
-        if self.black_box is not None:
-            self.black_box.now = max(self.black_box.now, time.time())
-            if self.black_box.due():
+        bb = self.black_box
+        if bb is not None and bb.pending is not None:
+            # data stopped coming (the driver died?): write what there is once the after-window has passed
+            if bb.due() or time.monotonic() - self._last_arrival > bb.after:
                 self._write_incident()
 
     def _finish(self) -> None:

@@ -4,7 +4,8 @@ A real-time station is recorded by the ``titan record`` process; a lockstep run 
 contact --record DIR``) has no deadlines, so here a listener on the same python-can channel takes every
 frame of both sides, and the driver's telemetry payloads (the same builders as on zenoh) are handed
 to the recorder at the telemetry rate, counted in cycles, stamped (log and publish time) with the
-driver's lockstep clock; CAN frames keep the bus's (wall-clock) timestamps.
+driver's lockstep clock; CAN frames too (the cycle during which the listener took them), so both files
+share one time axis: driver time from the wall-clock moment the run started.
 """
 
 from __future__ import annotations
@@ -27,10 +28,10 @@ class _LocalTelemetry:
 
     console_present = False
 
-    def __init__(self, recorder: Recorder, keys: ArmKeys, status_every: int, clock: Any) -> None:
+    def __init__(self, recorder: Recorder, keys: ArmKeys, status_every: int, clock: Any, epoch: float) -> None:
         self.recorder = recorder
         self.clock = clock
-        self.epoch = time.time() - clock.now()
+        self.epoch = epoch
         """Driver time 0 on the wall clock: stamps are the driver's (lockstep) cycle times."""
         self.keys = keys
         self.status_every = max(1, status_every)
@@ -63,8 +64,10 @@ class _LocalTelemetry:
 class LocalRecording:
     """Attach to an in-process lockstep station: a bus listener thread and the driver's payloads."""
 
-    def __init__(self, cfg: Any, spec: BusSpec, directory: Path) -> None:
+    def __init__(self, cfg: Any, spec: BusSpec, directory: Path, black_box: bool = False) -> None:
         self.config = cfg
+        self.epoch = time.time()
+        self.clock: Any = None
         self.keys = ArmKeys(cfg.arm.name)
         self.recorder = Recorder(
             cfg.record,
@@ -72,9 +75,9 @@ class LocalRecording:
             directory=directory,
             can_channel=str(spec.channel),
             metadata={**describe_config(cfg), "bus": str(spec), "lockstep": "true"},
-            black_box=False,
+            black_box=black_box,
         ).start()
-        self.recorder.telemetry(self.keys.config, payloads.encode(resolved_dict(cfg)))
+        self.recorder.telemetry(self.keys.config, payloads.encode(resolved_dict(cfg)), round(self.epoch * 1e9))
         self.bus = open_bus(spec)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._read, daemon=True, name="titan-record-can")
@@ -82,33 +85,38 @@ class LocalRecording:
         self.service: Any = None
 
     @classmethod
-    def before_start(cls, cfg: Any, spec: BusSpec, directory: Path) -> LocalRecording:
+    def before_start(cls, cfg: Any, spec: BusSpec, directory: Path, black_box: bool = False) -> LocalRecording:
         """Join the bus before the simulator and the driver do, so the boot-up frames are in the log."""
-        return cls(cfg, spec, directory)
+        return cls(cfg, spec, directory, black_box)
 
     def attach(self, station: Any) -> None:
         from titan_driver.apps.driver_service import DriverService
 
         cfg = self.config
         status_every = round(float(cfg.telemetry.telemetry_rate) / float(cfg.telemetry.status_rate))
-        self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every, station.driver.clock)
+        self.clock = station.driver.clock
+        self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every, self.clock, self.epoch)
         self.service = DriverService(cfg, station.driver, self.telemetry)  # type: ignore[arg-type]
 
     def on_cycle(self, driver: Any) -> None:
         if self.service is not None:
             self.service.on_cycle(driver)
 
+    def _stamp(self, msg: Any) -> Any:
+        msg.timestamp = self.epoch + (self.clock.now() if self.clock is not None else 0.0)
+        return msg
+
     def _read(self) -> None:
         while not self._stop.is_set():
             msg = self.bus.recv(0.05)
             if msg is not None:
-                self.recorder.frame(msg)
+                self.recorder.frame(self._stamp(msg))
 
     def close(self) -> Recorder:
         self._stop.set()
         self._thread.join(timeout=2)
         while (msg := self.bus.recv(0.0)) is not None:  # what was still queued at the end
-            self.recorder.frame(msg)
+            self.recorder.frame(self._stamp(msg))
         self.bus.shutdown()
         self.recorder.close()
         return self.recorder
