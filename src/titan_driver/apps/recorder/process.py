@@ -21,6 +21,7 @@ from titan_driver.apps.recorder.core import Recorder
 from titan_driver.apps.recorder.files import describe_config
 from titan_driver.apps.telemetry.endpoints import close_quietly, open_session
 from titan_driver.apps.telemetry.keys import ArmKeys
+from titan_driver.apps.telemetry.service import INCIDENT_TOPIC
 from titan_driver.transport.bus import BusSpec, open_bus
 
 log = logging.getLogger(__name__)
@@ -127,9 +128,11 @@ class RecorderProcess:
     def _incident(self, path: Path, cause: str) -> None:
         if self.session is None:
             return
-        body = {"stamp": _stamp(), "kind": "incident", "cause": cause, "file": str(path), "source": "recorder"}
-        try:
-            self.session.put(self.keys.events, json.dumps(body).encode(), encoding=zenoh.Encoding.APPLICATION_JSON)
+        body = {"cause": cause, "file": str(path)}
+        try:  # the driver lists it on its events topic (peers do not forward one another's puts)
+            self.session.put(
+                self.keys.topic(INCIDENT_TOPIC), json.dumps(body).encode(), encoding=zenoh.Encoding.APPLICATION_JSON
+            )
         except zenoh.ZError as exc:
             log.warning("recorder: incident event not published: %s", exc)
 

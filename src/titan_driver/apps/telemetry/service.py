@@ -44,6 +44,9 @@ from titan_driver.errors import CommandRejected
 
 log = logging.getLogger(__name__)
 
+INCIDENT_TOPIC = "recorder/incident"
+"""Where the recorder says it wrote an incident file; the driver re-publishes it on ``events``."""
+
 REMOTE_REJECT_REASON = "commands are taken only on the local control endpoint; this peer is read-only"
 
 
@@ -157,6 +160,7 @@ class TelemetryService:
                 self._declared.append(session.declare_queryable(self.keys.config, self._answer_config))
             self._declared.append(self.control.declare_subscriber(self.keys.cmd_all, self._control_command))
             self._declared.append(self.public.declare_subscriber(self.keys.cmd_all, self._remote_command))
+            self._declared.append(self.public.declare_subscriber(self.keys.topic(INCIDENT_TOPIC), self._incident))
             self.console = ConsoleWatch(self.control, self.keys, self._console_changed)
             self.publisher.start()
         except BaseException:
@@ -262,6 +266,16 @@ class TelemetryService:
                 return
             self._reject_log[key] = (now, 0)
         self.event("command_rejected", source="remote", key=key, reason=REMOTE_REJECT_REASON, suppressed=suppressed)
+
+    def _incident(self, sample: zenoh.Sample) -> None:
+        """The recorder (its own process, a peer) wrote an incident file: list it among the driver's events."""
+        try:
+            body = payloads.decode(sample.payload.to_bytes())
+            cause, file = str(body["cause"])[:64], str(body["file"])[:512]
+        except (ValueError, KeyError, TypeError):
+            log.warning("undecodable incident note on %s", sample.key_expr)
+            return
+        self.event("incident", source="recorder", cause=cause, file=file)
 
     def _console_changed(self, alive: bool) -> None:
         if alive:
