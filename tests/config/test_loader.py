@@ -28,7 +28,7 @@ def error_lines(files: list[Path], **kwargs: object) -> list[str]:
 
 def test_shipped_defaults_load_in_si() -> None:
     names = [p.stem for p in default_config_files()]
-    assert names == ["bus", "arm", "jr3", "control", "telemetry", "sim", "experiment"]
+    assert names == ["bus", "arm", "jr3", "control", "telemetry", "sim", "experiment", "record"]
     config = load_config()
     assert config.bus.bitrate == 1_000_000
     assert config.arm.heartbeat_timeout == pytest.approx(0.3)

@@ -214,3 +214,20 @@ def test_assignment_is_validated() -> None:
     assert bus.bitrate == 500_000
     with pytest.raises(ValueError, match="less than or equal to 1000000"):
         bus.bitrate = 2e6
+
+
+def test_record_section_sizes_durations_and_budget() -> None:
+    from titan_driver.config import load_config
+    from titan_driver.config.models import RecordConfig
+
+    cfg = load_config()
+    assert cfg.record.rotate_size == 100_000_000 and cfg.record.rotate_duration == 600.0
+    assert cfg.record.flush_interval == pytest.approx(0.05)
+    r = RecordConfig(rotate_size="1 GiB", budget="4 GiB", rotate_duration="90 s")
+    assert r.rotate_size == 2**30 and r.budget == 2**32 and r.rotate_duration == 90.0
+    with pytest.raises(ValueError, match="cannot read '12 parsecs' as a size"):
+        RecordConfig(rotate_size="12 parsecs")
+    with pytest.raises(ValueError, match="must hold at least two segments"):
+        RecordConfig(rotate_size="100 MB", budget="150 MB")
+    with pytest.raises(ValueError, match=r"less than or equal to 0\.1"):
+        RecordConfig(flush_interval="200 ms")  # more than 100 ms could be lost after a kill -9

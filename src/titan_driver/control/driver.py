@@ -432,7 +432,7 @@ class ArmDriver:
         wrench_before = jr3.wrench if self.lockstep and jr3.ready else False
 
         def complete() -> bool:  # called once per frame received: a plain loop, no generator
-            for n, f in pairs:  # noqa: SIM110
+            for n, f in pairs:
                 if n.cycles_fresh <= f and n.state == operational:
                     return False
             return wrench_before is False or jr3.wrench is not wrench_before

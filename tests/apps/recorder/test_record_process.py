@@ -100,7 +100,10 @@ def test_sigkill_of_the_recorder_loses_at_most_100_ms(tmp_path: Path) -> None:
     sent_before_kill = [(t, stamp) for t, stamp in observer.joints if t < t_kill and stamp >= first]
     missing = [t for t, stamp in sent_before_kill if stamp not in in_file]
     loss = t_kill - min(missing) if missing else 0.0
-    print(f"SIGKILL: {len(sent_before_kill)} joints samples before the kill, {len(missing)} missing, loss {loss * 1e3:.0f} ms")
+    print(
+        f"SIGKILL: {len(sent_before_kill)} joints samples before the kill, {len(missing)} missing, "
+        f"loss {loss * 1e3:.0f} ms"
+    )
     assert loss <= MAX_LOSS
     # the truncated file is still a report's input (recovered), with one warning line
     out = subprocess.run([*TITAN, "report", str(mcap)], capture_output=True, text=True)
@@ -115,8 +118,7 @@ def test_an_fma_trip_gives_exactly_one_incident_file_covering_it(tmp_path: Path)
     )
     overlay = tmp_path / "record.yaml"
     overlay.write_text(
-        "record:\n  black_box_window: 3 s\n  black_box_after: 1 s\n"
-        f"  incident_directory: {tmp_path / 'incidents'}\n"
+        f"record:\n  black_box_window: 3 s\n  black_box_after: 1 s\n  incident_directory: {tmp_path / 'incidents'}\n"
     )
     with TelemetrySource(settings, rate_hz=100.0) as source:
         observer = Observer(settings.listen[0])

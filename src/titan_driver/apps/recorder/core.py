@@ -197,10 +197,9 @@ class Recorder:
         if self.session is not None:
             self.session.flush()
         bb = self.black_box
-        if bb is not None and bb.pending is not None:
-            # data stopped coming (the driver died?): write what there is once the after-window has passed
-            if bb.due() or time.monotonic() - self._last_arrival > bb.after:
-                self._write_incident()
+        # data stopped coming (the driver died?): write what there is once the after-window has passed
+        if bb is not None and bb.pending is not None and (bb.due() or time.monotonic() - self._last_arrival > bb.after):
+            self._write_incident()
 
     def _finish(self) -> None:
         if self.black_box is not None and self.black_box.pending is not None:
