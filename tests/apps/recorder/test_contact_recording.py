@@ -122,3 +122,28 @@ def test_regression_sees_one_changed_feedback_frame(recorded) -> None:
     _, regression = _regress(log, tamper=-200)
     assert not regression.bit_exact
     assert regression.mismatches > 0 and "driver sent" in regression.first_mismatch
+
+
+def test_a_real_fma_trip_writes_exactly_one_incident_with_can_and_telemetry(tmp_path: Path) -> None:
+    overlay = tmp_path / "trip.yaml"
+    overlay.write_text(
+        "control:\n  fma:\n    thresholds: [1.5 N, 0 N, 20 lbf, 0 N*m, 0 N*m, 0 N*m]\n"
+        "    actions: [freeze, accommodate, accommodate, freeze, freeze, freeze]\n"
+        f"record:\n  black_box_window: 5 s\n  black_box_after: 1 s\n  incident_directory: {tmp_path / 'inc'}\n"
+    )
+    result = run_contact(load_config([overlay]), slide_time=SLIDE, record_dir=tmp_path / "rec", black_box=True)
+    assert result.fma_trips == 1
+    files = list((tmp_path / "inc").glob("incident-*.mcap"))
+    assert len(files) == 1 and files[0].name.endswith("-fma_trip.mcap"), files  # start-up boot-ups are no incident
+    incident = read_mcap(files[0])
+    (trip,) = [m for m in incident.of("events") if m.payload()["kind"] == "fma_trip"]
+    assert trip.payload()["dof"] == "X"
+    frames = [m.payload() for m in incident.of("can")]
+    assert len(frames) > 1000 and {f["id"] for f in frames} >= {0x080, 0x608}
+    t_trip = trip.log_ns * 1e-9
+    joints = [m.log_ns * 1e-9 for m in incident.of("joints")]
+    assert min(joints) == pytest.approx(t_trip - 5.0, abs=0.05) and max(joints) == pytest.approx(t_trip + 1.0, abs=0.05)
+    assert min(f["timestamp"] for f in frames) == pytest.approx(t_trip - 5.0, abs=0.05)
+    # the session recording lists it
+    notes = [m.payload() for m in read_mcap(next((tmp_path / "rec").glob("*.mcap"))).of("recorder")]
+    assert [n["cause"] for n in notes if n["kind"] == "incident"] == ["fma_trip"]

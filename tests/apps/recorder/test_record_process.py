@@ -152,3 +152,32 @@ def test_an_fma_trip_gives_exactly_one_incident_file_covering_it(tmp_path: Path)
     assert recording.metadata["titan"]["cause"] == "fma_trip"
     assert rec.returncode == 0
     assert not (tmp_path / "recordings").exists()  # black box only: nothing else written
+
+
+def test_the_recorder_outlives_a_killed_driver(tmp_path: Path) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    driver = subprocess.Popen(
+        [*TITAN, "driver", "--sim", "--listen", endpoint, "--control-socket", str(tmp_path / "run" / "s.sock")],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    rec = _recorder(tmp_path, endpoint, "--dir", str(tmp_path / "rec"))
+    try:
+        mcap = _wait(lambda: next((tmp_path / "rec").glob("*.mcap"), None), 30, "the recording")
+        _wait(lambda: mcap.stat().st_size > 30_000, 30, "telemetry recorded")
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=10)
+        t_kill = time.time()
+        time.sleep(1.5)
+        assert rec.poll() is None, "the recorder died with the driver"
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+        rec.send_signal(signal.SIGTERM)
+        rec.wait(timeout=15)
+    assert rec.returncode == 0
+    recording = read_mcap(mcap)
+    assert recording.complete  # closed cleanly by the recorder, whatever happened to the driver
+    notes = [(m.log_ns * 1e-9, m.payload()["kind"]) for m in recording.of("recorder")]
+    assert ("driver_alive" in [k for _, k in notes]) and any(k == "driver_gone" and t >= t_kill - 0.5 for t, k in notes)
+    assert max(m.log_ns for m in recording.of("joints")) * 1e-9 < t_kill

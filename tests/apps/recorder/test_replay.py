@@ -87,3 +87,25 @@ def test_seek_and_speed_are_bounded(recording: Path, tmp_path: Path) -> None:
     assert server.position == pytest.approx(rec.duration)
     with pytest.raises(CommandRejected, match="outside the recording"):
         ReplayServer(rec, listen=[], control_socket=None, start=rec.duration + 5)
+
+
+def test_to_bus_plays_the_log_with_its_timing(tmp_path: Path) -> None:
+    import can
+
+    from titan_driver.apps.recorder.replay import play_to_bus
+
+    frames = [
+        can.Message(timestamp=100.0 + 0.01 * i, arbitration_id=0x181 + (i % 2), data=bytes([i]), is_extended_id=False)
+        for i in range(30)
+    ]
+    tx = can.Bus(interface="virtual", channel="titan-to-bus-test")
+    rx = can.Bus(interface="virtual", channel="titan-to-bus-test")
+    try:
+        assert play_to_bus(frames, tx, speed=4.0, skip=0.1) == 20
+        got = [rx.recv(1.0) for _ in range(20)]
+    finally:
+        tx.shutdown()
+        rx.shutdown()
+    assert [(m.arbitration_id, m.data[0]) for m in got] == [(f.arbitration_id, f.data[0]) for f in frames[10:]]
+    span = got[-1].timestamp - got[0].timestamp
+    assert span == pytest.approx(0.19 / 4.0, abs=0.03)  # the recorded 190 ms at 4x

@@ -33,9 +33,15 @@ class Incident:
         return self.causes[0]["cause"] if self.causes else "unknown"
 
 
-def trigger_of(event: dict, triggers: tuple[str, ...]) -> str | None:
-    """The incident cause an event stands for, or None."""
+#: Events that are part of starting up, not incidents, while the driver is still starting.
+STARTUP_KINDS = ("node_boot", "jr3_boot", "jr3_reboot", "node_state")
+
+
+def trigger_of(event: dict, triggers: tuple[str, ...], mode: str | None = "hold") -> str | None:
+    """The incident cause an event stands for, or None (``mode``: the driver's mode before the event)."""
     kind = str(event.get("kind", ""))
+    if kind in STARTUP_KINDS and mode in (None, "starting"):
+        return None
     if kind == "mode" and event.get("new") == "fault":
         return "fault" if "fault" in triggers else None
     return kind if kind in triggers and kind != "fault" else None
@@ -64,6 +70,8 @@ class BlackBox:
         self.pending: Incident | None = None
         self.written: list[Path] = []
         self.now = 0.0
+        self.mode: str | None = None
+        """The driver's mode as last seen (status or a mode event): boot-ups while starting are no incident."""
 
     def add(self, t: float, item: can.Message | Telemetry) -> None:
         self.ring.append((t, item))
@@ -75,8 +83,14 @@ class BlackBox:
         while ring and ring[0][0] < horizon:
             ring.popleft()
 
+    def status(self, payload: dict) -> None:
+        if isinstance(payload.get("mode"), str):
+            self.mode = payload["mode"]
+
     def event(self, t: float, event: dict) -> None:
-        cause = trigger_of(event, self.triggers)
+        cause = trigger_of(event, self.triggers, self.mode)
+        if event.get("kind") == "mode" and isinstance(event.get("new"), str):
+            self.mode = event["new"]
         if cause is None:
             return
         note = {"cause": cause, "time": t, "event": event}

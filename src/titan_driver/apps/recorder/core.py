@@ -173,6 +173,8 @@ class Recorder:
             self.black_box.add(t, msg)
             if key.endswith("/events") and isinstance(payload, dict):
                 self.black_box.event(t, payload)
+            elif key.endswith("/status") and isinstance(payload, dict):
+                self.black_box.status(payload)
             if self.black_box.due():
                 self._write_incident()
 

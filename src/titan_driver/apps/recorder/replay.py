@@ -264,7 +264,7 @@ def play_to_bus(frames: list[can.Message], bus: can.BusABC, speed: float = 1.0, 
     """python-can's :class:`can.MessageSync` pacing (the recorded gaps, scaled), as ``can.player`` does."""
     check_speed(speed)
     t0 = frames[0].timestamp if frames else 0.0
-    chosen = [m for m in frames if m.timestamp - t0 >= skip]
+    chosen = [m for m in frames if m.timestamp - t0 >= skip - 1e-9]
     sent = 0
     if speed != 1.0:
         chosen = [
