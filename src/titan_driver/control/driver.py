@@ -427,9 +427,10 @@ class ArmDriver:
         operational = NodeState.OPERATIONAL
         # In lockstep the JR3's reading of this SYNC is awaited too: it follows the servo frames, and
         # whether the final poll caught it was a race between threads, so the same feedback could give
-        # different commands (seen by the recorder's bit-exact regression). In real time it stays optional.
+        # different commands (seen by the recorder's bit-exact regression). In real time it stays optional;
+        # a stale JR3 is not awaited (its loss is the stale check's business, not a reply timeout's).
         jr3 = self.jr3
-        wrench_before = jr3.wrench if self.lockstep and jr3.ready else False
+        wrench_before = jr3.wrench if self.lockstep and jr3.ready and not jr3.stale() else False
 
         def complete() -> bool:  # called once per frame received: a plain loop, no generator
             for n, f in pairs:
