@@ -71,7 +71,7 @@ def test_mcap_has_every_channel_with_a_schema_and_the_driver_counts(recorded) ->
         summary = reader.get_summary()
         assert summary is not None and summary.statistics is not None
         topics = {ch.topic: ch for ch in summary.channels.values()}
-        for topic in (*TELEMETRY_TOPICS, "config"):
+        for topic in (*(t for t in TELEMETRY_TOPICS if t != "commands"), "config"):  # no operator in the experiment
             ch = topics[f"titan/arm0/{topic}"]
             schema = summary.schemas[ch.schema_id]
             assert schema.encoding == "jsonschema" and schema.data.startswith(b"{")

@@ -181,3 +181,39 @@ def test_the_recorder_outlives_a_killed_driver(tmp_path: Path) -> None:
     notes = [(m.log_ns * 1e-9, m.payload()["kind"]) for m in recording.of("recorder")]
     assert ("driver_alive" in [k for _, k in notes]) and any(k == "driver_gone" and t >= t_kill - 0.5 for t, k in notes)
     assert max(m.log_ns for m in recording.of("joints")) * 1e-9 < t_kill
+
+
+def test_operator_commands_are_recorded_with_source_and_verdict(tmp_path: Path) -> None:
+    from titan_driver.apps.telemetry import ArmKeys, RateCommand
+    from titan_driver.apps.telemetry.commands import command_payload
+    from titan_driver.apps.telemetry.endpoints import open_control_client
+
+    sock = tmp_path / "run" / "s.sock"
+    settings = ServiceSettings(arm="arm0", listen=(f"tcp/127.0.0.1:{free_port()}",), control_socket=str(sock))
+    keys = ArmKeys("arm0")
+    with TelemetrySource(settings, rate_hz=50.0):
+        rec = _recorder(tmp_path, settings.listen[0], "--dir", str(tmp_path / "rec"))
+        console = open_control_client(sock)
+        remote = open_session(connect=[settings.listen[0]])
+        try:
+            mcap = _wait(lambda: next((tmp_path / "rec").glob("*.mcap"), None), 20, "the recording")
+            _wait(lambda: mcap.stat().st_size > 5_000, 20, "telemetry recorded")
+            time.sleep(0.5)
+            for i in range(5):
+                kind, data = command_payload(RateCommand("cartesian", (0.0, 0.0, 0.01, 0.0, 0.0, 0.0), seq=i))
+                console.put(keys.cmd(kind), data)
+                time.sleep(0.05)
+            console.put(keys.cmd("rate"), b'{"space": "cartesian", "rate": [1, 2]}')  # malformed: rejected
+            remote.put(keys.cmd("release"), b"{}")  # from a remote peer: rejected, read-only
+            time.sleep(1.0)
+        finally:
+            console.close()
+            remote.close()
+            rec.send_signal(signal.SIGTERM)
+            rec.wait(timeout=15)
+    notes = [m.payload() for m in read_mcap(mcap).of("commands")]
+    accepted = [n for n in notes if n["accepted"]]
+    assert [n["source"] for n in accepted] == ["console"] * 5
+    assert all(n["command"] == "rate" and n["rate"][2] == 0.01 for n in accepted)
+    rejected = [(n["source"], n["key"]) for n in notes if not n["accepted"]]
+    assert rejected == [("console", "titan/arm0/cmd/rate"), ("remote", "titan/arm0/cmd/release")]

@@ -27,7 +27,7 @@ from titan_driver.errors import CommandRejected
 log = logging.getLogger(__name__)
 
 SPEED_RANGE = (0.25, 10.0)
-SERVED_TOPICS = ("joints", "wrench", "pose", "fma", "status", "events")
+SERVED_TOPICS = ("joints", "wrench", "pose", "fma", "status", "events", "commands")
 PAUSED_REPEAT = 0.1
 """While paused the latest payloads are repeated at this period (s), so a console does not go stale."""
 

@@ -74,6 +74,18 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         {"stamp": _STAMP, "kind": {"type": "string"}},
         ["kind"],
     ),
+    "commands": _obj(
+        "titan.OperatorCommand",
+        "every operator command the driver's endpoints saw: source (console, remote), accepted, and the command",
+        {
+            "stamp": _STAMP,
+            "source": {"type": "string"},
+            "accepted": {"type": "boolean"},
+            "command": {"type": "string"},
+            "reason": {"type": "string"},
+        },
+        ["source", "accepted"],
+    ),
     "config": _obj("titan.Config", "the driver's resolved configuration (SI units)", {}),
     "can": _obj(
         "titan.CanFrame",
@@ -97,7 +109,7 @@ SCHEMAS: dict[str, dict[str, Any]] = {
 }
 
 #: Topics recorded from zenoh (the last chunk of ``titan/<arm>/<topic>``).
-TELEMETRY_TOPICS = ("joints", "wrench", "pose", "fma", "status", "events")
+TELEMETRY_TOPICS = ("joints", "wrench", "pose", "fma", "status", "events", "commands")
 
 
 def schema_bytes(topic: str) -> bytes:

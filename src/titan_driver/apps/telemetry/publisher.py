@@ -63,16 +63,17 @@ class TelemetryPublisher:
                     keys.topic(topic),
                     encoding=zenoh.Encoding.APPLICATION_JSON,
                     congestion_control=zenoh.CongestionControl.DROP
-                    if topic != "events"
+                    if topic not in ("events", "commands")
                     else zenoh.CongestionControl.BLOCK,
                 )
                 for s in sessions
             ]
-            for topic in (*FAST_TOPICS, "status", "events")
+            for topic in (*FAST_TOPICS, "status", "events", "commands")
         }
         self._latest: StationSnapshot | None = None
         self._published: StationSnapshot | None = None
         self._events: collections.deque[dict[str, Any]] = collections.deque(maxlen=1000)
+        self._commands: collections.deque[dict[str, Any]] = collections.deque(maxlen=1000)
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -86,6 +87,13 @@ class TelemetryPublisher:
     def event(self, kind: str, stamp: float | None = None, **fields: Any) -> None:
         """Queue an event for prompt publication on ``events``; never blocks."""
         self._events.append(payloads.event_payload(time.time() if stamp is None else stamp, kind, **fields))
+        self._wake.set()
+
+    def command(self, stamp: float, **fields: Any) -> None:
+        """Queue an operator command (accepted or rejected, with its source) for ``commands``; never blocks.
+
+        Every command, rate commands included, for recorders: the events topic lists only the rare ones."""
+        self._commands.append(payloads.event_payload(stamp, "command", **fields))
         self._wake.set()
 
     @property
@@ -114,6 +122,12 @@ class TelemetryPublisher:
         self.stats.status_cycles += 1
 
     def flush_events(self) -> None:
+        while self._commands:
+            body = self._commands.popleft()
+            try:
+                self._put("commands", payloads.encode(body))
+            except (TypeError, ValueError) as exc:
+                log.warning("command note not JSON-able: %s", exc)
         while self._events:
             body = self._events.popleft()
             try:

@@ -218,6 +218,12 @@ class TelemetryService:
     def reject(self, command: Command, reason: str) -> None:
         """The driver refused an accepted-looking command (e.g. release while faulted): say so."""
         self.event("command_rejected", source="console", reason=reason, **describe(command))
+        self._note_command(source="console", accepted=False, reason=reason, by="driver", **describe(command))
+
+    def _note_command(self, **fields: Any) -> None:
+        """Every operator command on ``commands`` (for the recorder), from any thread; never blocks."""
+        if self.publisher is not None:
+            self.publisher.command(time.time(), **fields)
 
     @property
     def console_present(self) -> bool:
@@ -251,8 +257,10 @@ class TelemetryService:
             command = parse_command(kind, sample.payload.to_bytes(), self.settings.limits)
         except CommandRejected as exc:
             self.event("command_rejected", source="console", key=key, reason=str(exc))
+            self._note_command(source="console", accepted=False, key=key, reason=str(exc))
             return
         self._deliver(command)
+        self._note_command(source="console", accepted=True, **describe(command))
         if not isinstance(command, RateCommand):
             self.event("command_accepted", source="console", **describe(command))
 
@@ -266,6 +274,7 @@ class TelemetryService:
                 return
             self._reject_log[key] = (now, 0)
         self.event("command_rejected", source="remote", key=key, reason=REMOTE_REJECT_REASON, suppressed=suppressed)
+        self._note_command(source="remote", accepted=False, key=key, reason=REMOTE_REJECT_REASON)
 
     def _incident(self, sample: zenoh.Sample) -> None:
         """The recorder (its own process, a peer) wrote an incident file: list it among the driver's events."""
