@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -147,3 +148,27 @@ def test_a_real_fma_trip_writes_exactly_one_incident_with_can_and_telemetry(tmp_
     # the session recording lists it
     notes = [m.payload() for m in read_mcap(next((tmp_path / "rec").glob("*.mcap"))).of("recorder")]
     assert [n["cause"] for n in notes if n["kind"] == "incident"] == ["fma_trip"]
+    # the report of the session: the trip with its DOF, value and threshold, and the plots
+    session = next((tmp_path / "rec").glob("*.mcap"))
+    out = subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "report", str(session), "--json", "--plot", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    report = json.loads(out.stdout)
+    (trip_row,) = report["fma_trips"]
+    assert trip_row["dof"] == "X" and trip_row["unit"] == "N"
+    assert abs(trip_row["value"]) > trip_row["threshold"] == pytest.approx(1.5)
+    assert trip_row["t_s"] == pytest.approx(t_trip - session_start(session), abs=0.05)
+    assert report["peak_force_n"]["z"] > 80.0  # pressing on the plate
+    assert isinstance(report["deadline_misses"], int) and [m["mode"] for m in report["modes"]][-1] == "cartesian"
+    for name in ("wrench", "pose", "joints", "loop"):
+        png = tmp_path / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def session_start(path: Path) -> float:
+    from titan_driver.apps.recorder.report import Series
+
+    return Series(read_mcap(path)).t0

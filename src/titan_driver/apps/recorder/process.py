@@ -80,10 +80,10 @@ class RecorderProcess:
                 ent.undeclare()
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
-        close_quietly(self.session)
         if self.bus is not None:
             self.bus.shutdown()
-        self.recorder.close()
+        self.recorder.close()  # a pending incident is written (and announced) before the session goes
+        close_quietly(self.session)
 
     # --- threads -----------------------------------------------------------------------------------
     def _read_can(self) -> None:

@@ -104,6 +104,13 @@ def build_report(rec: Recording) -> Report:
         if st.get("mode") != last_mode:
             last_mode = st.get("mode")
             out.modes.append({"mode": last_mode, "t_s": round(float(t), 3)})
+    changes = [(round(s.rel(m.publish_ns), 3), m.payload()) for m in rec.of("events")]
+    changes = [(t, ev) for t, ev in changes if ev.get("kind") == "mode"]
+    if changes:  # exact, where status (5-10 Hz) may miss a short mode such as a fault that recovered
+        first = changes[0][1].get("old")
+        out.modes = ([{"mode": first, "t_s": 0.0}] if first else []) + [
+            {"mode": ev.get("new"), "t_s": t, "reason": ev.get("reason", "")} for t, ev in changes
+        ]
     misses = [st.get("loop", {}).get("deadline_misses") for st in status]
     misses = [m for m in misses if m is not None]
     if misses:
