@@ -163,8 +163,9 @@ def plot_report(rec: Recording, report: Report, folder: Path) -> list[Path]:
             panel = Axes(f"{dof} ({'N' if i < 3 else 'N m'})", [(t_w, y, f"{part} {axis}")], marks=marks)
             if fma:
                 thr = np.array([_num(f["dofs"][i]["threshold"]) for f in fma])
-                if np.any(thr > 0):
-                    panel.curves += [(t_f, thr, "FMA threshold"), (t_f, -thr, "")]
+                if np.any(thr > 0):  # the FMA judges its own value (task frame), drawn with its threshold
+                    value = np.array([_num(f["dofs"][i]["value"]) for f in fma])
+                    panel.curves += [(t_f, value, "FMA value"), (t_f, thr, "FMA threshold"), (t_f, -thr, "")]
             panels.append(panel)
         written.append(
             figure(folder / "wrench.png", panels, f"{rec.path.name}: force and moment (tool frame)", columns=2)
