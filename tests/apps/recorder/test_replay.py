@@ -109,3 +109,24 @@ def test_to_bus_plays_the_log_with_its_timing(tmp_path: Path) -> None:
     assert [(m.arbitration_id, m.data[0]) for m in got] == [(f.arbitration_id, f.data[0]) for f in frames[10:]]
     span = got[-1].timestamp - got[0].timestamp
     assert span == pytest.approx(0.19 / 4.0, abs=0.03)  # the recorded 190 ms at 4x
+
+
+def test_to_bus_cli_plays_the_device_side_only(tmp_path: Path) -> None:
+    import can
+
+    from titan_driver.apps.cli.main import main
+    from titan_driver.apps.recorder.regression import driver_ids
+
+    log = tmp_path / "s.log"
+    lines = [f"({100 + i * 0.001:.6f}) can0 {'080#' if i % 3 == 0 else '181#0102'} R" for i in range(30)]
+    log.write_text("\n".join(lines) + "\n")
+    rx = can.Bus(interface="virtual", channel="titan-cli-to-bus")  # stands for the driver under test
+    try:
+        assert main(["replay", str(log), "--to-bus", "virtual:titan-cli-to-bus", "--speed", "10"]) == 0
+        got = []
+        while (m := rx.recv(0.2)) is not None:
+            got.append(m)
+    finally:
+        rx.shutdown()
+    assert 0x080 in driver_ids()  # SYNC is the driver's: not played
+    assert [(m.arbitration_id, bytes(m.data)) for m in got] == [(0x181, b"\x01\x02")] * 20

@@ -39,8 +39,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     parser.add_argument(
         "--to-bus", metavar="INTERFACE:CHANNEL",
-        help="play the raw CAN (the .log of the segment) onto this bus instead, with the recorded timing",
+        help="play the servo processors' and the JR3's raw CAN (the .log of the segment) onto this bus instead, "
+        "with the recorded timing, so that a driver can run against recorded traffic",
     )  # fmt: skip
+    parser.add_argument("--all-frames", action="store_true", help="with --to-bus: the driver's frames too")
     parser.set_defaults(func=_run)
 
 
@@ -55,9 +57,15 @@ def _run(args: argparse.Namespace) -> int:
         log = read_canlog(path)
         if log.warning:
             print(f"warning: {log.warning}", file=sys.stderr)
+        frames = log.frames
+        if not args.all_frames:
+            from titan_driver.apps.recorder.regression import driver_ids
+
+            ids = driver_ids()
+            frames = [f for f in frames if f.arbitration_id not in ids]
         bus = open_bus(resolve_bus(args.to_bus))
         try:
-            sent = play_to_bus(log.frames, bus, args.speed, args.start)
+            sent = play_to_bus(frames, bus, args.speed, args.start)
         finally:
             bus.shutdown()
         print(f"titan replay: {sent} frames of {path} onto {args.to_bus}", file=sys.stderr)
