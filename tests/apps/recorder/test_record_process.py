@@ -110,6 +110,15 @@ def test_sigkill_of_the_recorder_loses_at_most_100_ms(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr
     assert out.stderr.startswith("warning: ") and "truncated" in out.stderr and "Traceback" not in out.stderr
     assert "joints" in out.stdout
+    # and rewritten whole: the standard reader finds the summary again
+    out = subprocess.run([*TITAN, "record", "--repair", str(mcap)], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    repaired = mcap.with_name(mcap.stem + ".repaired.mcap")
+    from mcap.reader import make_reader
+
+    with repaired.open("rb") as f:
+        summary = make_reader(f).get_summary()
+    assert summary is not None and summary.statistics.message_count == len(recording.messages)
 
 
 def test_an_fma_trip_gives_exactly_one_incident_file_covering_it(tmp_path: Path) -> None:

@@ -202,3 +202,19 @@ def read_any(path: str | Path) -> Recording:
     if path.suffix == ".log":
         raise RecordingError(f"{path}: a CAN log; give the .mcap of the same segment (or use --to-bus)")
     return read_mcap(path)
+
+
+def repair_mcap(path: str | Path, out: str | Path | None = None) -> tuple[Path, Recording]:
+    """A truncated MCAP rewritten whole (summary, indexes, footer), from what :func:`read_mcap` recovers."""
+    from titan_driver.apps.recorder.files import McapFile
+
+    rec = read_mcap(path)
+    target = Path(out) if out is not None else rec.path.with_name(rec.path.stem + ".repaired.mcap")
+    if target.resolve() == rec.path.resolve():
+        raise RecordingError(f"{target}: the repaired file must not overwrite the recording")
+    meta = {k: v for d in rec.metadata.values() for k, v in d.items()}
+    f = McapFile(target, {**meta, "repaired_from": rec.path.name} if meta else {"repaired_from": rec.path.name})
+    for m in rec.messages:
+        f.add(m.key, m.data, m.log_ns, m.publish_ns)
+    f.close()
+    return target, rec

@@ -27,10 +27,22 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         "--connect", action="append", metavar="ENDPOINT", help="the driver's zenoh endpoint (default: telemetry.listen)"
     )
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    parser.add_argument(
+        "--repair", type=Path, metavar="FILE.mcap",
+        help="do not record: rewrite a truncated MCAP (after a kill) whole, summary and index included, "
+        "as FILE.repaired.mcap",
+    )  # fmt: skip
     parser.set_defaults(func=_run)
 
 
 def _run(args: argparse.Namespace) -> int:
+    if args.repair:
+        from titan_driver.apps.recorder.reading import repair_mcap
+
+        target, rec = repair_mcap(args.repair)
+        state = rec.warning or f"{rec.path}: complete already"
+        print(f"titan record: {state}\nwrote {target} ({len(rec.messages)} messages)", file=sys.stderr)
+        return 0
     from titan_driver.apps.recorder.process import RecorderProcess
     from titan_driver.transport.bus import resolve_bus
 
