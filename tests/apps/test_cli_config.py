@@ -54,7 +54,7 @@ def test_check_overlay_json(tmp_path: Path, capsys: pytest.CaptureFixture[str], 
     assert main(["config", "check", str(path), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["files"][-1] == str(path)
-    assert len(doc["files"]) == 8  # seven shipped defaults, then the overlay
+    assert len(doc["files"]) == 9  # eight shipped defaults (record.yaml too), then the overlay
     assert doc["config"]["control"]["rate"] == 500.0
     assert doc["config"]["jr3"]["filter_cutoff"] == 125.0
     assert doc["config"]["jr3"]["node_id"] == 8  # untouched default
