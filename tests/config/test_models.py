@@ -227,3 +227,20 @@ def test_operator_limits_with_units_and_thresholds_within_them(tmp_path: Path) -
     )
     found = problems(tmp_path, "control:\n  limits:\n    max_move_speed_fraction: 1.5\n")
     assert any("max_move_speed_fraction" in p for p in found), found
+
+
+def test_record_section_sizes_durations_and_budget() -> None:
+    from titan_driver.config import load_config
+    from titan_driver.config.models import RecordConfig
+
+    cfg = load_config()
+    assert cfg.record.rotate_size == 100_000_000 and cfg.record.rotate_duration == 600.0
+    assert cfg.record.flush_interval == pytest.approx(0.05)
+    r = RecordConfig(rotate_size="1 GiB", budget="4 GiB", rotate_duration="90 s")
+    assert r.rotate_size == 2**30 and r.budget == 2**32 and r.rotate_duration == 90.0
+    with pytest.raises(ValueError, match="cannot read '12 parsecs' as a size"):
+        RecordConfig(rotate_size="12 parsecs")
+    with pytest.raises(ValueError, match="must hold at least two segments"):
+        RecordConfig(rotate_size="100 MB", budget="150 MB")
+    with pytest.raises(ValueError, match=r"less than or equal to 0\.1"):
+        RecordConfig(flush_interval="200 ms")  # more than 100 ms could be lost after a kill -9
