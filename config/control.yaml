@@ -41,6 +41,9 @@ control:
   limits:
     fma_max: [50 lbf, 50 lbf, 50 lbf, 50 N*m, 50 N*m, 50 N*m]
     max_move_speed_fraction: 1.0
+    # A release asks for confirmation beyond this (the servos would drive the joint back to its command).
+    # The simulated servos lag a full-speed joint move by up to 3.4 deg: a fault in the middle of one
+    # leaves that much, and its release is confirmed.
     release_confirm_distance: 2 deg
   rejected_frames_freeze: 5   # cyclic frames of one node (or the JR3) rejected in a row -> freeze
   rate_expiry: 200 ms
