@@ -13,6 +13,8 @@ from console.display import Units, fill_bar, limit_bar, num, sparkline
 
 SHORT_JOINTS = ("waist", "shoulder", "elbow", "w.pitch", "w.yaw", "w.rot")
 DOF_LABELS = ("Fx", "Fy", "Fz", "Mx", "My", "Mz")
+#: (status key, label) of the frames the driver's receive checks rejected.
+REJECT_LABELS = (("crc", "crc"), ("counter", "ctr"), ("implausible", "impl"), ("suspicious", "susp"))
 
 Payloads = dict[str, dict[str, Any]]
 
@@ -138,6 +140,14 @@ class StatusPanel(Panel):
         if s is None:
             return Text("waiting for status", style="dim")
         text = Text()
+        replay = s.get("replay")
+        if replay:
+            paused = "  PAUSED" if replay.get("paused") else ""
+            text.append(
+                f"REPLAY {replay.get('file', '?')}  {num(replay.get('time_s'), '{:.1f}', 1)} / "
+                f"{num(replay.get('duration_s'), '{:.1f}', 1)} s  x{replay.get('speed', 1.0):g}{paused}\n",
+                style="bold magenta",
+            )
         text.append(f"mode {s['mode']}  ")
         text.append("FROZEN" if s["frozen"] else "active", style="bold red" if s["frozen"] else "bold green")
         text.append(f"  jr3 {s['jr3']}\n")
@@ -153,6 +163,10 @@ class StatusPanel(Panel):
         faults = ", ".join(s["faults"]) or "none"
         text.append(f"bus {num(None if bus is None else bus * 100, '{:4.0f}', 4)}%  faults: ")
         text.append(faults, style="bold red" if s["faults"] else "")
+        rejected = s.get("rejected")
+        if rejected is not None:
+            counts = "  ".join(f"{label} {rejected.get(key, 0)}" for key, label in REJECT_LABELS)
+            text.append(f"\nrejected {counts}", style="yellow" if any(rejected.values()) else "")
         return text
 
 

@@ -15,6 +15,7 @@ import time
 import numpy as np
 
 from titan_driver.apps.telemetry import (
+    CommandLimits,
     ConsoleLost,
     FmaThresholdCommand,
     FreezeCommand,
@@ -29,12 +30,10 @@ from titan_driver.apps.telemetry import (
 from titan_driver.arm.pose import rotation_to_rpy
 from titan_driver.config import resolved_dict
 from titan_driver.config.models import TitanConfig
-from titan_driver.control.driver import ArmDriver, Event, Mode
-from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.control.driver import MODES, ArmDriver, Event, Mode
+from titan_driver.errors import TitanError
 
 log = logging.getLogger(__name__)
-
-MODES = ("joint", "cartesian")
 
 
 def rotation_to_quaternion(r: np.ndarray) -> list[float]:
@@ -69,6 +68,7 @@ class DriverService:
         self.publish_cost = 0.0
         self.commands_applied = 0
         self.commands_rejected = 0
+        self._limits = CommandLimits.from_config(config).as_dict()
         driver.event_listeners.append(self._forward_event)
 
     @classmethod
@@ -115,7 +115,7 @@ class DriverService:
             elif isinstance(command, FreezeCommand):
                 d.freeze("operator")
             elif isinstance(command, ReleaseCommand):
-                d.release()
+                d.release(confirm=command.confirm)
             elif isinstance(command, TareCommand):
                 d.tare()
             elif isinstance(command, RateCommand):
@@ -133,13 +133,7 @@ class DriverService:
             self.telemetry.reject(command, str(exc))  # type: ignore[arg-type]
 
     def _set_mode(self, mode: str) -> None:
-        d = self.driver
-        if mode == "cartesian":
-            d.enter_cartesian()
-        elif mode == "joint":
-            d.jog_joints(np.zeros(6))
-        else:
-            raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+        self.driver.request_mode(mode)
 
     def snapshot(self) -> StationSnapshot:
         d = self.driver
@@ -184,6 +178,9 @@ class DriverService:
             worst_cycle_s=d.stats.worst_cycle,
             bus_load=d.bus_load,
             console_present=self.telemetry.console_present,
+            frames_rejected=d.rejected_counts(),
+            valves_held=bool(d.status_valves_held),
+            operator_limits=self._limits,
         )
         if fma is not None:
             snap.fma_threshold = [float(v) for v in fma.threshold]

@@ -7,9 +7,10 @@ Each field's docstring says what it is for. Values may be written with units in 
 from __future__ import annotations
 
 import math
-from typing import Literal
+import re
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import BaseModel, BeforeValidator, ConfigDict, Field, field_validator, model_validator
 
 from titan_driver import units
 from titan_driver.config.quantities import (
@@ -262,6 +263,32 @@ class StabilityConfig(Section):
     """Required phase margin (deg)."""
 
 
+class OperatorLimits(Section):
+    """What an operator command may ask for (console and control socket alike); beyond it: rejected.
+
+    The FMA limits keep supervision meaningful: the thesis ran 10 and 20 lbf; 50 lbf (222 N) leaves room for
+    its experiments at 2.5 times that while staying at 1.2 % of the JR3's Z rating (17.8 kN), which an
+    unbounded threshold would in effect switch off. The moment limits are the force limit at the tool's
+    lever (222 N x 0.22 m, about 50 N m).
+    """
+
+    fma_max: Wrench6 = [222.41108, 222.41108, 222.41108, 50.0, 50.0, 50.0]
+    """Largest FMA threshold per DOF (N for X, Y, Z; N m for roll, pitch, yaw)."""
+    max_move_speed_fraction: float = Field(1.0, gt=0, le=1)
+    """Largest fraction of each joint's max_velocity a joint move may ask for."""
+    release_confirm_distance: Angle = Field(0.034906585, gt=0)
+    """A release needs the operator's confirmation when a joint is farther than this from its command (rad);
+    a node that comes back from a fault this far from its command is itself a fault."""
+
+    @field_validator("fma_max")
+    @classmethod
+    def _positive(cls, value: list[float]) -> list[float]:
+        for dof, v in zip(DOF_NAMES, value, strict=True):
+            if not math.isfinite(v) or v <= 0:
+                raise ValueError(f"DOF {dof}: FMA threshold limit {v} must be finite and > 0")
+        return value
+
+
 class ControlConfig(Section):
     """The control loop, impedance, FMA, the operator's rate limits and the stability guard."""
 
@@ -279,10 +306,25 @@ class ControlConfig(Section):
     """Largest joint jog rate (rad/s)."""
     rate_expiry: Duration = Field(0.2, gt=0)
     """A rate command older than this counts as zero (s)."""
+    limits: OperatorLimits = OperatorLimits()
+    """Operator limits on FMA thresholds, joint moves and releases."""
+    rejected_frames_freeze: int = Field(5, ge=1)
+    """Freeze when a servo node or the JR3 had more than this many cyclic frames rejected in a row."""
     parameter_ramp_time: Duration = Field(0.5, ge=0)
     """Run-time changes of impedance, thresholds and targets ramp over this time (s)."""
     deadline_slack: float = Field(0.1, ge=0, le=1)
     """A cycle counts as a deadline miss when it ends later than (1 + slack) periods after it began."""
+
+    @model_validator(mode="after")
+    def _fma_within_limits(self) -> ControlConfig:
+        for i, (dof, v, top) in enumerate(zip(DOF_NAMES, self.fma.thresholds, self.limits.fma_max, strict=True)):
+            if v > top:
+                unit = "N" if i < 3 else "N m"
+                raise ValueError(
+                    f"fma: DOF {dof}: threshold {v:g} {unit} is above the operator limit {top:g} {unit} "
+                    "(control.limits.fma_max)"
+                )
+        return self
 
 
 class TelemetryConfig(Section):
@@ -294,6 +336,62 @@ class TelemetryConfig(Section):
     status_rate: Frequency = Field(5.0, ge=5, le=10)
     stale_timeout: Duration = Field(0.5, gt=0)
     """The console freezes when telemetry is older than this (s)."""
+
+
+def _data_size(value: object) -> int:
+    """Bytes from an int or a string such as "500 MB" or "2 GiB" (SI and binary prefixes)."""
+    if isinstance(value, bool):
+        raise ValueError(f"expected a size in bytes (e.g. '500 MB' or '2 GiB'), got {value!r}")
+    if isinstance(value, int | float):
+        number, unit = float(value), "B"
+    elif isinstance(value, str):
+        m = re.fullmatch(r"\s*([0-9]*\.?[0-9]+(?:[eE][+-]?[0-9]+)?)\s*([KMGT]i?B|B)?\s*", value)
+        if m is None:
+            raise ValueError(f"cannot read {value!r} as a size: expected e.g. '500 MB', '2 GiB' or a number of bytes")
+        number, unit = float(m.group(1)), m.group(2) or "B"
+    else:
+        raise ValueError(f"expected a size in bytes (e.g. '500 MB' or '2 GiB'), got {value!r}")
+    scale = {"B": 1, "KB": 10**3, "MB": 10**6, "GB": 10**9, "TB": 10**12}
+    scale |= {"KiB": 2**10, "MiB": 2**20, "GiB": 2**30, "TiB": 2**40}
+    if not math.isfinite(number):
+        raise ValueError(f"{value!r} is not a finite size")
+    return round(number * scale[unit])
+
+
+DataSize = Annotated[int, BeforeValidator(_data_size)]
+
+
+class RecordConfig(Section):
+    """The flight recorder (``titan record``, ``--record DIR``): where, how files rotate, how much disk."""
+
+    directory: str = "recordings"
+    """Where sessions are written (relative paths: from the working directory); ``--record DIR`` overrides."""
+    rotate_size: DataSize = Field(100_000_000, ge=1_000_000)
+    """A new segment (a .log + .mcap pair) once the current one holds this many bytes."""
+    rotate_duration: Duration = Field(600.0, ge=1.0)
+    """A new segment after this long (s)."""
+    budget: DataSize = Field(2_000_000_000, ge=2_000_000)
+    """Disk budget of the directory's sessions; past it the oldest segments are deleted."""
+    flush_interval: Duration = Field(0.05, gt=0, le=0.1)
+    """Files are flushed at least this often (s): at most this much is lost after a kill -9."""
+    black_box_window: Duration = Field(30.0, ge=1.0, le=600.0)
+    """How much the black box keeps in memory before an incident (s)."""
+    black_box_after: Duration = Field(10.0, ge=0.0, le=120.0)
+    """How long after the incident it keeps writing (s)."""
+    incident_directory: str = "recordings/incidents"
+    incident_budget: DataSize = Field(500_000_000, ge=1_000_000)
+    """Disk budget of the incident files; past it the oldest go, the newest are kept."""
+    incident_triggers: list[str] = ["fma_trip", "fault", "freeze", "node_boot", "jr3_saturated", "jr3_reboot"]
+    """Event kinds that write an incident ("fault" = the mode becoming fault)."""
+
+    @model_validator(mode="after")
+    def _budget_holds_a_segment(self) -> RecordConfig:
+        if self.budget < 2 * self.rotate_size:
+            raise ValueError(
+                f"record.budget ({self.budget} B) must hold at least two segments of record.rotate_size "
+                f"({self.rotate_size} B)"
+            )
+        return self
 
 
 class PlateConfig(Section):
@@ -375,6 +473,7 @@ class TitanConfig(Section):
     telemetry: TelemetryConfig = TelemetryConfig()
     sim: SimConfig
     experiment: ExperimentConfig = ExperimentConfig()
+    record: RecordConfig = RecordConfig()
 
     @model_validator(mode="after")
     def _node_ids_distinct(self) -> TitanConfig:
