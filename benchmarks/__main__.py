@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-NAMES = ("sim_speed", "cycle_cost", "telemetry_cost")
+NAMES = ("sim_speed", "cycle_cost", "telemetry_cost", "bus_rtt", "realtime")
 
 
 def main(argv: list[str]) -> int:

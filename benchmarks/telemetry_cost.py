@@ -22,8 +22,8 @@ from titan_driver.config import load_config
 
 SUBSCRIBER = r"""
 import json, sys, time
-from titan_driver.apps.telemetry.endpoints import open_control_client
-from titan_driver.apps.telemetry.keys import ArmKeys
+from titan_driver.wire.endpoints import open_control_client
+from titan_driver.wire.keys import ArmKeys
 keys = ArmKeys("arm0")
 session = open_control_client(sys.argv[1])
 lat = []

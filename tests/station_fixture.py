@@ -17,10 +17,10 @@ from typing import Any
 
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ArmKeys, ModeCommand
-from titan_driver.apps.telemetry.commands import command_payload
-from titan_driver.apps.telemetry.endpoints import open_control_client
 from titan_driver.config import load_config
 from titan_driver.control.driver import ArmDriver
+from titan_driver.wire.commands import command_payload
+from titan_driver.wire.endpoints import open_control_client
 
 
 def free_port() -> int:

@@ -22,6 +22,7 @@ LAYERS = {
     "titan_driver.config": 0,
     "titan_driver.transport": 1,
     "titan_driver.protocol": 2,
+    "titan_driver.wire": 2,  # the zenoh wire schema: keys, payloads, commands (driver, console, monitor)
     "titan_driver.devices": 3,
     "jr3": 3,
     "titan_driver.arm": 4,
@@ -76,3 +77,15 @@ def test_imports_go_only_downward(module: str, path: Path) -> None:
             assert own[1] == 6, f"{module} (layer {own[0]}) imports the simulator {imported}"
             continue
         assert other[1] <= own[1], f"{module} (layer {own[0]}) imports {imported} from the higher layer {other[0]}"
+
+
+def test_the_console_speaks_the_wire_schema_not_the_drivers_apps() -> None:
+    """The console and monitor import the wire schema (titan_driver.wire), never the driver's apps layer."""
+    offenders = [
+        f"{module} imports {imported}"
+        for module, path in modules()
+        if module.startswith("console")
+        for imported in imports_of(path, module)
+        if imported.startswith("titan_driver.apps")
+    ]
+    assert offenders == []

@@ -12,7 +12,7 @@ from console.display import Units
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
 from console.screens.main import MainScreen
 from console.settings import ConsoleSettings
-from titan_driver.apps.telemetry.commands import Command
+from titan_driver.wire.commands import Command
 
 
 class Client(Protocol):

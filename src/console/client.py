@@ -17,8 +17,8 @@ import zenoh
 from textual.message import Message
 
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
-from titan_driver.apps.telemetry.commands import Command, command_payload
-from titan_driver.apps.telemetry.keys import COMMAND_KINDS, ArmKeys
+from titan_driver.wire.commands import Command, command_payload
+from titan_driver.wire.keys import COMMAND_KINDS, ArmKeys
 
 log = logging.getLogger(__name__)
 
@@ -130,7 +130,7 @@ def control_client_factory(
     arm: str, socket_path: str | None = None
 ) -> Callable[[Callable[[Message], object]], ConsoleClient]:
     """The operator console: one session on the driver's local control socket, commanding."""
-    from titan_driver.apps.telemetry.endpoints import control_socket_path, open_control_client
+    from titan_driver.wire.endpoints import control_socket_path, open_control_client
 
     path = socket_path or control_socket_path(arm)
     keys = ArmKeys(arm)
@@ -139,7 +139,7 @@ def control_client_factory(
 
 def monitor_client_factory(arm: str, connect: list[str]) -> Callable[[Callable[[Message], object]], ConsoleClient]:
     """The read-only monitor: a peer connected to the driver's public endpoint (or a router)."""
-    from titan_driver.apps.telemetry.endpoints import open_session
+    from titan_driver.wire.endpoints import open_session
 
     keys = ArmKeys(arm)
     return lambda sink: ConsoleClient(keys, lambda: open_session(connect=connect), sink, commanding=False)

@@ -19,8 +19,8 @@ import zenoh
 from tests.station_fixture import free_port, running_station, wait_for
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ArmKeys, FreezeCommand, ReleaseCommand
-from titan_driver.apps.telemetry.commands import command_payload
-from titan_driver.apps.telemetry.endpoints import open_control_client, open_session
+from titan_driver.wire.commands import command_payload
+from titan_driver.wire.endpoints import open_control_client, open_session
 
 KEYS = ArmKeys("arm0")
 

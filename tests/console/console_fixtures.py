@@ -10,7 +10,7 @@ sys.path.insert(0, str(Path(__file__).parents[1] / "apps" / "telemetry"))
 
 from telemetry_source import demo_snapshot
 
-from titan_driver.apps.telemetry import payloads
+from titan_driver.wire import payloads
 
 
 def demo_payloads() -> dict[str, dict[str, Any]]:

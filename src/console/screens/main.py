@@ -28,7 +28,7 @@ from console.widgets.panels import (
     WrenchPanel,
     format_event,
 )
-from titan_driver.apps.telemetry.commands import (
+from titan_driver.wire.commands import (
     FmaThresholdCommand,
     FreezeCommand,
     ModeCommand,

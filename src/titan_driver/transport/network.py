@@ -46,6 +46,11 @@ class BusNetwork:
         self.frames_sent = 0
         self.bits_received = 0
         self.bits_sent = 0
+        self.dead: str | None = None
+        """Why the bus is gone (its hub died, the interface was removed); None while it works.
+
+        A dead bus neither raises into the loop nor blocks it: sends are dropped and receives return
+        nothing, so the driver's watchdogs see silent nodes and FAULT (issue 10)."""
 
     # subscriptions -------------------------------------------------------------------------
     def subscribe(self, can_id: int, handler: Handler) -> None:
@@ -69,7 +74,16 @@ class BusNetwork:
     # sending --------------------------------------------------------------------------------
     def send(self, can_id: int, data: bytes = b"") -> None:
         msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
-        self.bus.send(msg)
+        if self.dead is not None:
+            return
+        try:
+            self.bus.send(msg)
+        except can.CanOperationError as exc:  # e.g. the transmit buffer is full: the frame is lost
+            log.warning("frame 0x%03X not sent: %s", can_id, exc)
+            return
+        except Exception as exc:
+            self._died(exc)
+            return
         self.frames_sent += 1
         self.bits_sent += frame_bits_worst(len(data))
 
@@ -101,13 +115,29 @@ class BusNetwork:
                 log.exception("handler for 0x%03X failed", msg.arbitration_id)
                 self.drops.drop(msg.arbitration_id, DropReason.HANDLER_ERROR, repr(exc))
 
+    def _died(self, exc: BaseException) -> None:
+        if self.dead is None:
+            self.dead = f"{type(exc).__name__}: {exc}"
+            log.error("the CAN bus is gone: %s", self.dead)
+
+    def _recv(self, timeout: float) -> can.Message | None:
+        if self.dead is not None:
+            if timeout > 0:
+                time.sleep(timeout)
+            return None
+        try:
+            return self.bus.recv(timeout)
+        except Exception as exc:  # the hub or the interface died: a silent bus from now on
+            self._died(exc)
+            return None
+
     def poll(self, timeout: float = 0.0) -> int:
         """Dispatch every frame that arrives within ``timeout`` seconds (0: only those waiting)."""
         deadline = time.monotonic() + timeout
         n = 0
         while True:
             remaining = max(0.0, deadline - time.monotonic())
-            msg = self.bus.recv(remaining)
+            msg = self._recv(remaining)
             if msg is None:
                 return n
             self.dispatch(msg)
@@ -120,10 +150,13 @@ class BusNetwork:
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 return done()
-            msg = self.bus.recv(remaining)
+            msg = self._recv(remaining)
             if msg is not None:
                 self.dispatch(msg)
         return True
 
     def shutdown(self) -> None:
-        self.bus.shutdown()
+        try:
+            self.bus.shutdown()
+        except Exception as exc:  # a dead hub's socket cannot be closed cleanly
+            log.debug("bus shutdown: %s", exc)

@@ -24,8 +24,9 @@ sys.path.insert(0, str(Path(__file__).parent))
 
 from telemetry_source import demo_snapshot, free_port
 
-from titan_driver.apps.telemetry import ServiceSettings, TelemetryService, payloads
-from titan_driver.apps.telemetry.endpoints import control_locator, open_session
+from titan_driver.apps.telemetry import ServiceSettings, TelemetryService
+from titan_driver.wire import payloads
+from titan_driver.wire.endpoints import control_locator, open_session
 
 
 def receiver(endpoint: str, count: int) -> None:

@@ -25,7 +25,7 @@ from titan_driver.apps.telemetry import (
     StationSnapshot,
     TelemetryService,
 )
-from titan_driver.apps.telemetry.commands import ConsoleLost
+from titan_driver.wire.commands import ConsoleLost
 
 
 def free_port() -> int:

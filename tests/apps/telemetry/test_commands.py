@@ -1,6 +1,7 @@
 import pytest
 
-from titan_driver.apps.telemetry.commands import (
+from titan_driver.errors import CommandRejected
+from titan_driver.wire.commands import (
     CommandLimits,
     FmaThresholdCommand,
     FreezeCommand,
@@ -10,7 +11,6 @@ from titan_driver.apps.telemetry.commands import (
     command_payload,
     parse_command,
 )
-from titan_driver.errors import CommandRejected
 
 
 @pytest.mark.parametrize(

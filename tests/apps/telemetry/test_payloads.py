@@ -4,8 +4,8 @@ import math
 import pytest
 from telemetry_source import demo_snapshot
 
-from titan_driver.apps.telemetry import payloads
-from titan_driver.apps.telemetry.snapshot import DOF_NAMES, JOINT_NAMES
+from titan_driver.wire import payloads
+from titan_driver.wire.snapshot import DOF_NAMES, JOINT_NAMES
 
 
 def test_header_splits_stamp_into_sec_and_nanosec():

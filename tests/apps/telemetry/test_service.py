@@ -12,9 +12,9 @@ from pathlib import Path
 import zenoh
 
 from titan_driver.apps.telemetry import ConsoleLost, FmaThresholdCommand, RateCommand
-from titan_driver.apps.telemetry.commands import command_payload
-from titan_driver.apps.telemetry.endpoints import open_control_client, open_session
 from titan_driver.apps.telemetry.service import REMOTE_REJECT_REASON
+from titan_driver.wire.commands import command_payload
+from titan_driver.wire.endpoints import open_control_client, open_session
 
 
 class Collector:

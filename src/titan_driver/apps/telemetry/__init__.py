@@ -4,7 +4,8 @@ The driver fills a :class:`StationSnapshot` each cycle and hands it to :class:`T
 accepted operator commands come back through :meth:`TelemetryService.drain_commands`.
 """
 
-from titan_driver.apps.telemetry.commands import (
+from titan_driver.apps.telemetry.service import ServiceSettings, TelemetryService
+from titan_driver.wire.commands import (
     CommandLimits,
     ConsoleLost,
     FmaThresholdCommand,
@@ -13,9 +14,8 @@ from titan_driver.apps.telemetry.commands import (
     RateCommand,
     ReleaseCommand,
 )
-from titan_driver.apps.telemetry.keys import ArmKeys
-from titan_driver.apps.telemetry.service import ServiceSettings, TelemetryService
-from titan_driver.apps.telemetry.snapshot import StationSnapshot
+from titan_driver.wire.keys import ArmKeys
+from titan_driver.wire.snapshot import StationSnapshot
 
 __all__ = [
     "ArmKeys",

@@ -17,9 +17,9 @@ from typing import Any
 
 import zenoh
 
-from titan_driver.apps.telemetry import payloads
-from titan_driver.apps.telemetry.keys import FAST_TOPICS, ArmKeys
-from titan_driver.apps.telemetry.snapshot import StationSnapshot
+from titan_driver.wire import payloads
+from titan_driver.wire.keys import FAST_TOPICS, ArmKeys
+from titan_driver.wire.snapshot import StationSnapshot
 
 log = logging.getLogger(__name__)
 

@@ -21,8 +21,10 @@ from typing import Any
 
 import zenoh
 
-from titan_driver.apps.telemetry import payloads
-from titan_driver.apps.telemetry.commands import (
+from titan_driver.apps.telemetry.publisher import TelemetryPublisher
+from titan_driver.errors import CommandRejected
+from titan_driver.wire import payloads
+from titan_driver.wire.commands import (
     Command,
     CommandLimits,
     ConsoleLost,
@@ -30,17 +32,15 @@ from titan_driver.apps.telemetry.commands import (
     describe,
     parse_command,
 )
-from titan_driver.apps.telemetry.endpoints import (
+from titan_driver.wire.endpoints import (
     DEFAULT_LISTEN,
     close_quietly,
     control_socket_path,
     open_control_listener,
     open_session,
 )
-from titan_driver.apps.telemetry.keys import ArmKeys
-from titan_driver.apps.telemetry.publisher import TelemetryPublisher
-from titan_driver.apps.telemetry.snapshot import StationSnapshot
-from titan_driver.errors import CommandRejected
+from titan_driver.wire.keys import ArmKeys
+from titan_driver.wire.snapshot import StationSnapshot
 
 log = logging.getLogger(__name__)
 

@@ -12,8 +12,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from titan_driver.apps.telemetry.snapshot import DOF_NAMES, JOINT_NAMES
 from titan_driver.errors import CommandRejected
+from titan_driver.wire.snapshot import DOF_NAMES, JOINT_NAMES
 
 RateSpace = Literal["cartesian", "joint"]
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from titan_driver.arm.geometry import JOINT_NAMES as JOINT_NAMES  # re-exported for the payloads
+from titan_driver.config.models import JOINT_NAMES as JOINT_NAMES  # re-exported for the payloads
 
 #: Cartesian DOFs in the base/task frame: forces along X, Y, Z (N), moments about them (N m).
 DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")

@@ -9,7 +9,7 @@ import json
 import math
 from typing import Any
 
-from titan_driver.apps.telemetry.snapshot import DOF_NAMES, JOINT_NAMES, StationSnapshot
+from titan_driver.wire.snapshot import DOF_NAMES, JOINT_NAMES, StationSnapshot
 
 _ENCODER = json.JSONEncoder(separators=(",", ":"), ensure_ascii=True, allow_nan=False)
 _JOINT_NAMES = list(JOINT_NAMES)
