@@ -1,73 +1,75 @@
-"""The driver as a service on zenoh: telemetry out, the local console's commands in.
+"""The driver as a service on zenoh, in two processes: the loop's end here, the zenoh end in the telemetry side.
 
-Runs on the control loop's thread through :meth:`DriverService.on_cycle`; it never blocks: the
-snapshot is handed to the publisher thread, and commands are drained from a queue that zenoh's
-threads fill. Which commands are accepted at all (only those from the local control endpoint) is
-decided by :class:`~titan_driver.apps.telemetry.TelemetryService`.
+The control loop's process does not encode, publish or parse anything (issue 10): at the end of a cycle
+picked by the decimation, :meth:`DriverService.on_cycle` packs that cycle's numbers into one small
+message (stamped with the cycle's SYNC time) and writes it to a non-blocking pipe; the telemetry side
+(``python -m titan_driver.apps.telemetry.side``, its own process) builds the payloads and publishes them
+at once. Operator commands come back the other way already parsed and validated, and are applied here at
+the cycle boundary. Which commands are accepted at all (only those from the local control endpoint) is
+decided in the side by :class:`~titan_driver.apps.telemetry.TelemetryService`.
+
+The side gone (killed, crashed): the loop notices at its next cycle (end of file on the command pipe, or
+a broken pipe), freezes the arm (it holds position; no console can command it any more), logs it once and
+emits ``telemetry_lost``; the driver's ``telemetry_side`` status says so.
 """
 
 from __future__ import annotations
 
+import errno
 import logging
-import math
+import os
+import pickle
+import select
+import subprocess
+import sys
 import time
+from typing import Any
 
 import numpy as np
 
-from titan_driver.apps.telemetry import (
+from titan_driver.apps.telemetry import link
+from titan_driver.apps.telemetry.service import ServiceSettings
+from titan_driver.config import resolved_dict
+from titan_driver.config.models import TitanConfig
+from titan_driver.control.driver import ArmDriver, Event, Mode
+from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.wire.commands import (
     ConsoleLost,
     FmaThresholdCommand,
     FreezeCommand,
     ModeCommand,
     RateCommand,
     ReleaseCommand,
-    ServiceSettings,
-    StationSnapshot,
-    TelemetryService,
+    describe,
 )
-from titan_driver.arm.pose import rotation_to_rpy
-from titan_driver.config import resolved_dict
-from titan_driver.config.models import TitanConfig
-from titan_driver.control.driver import ArmDriver, Event, Mode
-from titan_driver.errors import CommandRejected, TitanError
 
 log = logging.getLogger(__name__)
 
 MODES = ("joint", "cartesian")
-
-
-def rotation_to_quaternion(r: np.ndarray) -> list[float]:
-    """Rotation matrix -> quaternion (x, y, z, w), Shepperd's method."""
-    trace = r[0, 0] + r[1, 1] + r[2, 2]
-    if trace > 0:
-        s = 2.0 * math.sqrt(trace + 1.0)
-        w, x, y, z = 0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s
-    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        w, x, y, z = (r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s
-    elif r[1, 1] > r[2, 2]:
-        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
-        w, x, y, z = (r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
-        w, x, y, z = (r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s
-    return [x, y, z, w]
+START_TIMEOUT = 30.0
+"""s for the telemetry side to open its sessions and say it is ready."""
 
 
 class DriverService:
-    """Publishes the driver's state and applies the console's commands."""
+    """The loop's end of the telemetry link: snapshots out, validated commands in, both non-blocking."""
 
-    def __init__(self, config: TitanConfig, driver: ArmDriver, telemetry: TelemetryService) -> None:
+    def __init__(self, config: TitanConfig, driver: ArmDriver, settings: ServiceSettings) -> None:
         self.config = config
         self.driver = driver
-        self.telemetry = telemetry
+        self.settings = settings
         self._every = max(1, round(driver.rate / config.telemetry.telemetry_rate))
         self._count = 0
-        self._last_q: np.ndarray | None = None
-        self._last_t = 0.0
-        self.publish_cost = 0.0
+        self.proc: subprocess.Popen[bytes] | None = None
+        self._out = -1  # loop -> side
+        self._in = -1  # side -> loop
+        self._reader = link.Reader()
+        self._text: tuple[Any, ...] | None = None
+        self.snapshots_sent = 0
+        self.snapshots_dropped = 0
         self.commands_applied = 0
         self.commands_rejected = 0
+        self.side_lost: str | None = None
+        """Why the telemetry side is gone; None while it runs."""
         driver.event_listeners.append(self._forward_event)
 
     @classmethod
@@ -86,26 +88,189 @@ class DriverService:
             connect=tuple(connect) if connect else None,
             control_socket=control_socket,
         )
-        telemetry = TelemetryService(settings, config_provider=lambda: resolved_dict(config)).start()
-        return cls(config, driver, telemetry)
+        service = cls(config, driver, settings)
+        service._spawn()
+        return service
+
+    # life cycle ------------------------------------------------------------------------------
+    def _spawn(self) -> None:
+        to_side_r, to_side_w = os.pipe()
+        from_side_r, from_side_w = os.pipe()
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-m", "titan_driver.apps.telemetry.side", str(to_side_r), str(from_side_w)],
+                pass_fds=(to_side_r, from_side_w),
+                stdin=subprocess.DEVNULL,
+            )
+        finally:
+            os.close(to_side_r)
+            os.close(from_side_w)
+        self._out, self._in = to_side_w, from_side_r
+        start = {
+            "config": self.config,
+            "settings": self.settings,
+            "resolved": resolved_dict(self.config),
+            "modes": MODES,
+            "approach": self.config.control.approach,
+            "parent": os.getpid(),
+        }
+        link.write_all(self._out, link.frame_object(link.CONFIG, start))
+        # The side answers with one byte once its sessions are open (or dies saying why on stderr).
+        ready = b""
+        deadline = time.monotonic() + START_TIMEOUT
+        while not ready and time.monotonic() < deadline:
+            if select.select([self._in], [], [], 0.1)[0]:
+                ready = os.read(self._in, 1)
+                if not ready:
+                    break
+            if self.proc.poll() is not None:
+                break
+        if ready != b"R":
+            self.close()
+            raise TitanError("the telemetry side did not start (its error is above)")
+        os.set_blocking(self._out, False)
+        os.set_blocking(self._in, False)
 
     def close(self) -> None:
-        self.telemetry.close()
+        for fd in (self._out, self._in):
+            if fd >= 0:
+                try:
+                    os.close(fd)
+                except OSError:
+                    pass
+        self._out = self._in = -1
+        if self.proc is not None:
+            try:
+                self.proc.wait(timeout=3)  # end of file on its pipe: it closes its sessions and exits
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+            self.proc = None
 
-    # events ----------------------------------------------------------------------------------
+    @property
+    def pid(self) -> int | None:
+        return self.proc.pid if self.proc is not None else None
+
+    # the link ----------------------------------------------------------------------------------
+    def _write(self, data: bytes) -> bool:
+        if self._out < 0 or self.side_lost is not None:
+            return False
+        try:
+            os.write(self._out, data)
+            return True
+        except BlockingIOError:
+            return False  # the side is behind: this message is dropped, the loop goes on
+        except OSError as exc:
+            if exc.errno in (errno.EPIPE, errno.EBADF):
+                self._lost(f"its pipe is closed ({exc.strerror})")
+                return False
+            raise
+
+    def _lost(self, why: str) -> None:
+        if self.side_lost is not None:
+            return
+        self.side_lost = why
+        pid = self.pid
+        log.error(
+            "telemetry side (pid %s) gone: %s; the loop holds the arm (frozen); no telemetry, no console", pid, why
+        )
+        print(
+            f"titan driver: telemetry side (pid {pid}) gone: {why}; the loop keeps holding the arm (frozen), "
+            "no telemetry and no console commands from now on",
+            file=sys.stderr,
+            flush=True,
+        )
+        d = self.driver
+        d.emit("telemetry_lost", reason=why)
+        if d.mode not in (Mode.FAULT, Mode.FROZEN):
+            d.freeze("telemetry side lost")
+
     def _forward_event(self, event: Event) -> None:
-        self.telemetry.event(event.kind, driver_time=round(event.stamp, 6), **event.info)
+        info = event.info
+        data = link.frame_object(link.EVENT, (time.time(), event.kind, round(event.stamp, 6), info))
+        if len(data) <= link.PIPE_BUF:
+            self._write(data)
 
-    # per cycle -------------------------------------------------------------------------------
+    def _read_commands(self) -> None:
+        try:
+            data = os.read(self._in, 65536)
+        except BlockingIOError:
+            return
+        except OSError as exc:
+            self._lost(f"its command pipe failed ({exc.strerror})")
+            return
+        if not data:
+            self._lost("end of file on its command pipe (the process exited)")
+            return
+        for kind, body in self._reader.feed(data):
+            if kind == link.COMMAND:
+                self._apply(pickle.loads(body))
+
+    # per cycle ---------------------------------------------------------------------------------
     def on_cycle(self, driver: ArmDriver) -> None:
-        for command in self.telemetry.drain_commands():
-            self._apply(command)
+        """At the end of every cycle: apply what came in, and send this cycle if the decimation picks it."""
+        if self._in >= 0 and self.side_lost is None:
+            self._read_commands()
         self._count += 1
-        if self._count % self._every == 0:
-            t0 = time.perf_counter()
-            self.telemetry.submit(self.snapshot())
-            self.publish_cost = time.perf_counter() - t0
+        if self._count >= self._every and self.side_lost is None:
+            self._count = 0
+            self._send_cycle(driver)
 
+    def _send_cycle(self, d: ArmDriver) -> None:
+        stats = d.stats
+        # the cycle's SYNC went out at stats.last_start (monotonic): the same instant on the wall clock
+        stamp = time.time() - (time.monotonic() - stats.last_start)
+        w = d.jr3.wrench
+        fma = d.fma_state
+        tripped = 0
+        for i, t in enumerate(fma.tripped):
+            if t:
+                tripped |= 1 << i
+        body = link.CYCLE.pack(
+            stamp,
+            stats.cycles,
+            *d.q,
+            *d.qd,
+            *d.effort,
+            *d.q_command,
+            *(w.force if w is not None else (0.0, 0.0, 0.0)),
+            *(w.torque if w is not None else (0.0, 0.0, 0.0)),
+            *fma.threshold,
+            *fma.value,
+            tripped,
+            stats.rate if not d.lockstep else d.rate,
+            stats.deadline_misses,
+            stats.worst_cycle,
+            d.bus_load,
+            w is not None,
+        )
+        if self._write(link.frame(link.SNAPSHOT, body)):
+            self.snapshots_sent += 1
+        else:
+            self.snapshots_dropped += 1
+        text = self._text_state(d)
+        if text != self._text and self._write(link.frame_object(link.TEXT, text)):
+            self._text = text
+
+    def _text_state(self, d: ArmDriver) -> tuple[Any, ...]:
+        jr3 = d.jr3
+        nodes = tuple((f"sp{n.node_id}", n.state.name.lower() if n.state is not None else "missing") for n in d.nodes)
+        jr3_ready = jr3.ready
+        stale = jr3_ready and jr3.stale()
+        faults = [d.fault_reason] if d.fault_reason else []
+        if d.network.dead is not None:
+            faults.append(f"CAN bus gone: {d.network.dead}")
+        return (
+            d.mode.value,
+            d.mode in (Mode.FROZEN, Mode.FAULT, Mode.STARTING),
+            (*nodes, ("jr3", "operational" if jr3_ready else jr3.phase.value)),
+            "ok" if jr3_ready and not stale else ("stale" if jr3_ready else jr3.phase.value),
+            tuple(faults),
+            tuple(str(a) for a in d.fma_state.action),
+            d.mode == Mode.CARTESIAN and self.config.control.approach == "torque",
+        )
+
+    # commands, at the cycle boundary --------------------------------------------------------------
     def _apply(self, command: object) -> None:
         d = self.driver
         try:
@@ -127,7 +292,8 @@ class DriverService:
             self.commands_applied += 1
         except TitanError as exc:
             self.commands_rejected += 1
-            self.telemetry.reject(command, str(exc))  # type: ignore[arg-type]
+            info = {"source": "console", "reason": str(exc), **describe(command)}  # type: ignore[arg-type]
+            self._write(link.frame_object(link.EVENT, (time.time(), "command_rejected", None, info)))
 
     def _set_mode(self, mode: str) -> None:
         d = self.driver
@@ -138,50 +304,12 @@ class DriverService:
         else:
             raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
 
-    def snapshot(self) -> StationSnapshot:
-        d = self.driver
-        now = d.clock.now()
-        q = d.q.copy()
-        if d.mode == Mode.CARTESIAN and self.config.control.approach == "torque":
-            velocity = d.qd.tolist()
-        elif self._last_q is not None and now > self._last_t:
-            velocity = ((q - self._last_q) / (now - self._last_t)).tolist()
-        else:
-            velocity = [0.0] * 6
-        self._last_q, self._last_t = q, now
-        pose = d.kinematics.forward(q)
-        wrench = d.jr3.wrench
-        fma = getattr(d, "fma_state", None)
-        snap = StationSnapshot(
-            stamp=time.time(),
-            joint_position=q.tolist(),
-            joint_velocity=velocity,
-            joint_effort=d.effort.tolist(),
-            joint_lower=d.limits.lower.tolist(),
-            joint_upper=d.limits.upper.tolist(),
-            position=pose.position.tolist(),
-            orientation=rotation_to_quaternion(pose.rotation),
-            rpy=list(rotation_to_rpy(pose.rotation)),
-            force=list(wrench.force) if wrench else [0.0, 0.0, 0.0],
-            torque=list(wrench.torque) if wrench else [0.0, 0.0, 0.0],
-            mode=d.mode.value,
-            modes=list(MODES),
-            frozen=d.mode in (Mode.FROZEN, Mode.FAULT, Mode.STARTING),
-            nodes={
-                **{f"sp{n.node_id}": (n.state.name.lower() if n.state is not None else "missing") for n in d.nodes},
-                "jr3": "operational" if d.jr3.ready else d.jr3.phase.value,
-            },
-            jr3_state="ok" if d.jr3.ready and not d.jr3.stale() else ("stale" if d.jr3.ready else d.jr3.phase.value),
-            faults=[d.fault_reason] if d.fault_reason else [],
-            loop_rate_hz=d.stats.rate if not d.lockstep else d.rate,
-            deadline_misses=d.stats.deadline_misses,
-            worst_cycle_s=d.stats.worst_cycle,
-            bus_load=d.bus_load,
-            console_present=self.telemetry.console_present,
-        )
-        if fma is not None:
-            snap.fma_threshold = [float(v) for v in fma.threshold]
-            snap.fma_value = [float(v) for v in fma.value]
-            snap.fma_tripped = [bool(v) for v in fma.tripped]
-            snap.fma_action = [str(a) for a in fma.action]
-        return snap
+    def status(self) -> dict[str, Any]:
+        return {
+            "pid": self.pid,
+            "lost": self.side_lost,
+            "snapshots_sent": self.snapshots_sent,
+            "snapshots_dropped": self.snapshots_dropped,
+            "commands_applied": self.commands_applied,
+            "commands_rejected": self.commands_rejected,
+        }

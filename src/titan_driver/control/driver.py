@@ -49,7 +49,7 @@ from titan_driver.control.cartesian import (
 )
 from titan_driver.control.fma import FmaState
 from titan_driver.control.impedance import ImpedanceParams, dof_index
-from titan_driver.control.loop import LoopStats, sleep_until
+from titan_driver.control.loop import LoopStats, Pacer, RealtimeSettings
 from titan_driver.control.stability_guard import StabilityGuard
 from titan_driver.control.stiffness_estimator import StiffnessEstimate
 from titan_driver.devices.servo import ServoProcessorClient
@@ -538,10 +538,15 @@ class ArmDriver:
         duration: float | None = None,
         stop: Any = None,
         on_cycle: Callable[[ArmDriver], None] | None = None,
+        realtime: RealtimeSettings | None = None,
     ) -> None:
-        """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``."""
+        """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``.
+
+        ``realtime``: the process's real-time hygiene (``control.loop.apply_realtime`` applied by the
+        caller); here it decides whether the collector may run between cycles (:class:`Pacer`).
+        """
         t0 = self.clock.now()
-        next_start = time.monotonic()
+        pacer = Pacer(self.period, self.stats, realtime)
         while duration is None or self.clock.now() - t0 < duration - 1e-9:
             if stop is not None and stop.is_set():
                 break
@@ -549,10 +554,7 @@ class ArmDriver:
             if on_cycle is not None:
                 on_cycle(self)
             if not self.lockstep:
-                next_start += self.period
-                if time.monotonic() > next_start + self.period:
-                    next_start = time.monotonic()  # overran badly: do not try to catch up in a burst
-                sleep_until(next_start)
+                pacer.wait()
 
     def status(self) -> dict[str, Any]:
         pct = self.stats.work_percentiles()

@@ -127,12 +127,15 @@ class TelemetryService:
         settings: ServiceSettings | None = None,
         config_provider: Callable[[], dict[str, Any]] | None = None,
         on_command: Callable[[Command | ConsoleLost], None] | None = None,
+        publisher_thread: bool = True,
     ) -> None:
         self.settings = settings or ServiceSettings()
         self.keys = self.settings.keys
         self.commands: queue.SimpleQueue[Command | ConsoleLost] = queue.SimpleQueue()
         self._config_provider = config_provider or dict
         self._on_command = on_command
+        self._publisher_thread = publisher_thread
+        """False: the owner calls ``publisher.publish_fast`` itself (the telemetry side, per cycle received)."""
         self._reject_log: dict[str, tuple[float, int]] = {}
         self._reject_lock = threading.Lock()
         self.public: zenoh.Session | None = None
@@ -158,7 +161,8 @@ class TelemetryService:
             self._declared.append(self.control.declare_subscriber(self.keys.cmd_all, self._control_command))
             self._declared.append(self.public.declare_subscriber(self.keys.cmd_all, self._remote_command))
             self.console = ConsoleWatch(self.control, self.keys, self._console_changed)
-            self.publisher.start()
+            if self._publisher_thread:
+                self.publisher.start()
         except BaseException:
             self.close()
             raise

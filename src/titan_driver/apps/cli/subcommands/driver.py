@@ -19,6 +19,7 @@ from titan_driver.apps.cli.common import (
     config_from_args,
 )
 from titan_driver.arm import JOINT_NAMES
+from titan_driver.control.loop import RealtimeSettings, apply_realtime
 from titan_driver.errors import CommandRejected, TitanError
 
 START_MODE_DELAY = 0.6  # s in hold before --start-mode
@@ -31,8 +32,22 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     add_bus_arguments(parser)
     add_config_argument(parser)
     parser.add_argument(
-        "--sim", action="store_true", help="run the simulated device in-process on the embedded virtual bus"
+        "--sim",
+        action="store_true",
+        help="start the simulated arm (`titan sim`) as a child process, on vcan0 if it exists, else on a CAN hub "
+        "on 127.0.0.1 (python-can's remote interface); it stops with the driver",
     )
+    parser.add_argument("--sim-report", type=Path, metavar="FILE", help="with --sim: the simulator's --report FILE")
+    parser.add_argument("--sim-log", type=Path, metavar="FILE", help="with --sim: the simulator's output to FILE")
+    rt = parser.add_argument_group("real-time hygiene of the loop's process (reported at start-up)")
+    rt.add_argument(
+        "--fifo-priority", type=int, default=50, metavar="N",
+        help="SCHED_FIFO priority where permitted (default 50; 0: leave the scheduler alone)",
+    )  # fmt: skip
+    rt.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N (default: the last allowed CPU)")
+    rt.add_argument("--no-pin", action="store_true", help="do not pin the loop to a CPU")
+    rt.add_argument("--gc-in-cycles", action="store_true", help="leave the garbage collector automatic")
+    rt.add_argument("--no-realtime", action="store_true", help="none of the above: a plain Python process")
     parser.add_argument("--lockstep", action="store_true", help="the simulator advances one period per SYNC")
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: configured, 50 Hz)")
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of driver time")
@@ -95,7 +110,9 @@ def _run(args: argparse.Namespace) -> int:
     station = Station.create(
         config,
         bus_argument=args.bus,
-        in_process_sim=args.sim,
+        sim_process=args.sim,
+        sim_log=args.sim_log,
+        sim_report=args.sim_report,
         lockstep=args.lockstep,
         rate=args.rate,
         zenoh=not args.no_zenoh,
@@ -107,7 +124,8 @@ def _run(args: argparse.Namespace) -> int:
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
     pending = list(moves)
     recent_wrench: deque[dict[str, object]] = deque(maxlen=200)
     next_move_at = [0.0]
@@ -147,23 +165,53 @@ def _run(args: argparse.Namespace) -> int:
             )
         if args.report and time.monotonic() - last_report[0] > 0.25:
             last_report[0] = time.monotonic()
-            _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
+            _write_report(args.report, report())
+
+    def report() -> dict[str, object]:
+        service = station.service
+        return {
+            **driver.status(),
+            "recent_wrench": list(recent_wrench),
+            "loop_timing": {
+                "cycles": driver.stats.cycles,
+                "deadline_misses": driver.stats.deadline_misses,
+                "worst_cycle_s": driver.stats.worst_cycle,
+                "wakeup_lateness_s": driver.stats.lateness_percentiles(),
+            },
+            "telemetry_side": service.status() if service is not None else None,
+            "realtime": rt_lines,
+            "pids": station.pids,
+            "bus_spec": str(station.bus_spec),
+        }
 
     print(
         f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
-        f"{'lockstep' if args.lockstep else 'real time'}, {driver.rate:g} Hz",
+        f"{'lockstep' if args.lockstep else 'real time'}, {driver.rate:g} Hz; processes "
+        + ", ".join(f"{k} {v}" for k, v in station.pids.items() if v is not None),
         file=sys.stderr,
         flush=True,
     )
+    realtime = _realtime_settings(args)
+    rt_lines = apply_realtime(realtime)
+    for line in rt_lines:
+        print(f"titan driver: real time: {line}", file=sys.stderr, flush=True)
     try:
-        station.run(args.duration, stop, on_cycle)
+        station.run(args.duration, stop, on_cycle, realtime)
     except KeyboardInterrupt:
         pass
     finally:
         if args.report:
-            _write_report(args.report, {**driver.status(), "recent_wrench": list(recent_wrench)})
+            _write_report(args.report, report())
         station.close()
     return 0
+
+
+def _realtime_settings(args: argparse.Namespace) -> RealtimeSettings:
+    if args.no_realtime:
+        return RealtimeSettings.off()
+    return RealtimeSettings(
+        fifo_priority=args.fifo_priority or None, cpu=args.cpu, pin=not args.no_pin, gc_in_cycles=args.gc_in_cycles
+    )
 
 
 def _write_report(path: Path, status: dict[str, object]) -> None:

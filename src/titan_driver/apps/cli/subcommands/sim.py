@@ -36,6 +36,11 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="keep FILE updated with the true state (joints, contact wrench) as JSON",
     )
+    parser.add_argument(
+        "--with-parent",
+        action="store_true",
+        help="exit when the parent process dies (how `titan driver --sim` and `titan demo` start it)",
+    )
     parser.set_defaults(func=_run)
 
 
@@ -43,12 +48,17 @@ def _run(args: argparse.Namespace) -> int:
     from sim_device.station import SimulatedStation
     from titan_driver.transport.bus import open_bus
 
+    if args.with_parent:
+        from titan_driver.transport.hub import die_with_parent
+
+        die_with_parent()
     config = config_from_args(args)
     spec = bus_spec_from_args(args, config)
     bus = open_bus(spec)
     station = SimulatedStation(config, bus, lockstep=args.lockstep, rate=args.rate, seed=args.seed)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
     clock = "lockstep" if args.lockstep else "real time"
     print(
         f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "

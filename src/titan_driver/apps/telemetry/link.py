@@ -1,0 +1,67 @@
+"""The channel between the control loop's process and its telemetry side: framed messages on two pipes.
+
+Loop -> side (one pipe): ``S`` a cycle's numbers (a fixed :data:`CYCLE` struct, ~350 bytes), ``X`` the
+slowly changing text state (mode, nodes, faults, pickled, sent only when it changed), ``E`` an event,
+``C`` the start-up message (configuration and settings). Side -> loop (the other pipe): ``K`` an operator
+command (a :mod:`titan_driver.wire.commands` object, already parsed and validated by the side).
+
+Each message is one ``os.write`` of at most ``PIPE_BUF`` bytes, so on the loop's non-blocking end a
+write either goes in whole or fails at once (the message is then dropped and counted): the loop never
+waits for its telemetry side, and the side never sees half a message.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import select
+import struct
+from collections.abc import Iterator
+from typing import Any
+
+HEADER = struct.Struct("<IB")
+"""Length of the body, then the kind (one byte)."""
+PIPE_BUF = select.PIPE_BUF
+CYCLE = struct.Struct("<d q 6d 6d 6d 6d 3d 3d 6d 6d B d q d d ?")
+"""stamp (wall s of the cycle's SYNC), cycle number, q, qd, effort, q_command (rad, rad/s, N m, rad),
+force (N), torque (N m), fma threshold and value, fma tripped bits, loop rate (Hz), deadline misses,
+worst cycle (s), bus load (0..1), have_wrench."""
+
+SNAPSHOT, TEXT, EVENT, CONFIG, COMMAND = b"S"[0], b"X"[0], b"E"[0], b"C"[0], b"K"[0]
+
+
+def frame(kind: int, body: bytes) -> bytes:
+    return HEADER.pack(len(body), kind) + body
+
+
+def frame_object(kind: int, obj: Any) -> bytes:
+    return frame(kind, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def write_all(fd: int, data: bytes) -> None:
+    """Blocking write of a whole buffer (start-up only: the configuration can exceed PIPE_BUF)."""
+    view = memoryview(data)
+    while view:
+        n = os.write(fd, view)
+        view = view[n:]
+
+
+class Reader:
+    """Splits a byte stream into (kind, body) messages; :meth:`feed` what ``os.read`` returned."""
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+
+    def feed(self, data: bytes) -> Iterator[tuple[int, bytes]]:
+        buf = self._buf
+        buf += data
+        start = 0
+        size = HEADER.size
+        while len(buf) - start >= size:
+            length, kind = HEADER.unpack_from(buf, start)
+            end = start + size + length
+            if end > len(buf):
+                break
+            yield kind, bytes(buf[start + size : end])
+            start = end
+        del buf[:start]

@@ -1,0 +1,210 @@
+"""The telemetry side of the driver: its own process, so zenoh and JSON never compete with the control loop.
+
+Started by the driver (:class:`~titan_driver.apps.driver_service.DriverService`) as
+``python -m titan_driver.apps.telemetry.side IN_FD OUT_FD``: it reads the start-up message (configuration,
+settings), opens the public and control sessions, declares liveliness and the config queryable, answers
+``R``, then publishes each cycle the loop sends as soon as it arrives (joints, wrench, pose, fma; status at
+the status rate, counted in cycles received). Accepted commands go back to the loop on OUT_FD.
+
+It exits when the loop's pipe closes (the driver stopped or died) or on SIGTERM; it also asks the kernel
+for SIGTERM when its parent dies.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import pickle
+import select
+import signal
+import sys
+import threading
+from typing import Any
+
+from titan_driver.apps.telemetry import link
+from titan_driver.apps.telemetry.service import TelemetryService
+from titan_driver.arm import TitanKinematics, from_arm_config
+from titan_driver.arm.pose import rotation_to_rpy
+from titan_driver.transport.hub import die_with_parent
+from titan_driver.wire.snapshot import StationSnapshot
+
+log = logging.getLogger(__name__)
+
+
+def rotation_to_quaternion(r: Any) -> list[float]:
+    """Rotation matrix -> quaternion (x, y, z, w), Shepperd's method."""
+    trace = r[0, 0] + r[1, 1] + r[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        w, x, y, z = 0.25 * s, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s
+    elif r[0, 0] > r[1, 1] and r[0, 0] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
+        w, x, y, z = (r[2, 1] - r[1, 2]) / s, 0.25 * s, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s
+    elif r[1, 1] > r[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + r[1, 1] - r[0, 0] - r[2, 2])
+        w, x, y, z = (r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, 0.25 * s, (r[1, 2] + r[2, 1]) / s
+    else:
+        s = 2.0 * math.sqrt(1.0 + r[2, 2] - r[0, 0] - r[1, 1])
+        w, x, y, z = (r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, 0.25 * s
+    return [float(x), float(y), float(z), float(w)]
+
+
+class TelemetrySide:
+    """Turns the loop's cycle messages into snapshots and publishes them; sends commands back."""
+
+    def __init__(self, start: dict[str, Any], out_fd: int) -> None:
+        config = start["config"]
+        geometry, limits = from_arm_config(config.arm)
+        self.kinematics = TitanKinematics(geometry, limits)
+        self.lower = [float(v) for v in limits.lower]
+        self.upper = [float(v) for v in limits.upper]
+        self.modes = list(start["modes"])
+        self.out_fd = out_fd
+        self._out_lock = threading.Lock()
+        resolved = start["resolved"]
+        self.service = TelemetryService(
+            start["settings"], config_provider=lambda: resolved, on_command=self._forward, publisher_thread=False
+        )
+        self._status_every = max(1, round(float(config.telemetry.telemetry_rate) / float(config.telemetry.status_rate)))
+        self._received = 0
+        self._text: tuple[Any, ...] = ("starting", True, (), "unknown", (), ("none",) * 6, False)
+        self._last_q: list[float] | None = None
+        self._last_stamp = 0.0
+        self.latest: StationSnapshot | None = None
+
+    def _forward(self, command: object) -> None:
+        """A zenoh thread: an accepted command goes to the loop (applied at its next cycle boundary)."""
+        data = link.frame_object(link.COMMAND, command)
+        with self._out_lock:
+            try:
+                link.write_all(self.out_fd, data)
+            except OSError as exc:
+                log.warning("command not delivered to the loop: %s", exc)
+
+    def on_message(self, kind: int, body: bytes) -> None:
+        pub = self.service.publisher
+        if pub is None:
+            return
+        if kind == link.SNAPSHOT:
+            snap = self.snapshot(link.CYCLE.unpack(body))
+            self.latest = snap
+            pub.publish_fast(snap)
+            self._received += 1
+            if self._received % self._status_every == 1 or self._status_every == 1:
+                pub.publish_status(snap)
+        elif kind == link.TEXT:
+            self._text = pickle.loads(body)
+        elif kind == link.EVENT:
+            stamp, event_kind, driver_time, info = pickle.loads(body)
+            fields = dict(info)
+            if driver_time is not None:
+                fields["driver_time"] = driver_time
+            self.service.event(event_kind, stamp=stamp, **fields)
+        pub.flush_events()
+
+    def snapshot(self, v: tuple[Any, ...]) -> StationSnapshot:
+        stamp = v[0]
+        q = list(v[2:8])
+        qd = list(v[8:14])
+        effort = list(v[14:20])
+        force, torque = list(v[26:29]), list(v[29:32])
+        threshold, value, tripped = list(v[32:38]), list(v[38:44]), v[44]
+        rate, misses, worst, load, have_wrench = v[45], v[46], v[47], v[48], v[49]
+        mode, frozen, nodes, jr3_state, faults, actions, measured_qd = self._text
+        if measured_qd:
+            velocity = qd
+        elif self._last_q is not None and stamp > self._last_stamp:
+            dt = stamp - self._last_stamp
+            velocity = [(a - b) / dt for a, b in zip(q, self._last_q, strict=True)]
+        else:
+            velocity = [0.0] * 6
+        self._last_q, self._last_stamp = q, stamp
+        pose = self.kinematics.forward(q)
+        return StationSnapshot(
+            stamp=stamp,
+            joint_position=q,
+            joint_velocity=velocity,
+            joint_effort=effort,
+            joint_lower=self.lower,
+            joint_upper=self.upper,
+            position=[float(c) for c in pose.position],
+            orientation=rotation_to_quaternion(pose.rotation),
+            rpy=[float(a) for a in rotation_to_rpy(pose.rotation)],
+            force=force if have_wrench else [0.0, 0.0, 0.0],
+            torque=torque if have_wrench else [0.0, 0.0, 0.0],
+            fma_threshold=threshold,
+            fma_value=value,
+            fma_tripped=[bool(tripped >> i & 1) for i in range(6)],
+            fma_action=list(actions),
+            mode=mode,
+            modes=self.modes,
+            frozen=frozen,
+            nodes=dict(nodes),
+            jr3_state=jr3_state,
+            faults=list(faults),
+            loop_rate_hz=rate,
+            deadline_misses=misses,
+            worst_cycle_s=worst,
+            bus_load=load,
+            console_present=self.service.console_present,
+        )
+
+
+def _read_start(fd: int) -> dict[str, Any]:
+    reader = link.Reader()
+    while True:
+        data = os.read(fd, 65536)
+        if not data:
+            raise SystemExit("telemetry side: the loop closed the pipe before the start-up message")
+        for kind, body in reader.feed(data):
+            if kind == link.CONFIG:
+                start: dict[str, Any] = pickle.loads(body)
+                start["_reader"] = reader
+                return start
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    in_fd, out_fd = int(argv[0]), int(argv[1])
+    logging.basicConfig(level=logging.WARNING, format="telemetry side: %(levelname)s %(name)s: %(message)s")
+    die_with_parent()
+    stop = threading.Event()
+    wake_r, wake_w = os.pipe()
+
+    def on_signal(*_: object) -> None:
+        stop.set()
+        os.write(wake_w, b"x")
+
+    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
+        signal.signal(sig, on_signal)
+    start = _read_start(in_fd)
+    reader: link.Reader = start.pop("_reader")
+    side = TelemetrySide(start, out_fd)
+    try:
+        side.service.start()
+    except Exception as exc:
+        print(f"telemetry side: cannot start the zenoh service: {exc}", file=sys.stderr, flush=True)
+        return 1
+    try:
+        os.write(out_fd, b"R")
+        while not stop.is_set():
+            ready = select.select([in_fd, wake_r], [], [], 0.05)[0]
+            if in_fd in ready:
+                data = os.read(in_fd, 65536)
+                if not data:
+                    break  # the loop is gone
+                for kind, body in reader.feed(data):
+                    try:
+                        side.on_message(kind, body)
+                    except Exception:  # one bad message must not end telemetry
+                        log.exception("telemetry message %r failed", chr(kind))
+            elif side.service.publisher is not None:
+                side.service.publisher.flush_events()
+    finally:
+        side.service.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
