@@ -1,24 +1,23 @@
-"""A whole station in this process for tests: simulator + driver + zenoh service on loopback.
+"""A whole station for tests, one process per role: driver, simulator, telemetry side (and a CAN hub).
 
 Real zenoh sessions (tcp/127.0.0.1:<free port>, scouting off) and the control endpoint on a unix
-socket in the test's temporary directory.
+socket in the test's temporary directory; the shipped watchdog settings (issue 10).
 """
 
 from __future__ import annotations
 
 import contextlib
+import json
 import socket
-import threading
+import subprocess
+import sys
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from titan_driver.apps.station import Station
-from titan_driver.apps.telemetry import ArmKeys, ModeCommand
-from titan_driver.config import load_config
-from titan_driver.control.driver import ArmDriver
+from titan_driver.wire import ArmKeys
 from titan_driver.wire.commands import command_payload
 from titan_driver.wire.endpoints import open_control_client
 
@@ -41,64 +40,66 @@ def wait_for(predicate: Callable[[], Any], timeout: float = 20.0, what: str = "c
 
 @dataclass
 class RunningStation:
-    station: Station
+    """``titan driver --sim`` and its children (sim, telemetry side, CAN hub), each its own process."""
+
+    proc: subprocess.Popen[bytes]
     endpoint: str
     socket: Path
+    directory: Path
+
+    def report(self) -> dict[str, Any]:
+        """The driver's status (``--report``), refreshed every 0.25 s by the driver."""
+        return _read_json(self.directory / "driver.json")
+
+    def sim_report(self) -> dict[str, Any]:
+        """The simulated arm's true state (``titan sim --report``)."""
+        return _read_json(self.directory / "sim.json")
 
     @property
-    def driver(self) -> ArmDriver:
-        return self.station.driver
+    def log(self) -> str:
+        return (self.directory / "driver.log").read_text(errors="replace")
+
+    def pids(self) -> dict[str, int]:
+        return {k: v for k, v in wait_for(lambda: self.report().get("pids"), what="the pids").items() if v}
 
 
-@contextlib.contextmanager
-def running_station(tmp_path: Path, *, cartesian: bool = False) -> Iterator[RunningStation]:
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    sock = tmp_path / "run" / "titan-arm0.sock"
-    station = Station.create(load_config(), in_process_sim=True, listen=[endpoint], control_socket=str(sock))
-    stop = threading.Event()
-    thread = threading.Thread(target=station.run, args=(None, stop), daemon=True)
-    thread.start()
+def _read_json(path: Path) -> dict[str, Any]:
     try:
-        wait_for(lambda: station.driver.mode.value == "hold", what="the driver to be ready")
-        if cartesian:  # as a console would: a mode command on the control socket, applied in the loop
-            client = open_control_client(sock)
-            try:
-                time.sleep(0.3)
-                kind, body = command_payload(ModeCommand("cartesian"))
-                client.put(ArmKeys("arm0").cmd(kind), body)
-                wait_for(lambda: station.driver.mode.value == "cartesian", what="cartesian mode")
-            finally:
-                client.close()
-        yield RunningStation(station, endpoint, sock)
-    finally:
-        stop.set()
-        thread.join(timeout=5)
-        station.close()
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def alive(pid: int) -> bool:
+    """True while ``pid`` runs (a zombie counts as gone)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
 
 
 @contextlib.contextmanager
-def station_process(tmp_path: Path, *, start_mode: str = "cartesian") -> Iterator[RunningStation]:
-    """``titan driver --sim`` in its own process (real time), so that a Textual app in the test's
-    process cannot starve the simulator's or the driver's threads."""
-    import subprocess
-    import sys
-
+def station_process(
+    tmp_path: Path, *, start_mode: str = "cartesian", extra: tuple[str, ...] = ()
+) -> Iterator[RunningStation]:
+    """``titan driver --sim`` (real time, shipped watchdogs): the simulator, the telemetry side and, without
+    vcan0, a CAN hub are its children; a Textual app in the test's process cannot starve any of them."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sock = tmp_path / "run" / "titan-arm0.sock"
-    # On a loaded 2-core machine this test's Textual app and the station's threads share the cores;
-    # wider watchdogs keep a late heartbeat from freezing the arm in the middle of a console test.
-    overlay = tmp_path / "loaded-machine.yaml"
-    overlay.write_text("arm: {heartbeat_timeout: 1.5 s}\njr3: {stale_timeout: 1 s}\n")
     log = (tmp_path / "driver.log").open("wb")
     proc = subprocess.Popen(
         [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--listen", endpoint,
-         "--control-socket", str(sock), "--start-mode", start_mode, "--events", "--config", str(overlay)],
+         "--control-socket", str(sock), "--start-mode", start_mode, "--events",
+         "--report", str(tmp_path / "driver.json"), "--sim-report", str(tmp_path / "sim.json"),
+         "--sim-log", str(tmp_path / "sim.log"), *extra],
         stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
     )  # fmt: skip
+    station = RunningStation(proc, endpoint, sock, tmp_path)
     try:
-        wait_for(lambda: sock.exists() and f'"new": "{start_mode}"' in (tmp_path / "driver.log").read_text(),
+        wait_for(lambda: sock.exists() and f'"new": "{start_mode}"' in station.log,
                  timeout=60, what=f"the driver in {start_mode} mode")  # fmt: skip
-        yield RunningStation(None, endpoint, sock)  # type: ignore[arg-type]
+        yield station
     finally:
         proc.terminate()
         try:
@@ -107,3 +108,15 @@ def station_process(tmp_path: Path, *, start_mode: str = "cartesian") -> Iterato
             proc.kill()
             proc.wait()
         log.close()
+
+
+def put_command(sock: Path, command: Any) -> None:
+    """One command on the control socket, as a console sends it."""
+    client = open_control_client(sock)
+    try:
+        time.sleep(0.3)
+        kind, body = command_payload(command)
+        client.put(ArmKeys("arm0").cmd(kind), body)
+        time.sleep(0.1)
+    finally:
+        client.close()

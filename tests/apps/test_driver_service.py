@@ -1,12 +1,16 @@
-"""The real driver (with the simulator in-process) on zenoh: telemetry, who may command, liveliness.
+"""The real driver on zenoh, one process per role: telemetry, who may command, liveliness, and kill tests.
 
-Real zenoh sessions on tcp/127.0.0.1:<free port> with scouting off, and the control endpoint on a
-unix socket in the test's temporary directory.
+``titan driver --sim`` with the shipped watchdogs: the simulator, the telemetry side and (without vcan0)
+the CAN hub are its children. Real zenoh sessions on tcp/127.0.0.1:<free port> with scouting off, and the
+control endpoint on a unix socket in the test's temporary directory. The driver's state is read from its
+``--report`` file, the arm's from the simulator's.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import time
@@ -16,30 +20,37 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from tests.station_fixture import free_port, running_station, wait_for
-from titan_driver.apps.station import Station
-from titan_driver.apps.telemetry import ArmKeys, FreezeCommand, ReleaseCommand
+from tests.station_fixture import RunningStation, alive, free_port, put_command, station_process, wait_for
+from titan_driver.wire import ArmKeys, FreezeCommand, ReleaseCommand
 from titan_driver.wire.commands import command_payload
 from titan_driver.wire.endpoints import open_control_client, open_session
+from titan_driver.wire.payloads import stamp_seconds
 
 KEYS = ArmKeys("arm0")
 
 
 @pytest.fixture
-def station(tmp_path: Path) -> Iterator[tuple[Station, str, Path]]:
-    with running_station(tmp_path) as st:
-        yield st.station, st.endpoint, st.socket
+def station(tmp_path: Path) -> Iterator[RunningStation]:
+    with station_process(tmp_path, start_mode="hold") as st:
+        yield st
 
 
 def collect(session: zenoh.Session, key: str) -> list[tuple[float, dict]]:
     got: list[tuple[float, dict]] = []
-    session.declare_subscriber(key, lambda s: got.append((time.monotonic(), json.loads(s.payload.to_bytes()))))
+    session.declare_subscriber(key, lambda s: got.append((time.time(), json.loads(s.payload.to_bytes()))))
     return got
 
 
-def test_telemetry_rate_and_ros_shaped_fields(station) -> None:
-    st, endpoint, _ = station
-    monitor = open_session(connect=[endpoint])
+def test_each_role_is_its_own_process(station) -> None:
+    pids = station.pids()
+    assert set(pids) == {"driver", "sim", "telemetry", "hub"} or set(pids) == {"driver", "sim", "telemetry"}
+    assert pids["driver"] == station.proc.pid
+    assert len(set(pids.values())) == len(pids), f"two roles share a process: {pids}"
+    assert all(alive(p) for p in pids.values())
+
+
+def test_telemetry_rate_stamps_and_ros_shaped_fields(station) -> None:
+    monitor = open_session(connect=[station.endpoint])
     try:
         joints = collect(monitor, KEYS.joints)
         wrench = collect(monitor, KEYS.wrench)
@@ -54,15 +65,19 @@ def test_telemetry_rate_and_ros_shaped_fields(station) -> None:
     sample = joints[-1][1]
     assert sample["name"][1] == "shoulder_pitch" and len(sample["position"]) == 6
     assert {"stamp", "frame_id"} <= sample["header"].keys()
-    assert abs(sample["position"][1] - float(st.driver.q[1])) < 0.01
+    # stamped with the cycle's SYNC time: consecutive samples are whole 20 ms cycles apart (+- pacing jitter)
+    stamps = [stamp_seconds(p["header"]) for _, p in joints[-20:]]
+    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    assert all(0.015 < g < 0.025 for g in gaps[1:-1] if g < 0.03), gaps
+    assert abs(sample["position"][1] - station.report()["joints"]["position"][1]) < 0.01
+    assert abs(sample["position"][1] - station.sim_report()["q"][1]) < 0.01, "telemetry must show the arm's joints"
     w = wrench[-1][1]
     assert w["header"]["frame_id"] == "tool" and set(w["wrench"]["force"]) == {"x", "y", "z"}
     assert status and status[-1][1]["mode"] == "hold"
 
 
 def test_remote_command_moves_nothing_and_is_recorded(station) -> None:
-    st, endpoint, _ = station
-    remote = open_session(connect=[endpoint])
+    remote = open_session(connect=[station.endpoint])
     try:
         events = collect(remote, KEYS.events)
         time.sleep(0.5)
@@ -74,42 +89,115 @@ def test_remote_command_moves_nothing_and_is_recorded(station) -> None:
     finally:
         remote.close()
     assert rejected[0]["source"] == "remote"
-    assert st.driver.mode.value == "hold", "a remote freeze must not reach the driver"
+    time.sleep(0.5)
+    assert station.report()["mode"] == "hold", "a remote freeze must not reach the driver"
 
 
 def test_local_console_freezes_and_releases(station) -> None:
-    st, _, sock = station
-    console = open_control_client(sock)
+    put_command(station.socket, FreezeCommand())
+    wait_for(lambda: station.report().get("mode") == "frozen", what="the freeze")
+    put_command(station.socket, ReleaseCommand())
+    wait_for(lambda: station.report().get("mode") == "hold", what="the release")
+
+
+# --- kill one process of the station: the others end in a safe, reported state -------------------
+
+
+def test_console_gone_freezes_the_arm(tmp_path: Path) -> None:
+    with station_process(tmp_path, start_mode="cartesian") as st:
+        console = subprocess.Popen(
+            [sys.executable, "-c", CONSOLE_TOKEN, str(st.socket)], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE
+        )
+        try:
+            assert console.stdout is not None and console.stdout.readline().strip() == b"up"
+            monitor = open_session(connect=[st.endpoint])
+            try:
+                status = collect(monitor, KEYS.status)
+                wait_for(lambda: status and status[-1][1]["console_present"], what="the console's token")
+            finally:
+                monitor.close()
+            assert st.report()["mode"] == "cartesian"
+            console.kill()
+            wait_for(lambda: st.report().get("mode") == "frozen", timeout=20, what="the freeze")
+        finally:
+            console.kill()
+            console.wait()
+        assert '"kind": "freeze", "reason": "console lost"' in st.log
+
+
+CONSOLE_TOKEN = """
+import sys, time
+from titan_driver.wire import ArmKeys
+from titan_driver.wire.endpoints import open_control_client
+s = open_control_client(sys.argv[1])
+token = s.liveliness().declare_token(ArmKeys("arm0").console_alive)
+print("up", flush=True)
+time.sleep(600)
+"""
+
+
+def test_sim_gone_faults_the_driver(station) -> None:
+    sim = station.pids()["sim"]
+    os.kill(sim, signal.SIGKILL)
+    report = wait_for(lambda: (r := station.report()).get("mode") == "fault" and r, timeout=20, what="FAULT")
+    assert "no heartbeat" in report["fault"]
+    assert station.proc.poll() is None, "the driver must stay up, reporting the fault"
+
+
+def test_telemetry_side_gone_the_loop_keeps_holding_the_arm_and_says_so(tmp_path: Path) -> None:
+    with station_process(tmp_path, start_mode="cartesian") as st:
+        os.kill(st.pids()["telemetry"], signal.SIGKILL)
+        report = wait_for(lambda: (r := st.report()).get("telemetry_side", {}).get("lost") and r, what="the loss")
+        assert report["mode"] == "frozen"
+        cycles = report["loop"]["cycles"]
+        command = report["joints"]["command"]
+        time.sleep(1.0)
+        later = st.report()
+        assert later["loop"]["cycles"] >= cycles + 25, "the loop must keep cycling (holding the arm)"
+        assert later["mode"] == "frozen" and later["joints"]["command"] == command
+        assert "telemetry side" in st.log and "keeps holding the arm" in st.log
+
+
+def test_driver_gone_the_servo_processors_hold_on_their_command_timeout(tmp_path: Path) -> None:
+    """The sim outlives a driver killed without warning (its own process, not a child here) and holds."""
+    from titan_driver.transport.hub import spawn_hub
+
+    hub, bus = spawn_hub()
+    sim = subprocess.Popen(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "sim", "--bus", bus, "--report", str(tmp_path / "sim.json")],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    driver = subprocess.Popen(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--bus", bus, "--no-zenoh", "--events",
+         "--report", str(tmp_path / "driver.json")],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
     try:
-        time.sleep(0.5)
-        kind, body = command_payload(FreezeCommand())
-        console.put(KEYS.cmd(kind), body)
-        wait_for(lambda: st.driver.mode.value == "frozen", what="the freeze")
-        kind, body = command_payload(ReleaseCommand())
-        console.put(KEYS.cmd(kind), body)
-        wait_for(lambda: st.driver.mode.value == "hold", what="the release")
+        wait_for(lambda: json.loads((tmp_path / "driver.json").read_text()).get("mode") == "hold"
+                 if (tmp_path / "driver.json").exists() else False, timeout=60, what="hold")  # fmt: skip
+        sim_report = tmp_path / "sim.json"
+        wait_for(lambda: all(m != 0 for m in json.loads(sim_report.read_text())["modes"]), what="servo loops closed")
+        driver.kill()
+        driver.wait()
+        time.sleep(1.0)  # ten times the servo command timeout, and four sim reports
+        before = json.loads(sim_report.read_text())
+        time.sleep(0.6)
+        after = json.loads(sim_report.read_text())
+        assert all(m == 0 for m in before["modes"] + after["modes"]), "the servo processors must hold (HOLD=0)"
+        assert max(abs(a - b) for a, b in zip(before["q"], after["q"], strict=True)) < 1e-3, "the held arm moved"
     finally:
-        console.close()
+        for p in (driver, sim, hub):
+            p.kill()
+            p.wait()
 
 
 def test_liveliness_is_lost_when_the_driver_process_dies(tmp_path: Path) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "titan_driver.apps.cli.main",
-            "driver",
-            "--sim",
-            "--listen",
-            endpoint,
-            "--control-socket",
-            str(tmp_path / "titan.sock"),
-        ],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--listen", endpoint,
+         "--control-socket", str(tmp_path / "titan.sock"), "--report", str(tmp_path / "driver.json")],
+        stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
     watcher = open_session(connect=[endpoint])
     try:
         changes: list[tuple[float, str]] = []
@@ -117,11 +205,31 @@ def test_liveliness_is_lost_when_the_driver_process_dies(tmp_path: Path) -> None
             KEYS.alive, lambda s: changes.append((time.monotonic(), str(s.kind))), history=True
         )
         wait_for(lambda: any("PUT" in k for _, k in changes), timeout=60, what="the driver's alive token")
+        children = wait_for(
+            lambda: json.loads((tmp_path / "driver.json").read_text()).get("pids")
+            if (tmp_path / "driver.json").exists()
+            else None,
+            what="the pids",
+        )
         proc.kill()
         killed = time.monotonic()
         gone = wait_for(lambda: [t for t, k in changes if "DELETE" in k], timeout=30, what="the token to vanish")
         assert gone[0] - killed < 15.0
+        # the driver's death takes its children along (PR_SET_PDEATHSIG): sim, telemetry side, hub
+        others = [p for name, p in children.items() if p and name != "driver"]
+        wait_for(lambda: not any(alive(p) for p in others), timeout=3, what="the children to stop")
     finally:
         proc.kill()
         proc.wait()
         watcher.close()
+
+
+def test_control_client_helper_still_connects(station) -> None:
+    """open_control_client is what the console uses; it reaches the telemetry side's control session."""
+    client = open_control_client(station.socket)
+    try:
+        replies = list(client.get(KEYS.config))
+        assert replies and replies[0].ok is not None
+        assert json.loads(replies[0].ok.payload.to_bytes())["arm"]["name"] == "arm0"
+    finally:
+        client.close()

@@ -15,6 +15,7 @@ emits ``telemetry_lost``; the driver's ``telemetry_side`` status says so.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import logging
 import os
@@ -134,10 +135,8 @@ class DriverService:
     def close(self) -> None:
         for fd in (self._out, self._in):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self._out = self._in = -1
         if self.proc is not None:
             try:
@@ -171,15 +170,11 @@ class DriverService:
             return
         self.side_lost = why
         pid = self.pid
-        log.error(
-            "telemetry side (pid %s) gone: %s; the loop holds the arm (frozen); no telemetry, no console", pid, why
-        )
-        print(
+        sys.stderr.write(
             f"titan driver: telemetry side (pid {pid}) gone: {why}; the loop keeps holding the arm (frozen), "
-            "no telemetry and no console commands from now on",
-            file=sys.stderr,
-            flush=True,
+            "no telemetry and no console commands from now on\n"
         )
+        sys.stderr.flush()
         d = self.driver
         d.emit("telemetry_lost", reason=why)
         if d.mode not in (Mode.FAULT, Mode.FROZEN):

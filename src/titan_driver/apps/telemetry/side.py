@@ -184,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         side.service.start()
     except Exception as exc:
-        print(f"telemetry side: cannot start the zenoh service: {exc}", file=sys.stderr, flush=True)
+        sys.stderr.write(f"telemetry side: cannot start the zenoh service: {exc}\n")
         return 1
     try:
         os.write(out_fd, b"R")

@@ -1,24 +1,31 @@
 """``titan demo``: a whole station in one command: simulated arm, driver, and the console in front.
 
-Without ``--bus`` (the embedded default) the simulated device runs inside the driver's process on
-python-can's virtual bus; with ``--bus socketcan:vcan0`` it runs as a separate process on that bus.
-The console connects to the driver's local control socket; quitting it stops the station.
+Every role is its own process: ``titan sim``, ``titan driver`` (which starts its telemetry side), and
+the console in this one. They meet on ``--bus`` if given, else on ``socketcan:vcan0`` where it exists,
+else on a CAN hub on 127.0.0.1 (python-can's ``remote`` interface) that the demo starts; it prints which.
+The console connects to the driver's local control socket; quitting it stops the station. A closed
+terminal (SIGHUP), SIGTERM or Ctrl+C stop every process of the station within 3 s.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, config_from_args
 
 TITAN = [sys.executable, "-m", "titan_driver.apps.cli.main"]
+STOP_GRACE = 1.5
+"""s the station's processes get after SIGTERM before SIGKILL (all stopped within 3 s)."""
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -29,40 +36,111 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--listen", metavar="ENDPOINT", help="zenoh endpoint for monitors (default: configured)")
     parser.add_argument("--imperial", action="store_true", help="start the console in lbf, in, in-lbf")
     parser.add_argument("--no-console", action="store_true", help="run sim and driver only (until Ctrl-C)")
+    parser.add_argument(
+        "--report-dir", type=Path, metavar="DIR",
+        help="keep the driver's and the simulator's status in DIR/driver.json and DIR/sim.json",
+    )  # fmt: skip
     parser.set_defaults(func=_run)
 
 
+class Children:
+    """The station's processes; stopped together, whatever ends the demo."""
+
+    def __init__(self) -> None:
+        self.procs: list[subprocess.Popen[bytes]] = []
+        self._lock = threading.Lock()
+        self.stopped = False
+
+    def spawn(self, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+        with log.open("wb") as out:
+            proc = subprocess.Popen(
+                argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+            )
+        self.procs.append(proc)
+        return proc
+
+    def add(self, proc: subprocess.Popen[bytes]) -> None:
+        self.procs.append(proc)
+
+    def stop(self, grace: float = STOP_GRACE) -> None:
+        with self._lock:
+            if self.stopped:
+                return
+            self.stopped = True
+        for proc in reversed(self.procs):
+            _signal_group(proc, signal.SIGTERM)
+        deadline = time.monotonic() + grace
+        for proc in self.procs:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+        for proc in self.procs:
+            if proc.poll() is None:
+                _signal_group(proc, signal.SIGKILL)
+                proc.wait()
+
+
+def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
+    with contextlib.suppress(ProcessLookupError, PermissionError):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            proc.send_signal(sig)
+
+
 def _run(args: argparse.Namespace) -> int:
+    from titan_driver.apps.station import station_bus, write_resolved_config
+
     config = config_from_args(args)
     workdir = Path(tempfile.mkdtemp(prefix="titan-demo-"))
     socket = workdir / f"titan-{config.arm.name}.sock"
-    common = [a for path in args.config for a in ("--config", path)]
-    children: list[subprocess.Popen[bytes]] = []
-    driver_cmd = [*TITAN, "driver", *common, "--control-socket", str(socket), "--start-mode", "cartesian"]
-    if args.rate:
-        driver_cmd += ["--rate", str(args.rate)]
-    if args.listen:
-        driver_cmd += ["--listen", args.listen]
-    if args.bus:
-        children.append(_spawn([*TITAN, "sim", "--bus", args.bus, *common], workdir / "sim.log"))
-        driver_cmd += ["--bus", args.bus]
-    else:
-        driver_cmd += ["--sim"]
-    children.append(_spawn(driver_cmd, workdir / "driver.log"))
-    # A closed terminal (SIGHUP) or a kill (SIGTERM) must stop the station too, not orphan it.
+    children = Children()
+    app: list[Any] = []
+
+    def on_signal(signum: int, frame: object) -> None:
+        # Stop the station first (never let a dead terminal keep it alive), then leave, whatever the UI does.
+        threading.Thread(target=_leave, args=(children, 128 + signum), daemon=True).start()
+        if app:
+            with contextlib.suppress(Exception):
+                app[0].exit()
+        else:
+            raise SystemExit(128 + signum)
+
     for sig in (signal.SIGHUP, signal.SIGTERM):
-        signal.signal(sig, _exit_on_signal)
+        signal.signal(sig, on_signal)
     try:
+        spec, hub = station_bus(args.bus, config)
+        if hub is not None:
+            children.add(hub)
+        print(f"titan demo: CAN bus {spec} ({spec.source})", file=sys.stderr, flush=True)
+        common = ["--config", str(write_resolved_config(config, workdir))]
+        sim_cmd = [*TITAN, "sim", "--bus", str(spec), "--with-parent", *common]
+        driver_cmd = [*TITAN, "driver", "--bus", str(spec), "--with-parent", *common]
+        driver_cmd += ["--control-socket", str(socket), "--start-mode", "cartesian"]
+        if args.rate:
+            driver_cmd += ["--rate", str(args.rate)]
+            sim_cmd += ["--rate", str(args.rate)]
+        if args.listen:
+            driver_cmd += ["--listen", args.listen]
+        if args.report_dir:
+            args.report_dir.mkdir(parents=True, exist_ok=True)
+            driver_cmd += ["--report", str(args.report_dir / "driver.json")]
+            sim_cmd += ["--report", str(args.report_dir / "sim.json")]
+        children.spawn(sim_cmd, workdir / "sim.log")
+        children.spawn(driver_cmd, workdir / "driver.log")
         deadline = time.monotonic() + 60
         while not socket.exists():
-            if any(c.poll() is not None for c in children) or time.monotonic() > deadline:
+            if any(c.poll() is not None for c in children.procs) or time.monotonic() > deadline:
                 logs = "\n".join(p.read_text(errors="replace")[-2000:] for p in workdir.glob("*.log"))
                 print(f"error: the station did not start; logs in {workdir}:\n{logs}", file=sys.stderr)
                 return 1
             time.sleep(0.1)
-        print(f"titan demo: station up (logs in {workdir}); control socket {socket}", file=sys.stderr)
+        names = ("hub", "sim", "driver")[hub is None :]
+        pids = ", ".join(f"{name} {p.pid}" for name, p in zip(names, children.procs, strict=True))
+        print(f"titan demo: station up ({pids}; logs in {workdir}); control socket {socket}", file=sys.stderr)
         if args.no_console:
-            signal.sigwait({signal.SIGINT, signal.SIGTERM})
+            waited = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
+            signal.pthread_sigmask(signal.SIG_BLOCK, waited)
+            signal.sigwait(waited)
             return 0
         from console.app import make_app
         from console.client import control_client_factory
@@ -71,25 +149,17 @@ def _run(args: argparse.Namespace) -> int:
         settings = ConsoleSettings(
             arm=config.arm.name, stale_timeout=float(config.telemetry.stale_timeout), imperial=args.imperial
         )
-        make_app(settings, control_client_factory(settings.arm, str(socket))).run()
+        app.append(make_app(settings, control_client_factory(settings.arm, str(socket))))
+        app[0].run()
         return 0
+    except KeyboardInterrupt:
+        return 130
     finally:
-        for child in reversed(children):
-            if child.poll() is None:
-                os.killpg(child.pid, signal.SIGTERM)
-        for child in children:
-            try:
-                child.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.killpg(child.pid, signal.SIGKILL)
+        children.stop()
 
 
-def _exit_on_signal(signum: int, frame: object) -> None:
-    raise SystemExit(128 + signum)
-
-
-def _spawn(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
-    with log.open("wb") as out:
-        return subprocess.Popen(
-            argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
-        )
+def _leave(children: Children, status: int) -> None:
+    """From a signal: stop the station, then end this process if the UI has not ended it by then."""
+    children.stop()
+    time.sleep(1.0)
+    os._exit(status)

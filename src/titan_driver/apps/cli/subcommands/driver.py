@@ -37,6 +37,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="start the simulated arm (`titan sim`) as a child process, on vcan0 if it exists, else on a CAN hub "
         "on 127.0.0.1 (python-can's remote interface); it stops with the driver",
     )
+    parser.add_argument(
+        "--with-parent", action="store_true", help="exit when the parent process dies (how `titan demo` starts it)"
+    )
     parser.add_argument("--sim-report", type=Path, metavar="FILE", help="with --sim: the simulator's --report FILE")
     parser.add_argument("--sim-log", type=Path, metavar="FILE", help="with --sim: the simulator's output to FILE")
     rt = parser.add_argument_group("real-time hygiene of the loop's process (reported at start-up)")
@@ -105,6 +108,10 @@ def _parse_moves(moves: list[str]) -> list[dict[int, float]]:
 def _run(args: argparse.Namespace) -> int:
     from titan_driver.apps.station import Station
 
+    if args.with_parent:
+        from titan_driver.transport.hub import die_with_parent
+
+        die_with_parent()
     config = config_from_args(args)
     moves = _parse_moves(args.move)
     station = Station.create(

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from titan_driver.apps.cli.common import (
@@ -67,19 +67,20 @@ def _run(args: argparse.Namespace) -> int:
         flush=True,
     )
     if args.report:
-        last = [0.0]
-
+        # From a thread, not from the SYNC handler: with no driver (no SYNC) the report still shows the
+        # servo processors going to hold on their command timeout.
         def report() -> None:
-            if time.monotonic() - last[0] > 0.25:
-                last[0] = time.monotonic()
-                _write(args.report, station.truth())
+            while not stop.wait(0.25):
+                with contextlib.suppress(RuntimeError):  # the history changed under the copy: next time
+                    _write(args.report, station.truth())
 
-        station.after_sync = report
+        threading.Thread(target=report, name="titan-sim-report", daemon=True).start()
     try:
         stats = station.run(args.duration, stop)
     except KeyboardInterrupt:
         stats = station.stats
     finally:
+        stop.set()
         if args.report:
             _write(args.report, station.truth())
         bus.shutdown()
