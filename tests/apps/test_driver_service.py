@@ -8,6 +8,7 @@ control endpoint on a unix socket in the test's temporary directory. The driver'
 
 from __future__ import annotations
 
+import itertools
 import json
 import os
 import signal
@@ -67,8 +68,8 @@ def test_telemetry_rate_stamps_and_ros_shaped_fields(station) -> None:
     assert {"stamp", "frame_id"} <= sample["header"].keys()
     # stamped with the cycle's SYNC time: consecutive samples are whole 20 ms cycles apart (+- pacing jitter)
     stamps = [stamp_seconds(p["header"]) for _, p in joints[-20:]]
-    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
-    assert all(0.015 < g < 0.025 for g in gaps[1:-1] if g < 0.03), gaps
+    gaps = sorted(b - a for a, b in itertools.pairwise(stamps))
+    assert 0.019 < gaps[len(gaps) // 2] < 0.021, f"stamps not one 50 Hz cycle apart: {gaps}"
     assert abs(sample["position"][1] - station.report()["joints"]["position"][1]) < 0.01
     assert abs(sample["position"][1] - station.sim_report()["q"][1]) < 0.01, "telemetry must show the arm's joints"
     w = wrench[-1][1]
@@ -164,7 +165,8 @@ def test_driver_gone_the_servo_processors_hold_on_their_command_timeout(tmp_path
 
     hub, bus = spawn_hub()
     sim = subprocess.Popen(
-        [sys.executable, "-m", "titan_driver.apps.cli.main", "sim", "--bus", bus, "--report", str(tmp_path / "sim.json")],
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "sim", "--bus", bus,
+         "--report", str(tmp_path / "sim.json")],
         stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     driver = subprocess.Popen(
@@ -206,9 +208,11 @@ def test_liveliness_is_lost_when_the_driver_process_dies(tmp_path: Path) -> None
         )
         wait_for(lambda: any("PUT" in k for _, k in changes), timeout=60, what="the driver's alive token")
         children = wait_for(
-            lambda: json.loads((tmp_path / "driver.json").read_text()).get("pids")
-            if (tmp_path / "driver.json").exists()
-            else None,
+            lambda: (
+                json.loads((tmp_path / "driver.json").read_text()).get("pids")
+                if (tmp_path / "driver.json").exists()
+                else None
+            ),
             what="the pids",
         )
         proc.kill()
