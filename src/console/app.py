@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 from textual.app import App
+from textual.binding import Binding, BindingType
 from textual.message import Message
 
 from console.display import Units
@@ -34,6 +35,9 @@ class TitanConsole(App[None]):
     CSS_PATH = "console.tcss"
     TITLE = "Titan console"
     ENABLE_COMMAND_PALETTE = False
+    # Ctrl+C quits (as in every terminal program; Textual's default only hints at Ctrl+Q): `titan demo`
+    # then stops its station, and a console that quits is a console gone: the driver freezes.
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("ctrl+c", "quit", "quit", show=False, priority=True)]
 
     def __init__(self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False) -> None:
         super().__init__()

@@ -1,19 +1,24 @@
-"""End to end: `titan demo` in tmux (80x24), jog +Z with the keys, read the screen, freeze.
+"""End to end: `titan demo` in tmux (80x24), jog +Z with the keys, read the screen, freeze; and stop it.
 
-This drives the real program the way an operator does: keys in, characters out.
+This drives the real program the way an operator does: keys in, characters out, with the shipped
+watchdogs. It observes the arm too: the driver's status and the simulator's true joints (``--report-dir``).
 """
 
 from __future__ import annotations
 
+import json
+import os
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
-from tests.station_fixture import free_port
+from tests.station_fixture import alive, free_port, wait_for
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (./run test installs it)")
 
@@ -46,18 +51,34 @@ def tool_z(text: str) -> float:
     return float(match.group(1))
 
 
-@pytest.fixture
-def demo(tmp_path):
+def read(path: Path) -> dict:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def start_demo(reports: Path, *extra: str) -> None:
     subprocess.run(["tmux", "kill-session", "-t", SESSION], capture_output=True)
-    # On a loaded 2-core machine tmux, the console and the station share the cores: wider watchdogs
-    # keep a late heartbeat from freezing the arm in the middle of the test.
-    overlay = tmp_path / "loaded-machine.yaml"
-    overlay.write_text("arm: {heartbeat_timeout: 1.5 s}\njr3: {stale_timeout: 1 s}\n")
     command = (
-        f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()} --config {overlay}"
+        f"{sys.executable} -m titan_driver.apps.cli.main demo --listen tcp/127.0.0.1:{free_port()} "
+        f"--report-dir {reports} {' '.join(extra)}"
     )
     tmux("new-session", "-d", "-s", SESSION, "-x", "80", "-y", "24", command)
-    yield
+
+
+def station_pids(reports: Path) -> dict[str, int]:
+    """Every process of the station: demo, hub, sim, driver and the driver's telemetry side."""
+    own = wait_for(lambda: read(reports / "demo.json"), timeout=90, what="the demo's pids")
+    side = wait_for(lambda: (read(reports / "driver.json").get("pids") or {}).get("telemetry"), what="the side")
+    return {**own, "telemetry": side}
+
+
+@pytest.fixture
+def demo(tmp_path):
+    reports = tmp_path / "reports"
+    start_demo(reports)
+    yield reports
     subprocess.run(["tmux", "send-keys", "-t", SESSION, "C-q"], capture_output=True)
     time.sleep(1.0)
     subprocess.run(["tmux", "kill-session", "-t", SESSION], capture_output=True)
@@ -66,6 +87,8 @@ def demo(tmp_path):
 def test_jog_plus_z_with_the_keys_then_freeze(demo) -> None:
     wait_screen(r"LINK OK")
     wait_screen(r"mode\s+cartesian")
+    pids = station_pids(demo)
+    assert len(set(pids.values())) == len(pids) >= 4, f"sim, driver, telemetry side, console: {pids}"
     time.sleep(1.0)
     z0 = tool_z(screen())
     end = time.monotonic() + 3.0
@@ -74,12 +97,47 @@ def test_jog_plus_z_with_the_keys_then_freeze(demo) -> None:
         time.sleep(0.05)
     time.sleep(0.5)
     z1 = tool_z(screen())
-    assert z1 > z0 + 0.005, f"+Z jog moved the tool from z={z0} to z={z1} m"
+    driver = read(demo / "driver.json")
+    assert z1 > z0 + 0.005, (
+        f"+Z jog moved the tool from z={z0} to z={z1} m; driver {driver.get('mode')} {driver.get('fault')}, "
+        f"telemetry side {driver.get('telemetry_side')}, screen:\n{screen()}"
+    )
     tmux("send-keys", "-t", SESSION, "Space")
     wait_screen(r"FROZEN|frozen", timeout=10)
+    driver = wait_for(lambda: (r := read(demo / "driver.json")).get("mode") == "frozen" and r, what="driver frozen")
+    time.sleep(0.6)  # reports are refreshed every 0.25 s
     z_frozen = tool_z(screen())
+    command = read(demo / "driver.json")["joints"]["command"]
+    q_arm = read(demo / "sim.json")["q"]
     for _ in range(20):
         tmux("send-keys", "-t", SESSION, "r")
         time.sleep(0.05)
     time.sleep(1.0)
-    assert abs(tool_z(screen()) - z_frozen) < 0.002, "the arm moved while frozen"
+    assert abs(tool_z(screen()) - z_frozen) < 0.002, "the console shows the arm moving while frozen"
+    driver = read(demo / "driver.json")
+    assert driver["mode"] == "frozen", f"the driver left the freeze: {driver['mode']}"
+    assert driver["joints"]["command"] == command, "the driver's commanded positions changed while frozen"
+    moved = max(abs(a - b) for a, b in zip(read(demo / "sim.json")["q"], q_arm, strict=True))
+    assert moved < 1e-3, f"the arm moved {moved:.4f} rad while frozen"
+    assert driver["fault"] in (None, ""), f"no FAULT expected: {driver['fault']}"
+
+
+@pytest.mark.parametrize("how", ["tmux kill-session (SIGHUP)", "SIGTERM", "Ctrl+C", "tmux kill-session again"])
+def test_closing_the_demo_stops_every_station_process_within_3_s(tmp_path, how) -> None:
+    reports = tmp_path / "reports"
+    start_demo(reports)
+    try:
+        wait_screen(r"LINK OK")
+        pids = station_pids(reports)
+        assert all(alive(p) for p in pids.values())
+        t0 = time.monotonic()
+        if how.startswith("tmux"):
+            tmux("kill-session", "-t", SESSION)
+        elif how == "SIGTERM":
+            os.kill(pids["demo"], signal.SIGTERM)
+        else:
+            tmux("send-keys", "-t", SESSION, "C-c")
+        wait_for(lambda: not any(alive(p) for p in pids.values()), timeout=3.0, what=f"every process gone ({how})")
+        assert time.monotonic() - t0 <= 3.0
+    finally:
+        subprocess.run(["tmux", "kill-session", "-t", SESSION], capture_output=True)

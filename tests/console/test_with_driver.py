@@ -1,4 +1,6 @@
-"""The real console against the real driver (``titan driver --sim`` in its own process) over zenoh."""
+"""The real console against the real driver over zenoh, one process per role (``titan driver --sim``: the
+simulator and the telemetry side are its children), with the shipped watchdogs. The tests observe the arm
+too: the driver's status (its ``--report``) and the simulator's true joints, not only the console."""
 
 from __future__ import annotations
 
@@ -64,10 +66,18 @@ async def test_plus_z_key_moves_the_arm_up_and_freeze_stops_it(tmp_path: Path) -
             assert await wait_until(pilot, lambda: latest(app, "pose")["pose"]["position"]["z"] > z0 + 0.003)
             await pilot.press("space")
             assert await wait_until(pilot, lambda: latest(app, "status")["frozen"] is True)
-            await pilot.pause(0.3)
+            assert await wait_until(pilot, lambda: st.report()["mode"] == "frozen"), "the driver is not frozen"
+            await pilot.pause(0.5)  # the driver reports every 0.25 s
             z_frozen = latest(app, "pose")["pose"]["position"]["z"]
+            command = st.report()["joints"]["command"]
+            q_arm = st.sim_report()["q"]
             for _ in range(10):
                 await pilot.press("r")
                 await pilot.pause(0.03)
-            await pilot.pause(0.5)
+            await pilot.pause(0.6)
             assert abs(latest(app, "pose")["pose"]["position"]["z"] - z_frozen) < 0.001, "moved while frozen"
+            report = st.report()
+            assert report["mode"] == "frozen"
+            assert report["joints"]["command"] == command, "the driver's commanded positions changed while frozen"
+            moved = max(abs(a - b) for a, b in zip(st.sim_report()["q"], q_arm, strict=True))
+            assert moved < 1e-3, f"the arm moved {moved:.4f} rad while frozen"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import signal
 import subprocess
@@ -137,6 +138,9 @@ def _run(args: argparse.Namespace) -> int:
         names = ("hub", "sim", "driver")[hub is None :]
         pids = ", ".join(f"{name} {p.pid}" for name, p in zip(names, children.procs, strict=True))
         print(f"titan demo: station up ({pids}; logs in {workdir}); control socket {socket}", file=sys.stderr)
+        if args.report_dir:
+            own = {"demo": os.getpid(), **{n: p.pid for n, p in zip(names, children.procs, strict=True)}}
+            (args.report_dir / "demo.json").write_text(json.dumps(own))
         if args.no_console:
             waited = {signal.SIGINT, signal.SIGTERM, signal.SIGHUP}
             signal.pthread_sigmask(signal.SIG_BLOCK, waited)
