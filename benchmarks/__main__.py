@@ -1,14 +1,20 @@
-"""Run the benchmarks: ``python -m benchmarks`` (all) or ``python -m benchmarks sim_speed cycle``."""
+"""Run the benchmarks: ``python -m benchmarks`` (all) or ``python -m benchmarks sim_speed cycle_cost``;
+``python -m benchmarks realtime --duration 20 --json out.json`` takes options."""
 
 from __future__ import annotations
 
 import importlib
 import sys
 
-NAMES = ("sim_speed", "cycle_cost", "telemetry_cost", "bus_rtt", "realtime")
+NAMES = ("sim_speed", "cycle_cost", "telemetry_cost", "bus_rtt")
 
 
 def main(argv: list[str]) -> int:
+    if argv and argv[0] == "realtime":  # the one with options: --duration, --rates, --json, ...
+        from benchmarks import realtime
+
+        realtime.main(argv[1:])
+        return 0
     names = argv or list(NAMES)
     for name in names:
         if name not in NAMES:

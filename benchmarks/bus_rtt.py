@@ -11,6 +11,7 @@ Run: ``python -m benchmarks bus_rtt``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -69,7 +70,8 @@ def measure(interface: str, channel: str, hub_pid: int | None) -> dict[str, floa
         own = time.process_time() - own0
         cpu1 = cpu_seconds(echo.pid), cpu_seconds(hub_pid) if hub_pid else 0.0
     finally:
-        bus.shutdown()
+        with contextlib.suppress(Exception):
+            bus.shutdown()
         echo.kill()
         echo.wait()
     relayed = 2 * FRAMES
@@ -83,11 +85,11 @@ def measure(interface: str, channel: str, hub_pid: int | None) -> dict[str, floa
     }
 
 
-def hub_death() -> dict[str, float | str]:
+def hub_death(kind: str) -> dict[str, float | str]:
     """Kill the hub under a waiting client: how long until its recv says so, and with what."""
-    hub, arg = spawn_hub()
-    channel = arg.split(":", 1)[1]
-    bus = can.Bus(interface="remote", channel=channel)
+    hub, arg = spawn_hub(kind)
+    interface, channel = arg.split(":", 1)
+    bus = can.Bus(interface=interface, channel=channel)
     t0 = time.monotonic()
     hub.kill()
     hub.wait()
@@ -97,27 +99,31 @@ def hub_death() -> dict[str, float | str]:
         outcome = "recv kept returning None for 5 s"
     except Exception as exc:
         outcome = f"recv raised {type(exc).__name__}: {exc}"
+    with contextlib.suppress(Exception):
+        bus.shutdown()
     return {"seconds_to_notice": round(time.monotonic() - t0, 4), "outcome": outcome}
 
 
 def main() -> None:
     print(f"bus_rtt: {FRAMES} round trips between two processes (load: {os.getloadavg()[0]:.2f})")
-    hub, arg = spawn_hub()
-    try:
-        r = measure("remote", arg.split(":", 1)[1], hub.pid)
-    finally:
-        hub.terminate()
-        hub.wait()
-    print(
-        f"  remote hub on 127.0.0.1: RTT median {r['rtt_median_us']:.0f} us, p99 {r['rtt_p99_us']:.0f} us, "
-        f"max {r['rtt_max_us']:.0f} us; CPU per frame: client {r['client_cpu_per_frame_us']:.1f} us, "
-        f"hub {r['hub_cpu_per_frame_us']:.1f} us"
-    )
+    for kind, label in (("unix", "unix-socket hub"), ("remote", "python-can-remote hub on 127.0.0.1")):
+        hub, arg = spawn_hub(kind)
+        interface, channel = arg.split(":", 1)
+        try:
+            r = measure(interface, channel, hub.pid)
+        finally:
+            hub.terminate()
+            hub.wait()
+        print(
+            f"  {label}: RTT median {r['rtt_median_us']:.0f} us, p99 {r['rtt_p99_us']:.0f} us, "
+            f"max {r['rtt_max_us']:.0f} us; CPU per frame: client {r['client_cpu_per_frame_us']:.1f} us, "
+            f"hub {r['hub_cpu_per_frame_us']:.1f} us"
+        )
+        d = hub_death(kind)
+        print(f"    hub killed under a client: noticed after {d['seconds_to_notice']} s ({d['outcome']})")
     if vcan_available():
         v = measure("socketcan", "vcan0", None)
         print(f"  socketcan vcan0: RTT median {v['rtt_median_us']:.0f} us, p99 {v['rtt_p99_us']:.0f} us")
-    d = hub_death()
-    print(f"  hub killed under a client: noticed after {d['seconds_to_notice']} s ({d['outcome']})")
 
 
 if __name__ == "__main__":

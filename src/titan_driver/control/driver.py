@@ -546,7 +546,7 @@ class ArmDriver:
         caller); here it decides whether the collector may run between cycles (:class:`Pacer`).
         """
         t0 = self.clock.now()
-        pacer = Pacer(self.period, self.stats, realtime)
+        pacer = self.pacer = Pacer(self.period, self.stats, realtime)
         while duration is None or self.clock.now() - t0 < duration - 1e-9:
             if stop is not None and stop.is_set():
                 break

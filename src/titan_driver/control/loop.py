@@ -42,6 +42,14 @@ class LoopStats:
         """Monotonic time at which the last recorded cycle began (its SYNC went out right after)."""
         return self._last_start if self._last_start is not None else time.monotonic()
 
+    def reset(self) -> None:
+        """Forget what was counted (e.g. after start-up, to measure the steady state)."""
+        self.cycles = self.deadline_misses = self.wakeups = 0
+        self.worst_work = self.worst_cycle = 0.0
+        self.recent_work.clear()
+        self._rate_window.clear()
+        self._last_start = None
+
     def record_wakeup(self, late: float) -> None:
         self.lateness[self.wakeups % LATENESS_SAMPLES] = late
         self.wakeups += 1
@@ -184,11 +192,17 @@ class Pacer:
         self.settings = settings or RealtimeSettings.off()
         self.next_start = time.monotonic()
         self.collections = 0
+        self.missed_periods = 0
+        """Cycles that ended more than (1 + slack) periods after they were due: the same test for the
+        driver and for an empty loop (the floor), so the two can be compared."""
+        self._limit = period * (1.0 + stats.slack)
 
     def wait(self) -> None:
         period = self.period
-        self.next_start += period
         now = time.monotonic()
+        if now - self.next_start > self._limit:
+            self.missed_periods += 1
+        self.next_start += period
         if now > self.next_start + period:
             self.next_start = now  # overran badly: do not try to catch up in a burst
         s = self.settings
@@ -197,3 +211,6 @@ class Pacer:
             self.collections += 1
         sleep_until(self.next_start)
         self.stats.record_wakeup(time.monotonic() - self.next_start)
+
+    def reset(self) -> None:
+        self.missed_periods = self.collections = 0

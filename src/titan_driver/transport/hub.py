@@ -1,15 +1,22 @@
-"""A CAN hub on loopback for machines without vcan0: python-can's ``remote`` interface (``python-can-remote``).
+"""CAN hubs for machines without vcan0: every process of a station joins one, the hub relays each frame.
 
-Each process of a station (simulator, driver, a logger, a garbage sender) joins the hub as a client with
-``--bus remote:127.0.0.1:PORT``; the hub relays every frame to every other client through a python-can
-``virtual`` bus inside its own process. It listens on 127.0.0.1 only: nothing leaves the machine.
+Two kinds, both ordinary python-can interfaces on the clients' side (so a logger or a garbage sender in a
+test joins with ``can.Bus(interface=..., channel=...)`` like any other bus):
 
-Why this one (measured by ``python -m benchmarks bus_rtt``; README): it is an ordinary python-can
-interface (so ``can.Bus(interface="remote", channel="127.0.0.1:PORT")`` works in every program and tool),
-its hub dies loudly (a client's ``recv``/``send`` raises, which :class:`~titan_driver.transport.network.BusNetwork`
-turns into a dead bus, so the driver's watchdogs FAULT instead of hanging), and a client that dies just
-leaves. Run: ``python -m titan_driver.transport.hub --port PORT`` (or let ``titan demo`` / ``titan driver
---sim`` start it).
+* ``unix`` (the default; :mod:`titan_driver.transport.unixbus`): a ``SOCK_SEQPACKET`` unix socket, one
+  select loop relaying 16-byte frames. ``--bus unix:/path/hub.sock``. ``python -m
+  titan_driver.transport.hub --unix PATH``.
+* ``remote`` (PyPI ``python-can-remote``): websockets on 127.0.0.1, its own server relaying through a
+  python-can ``virtual`` bus with two threads per client. ``--bus remote:127.0.0.1:PORT``. ``python -m
+  titan_driver.transport.hub --port PORT``.
+
+Why ``unix`` by default (``python -m benchmarks bus_rtt``, figures in the README): on this 2-core
+machine the remote hub cost ~120 us of CPU per frame relayed and each client ~40 us per frame (websocket
+masking byte by byte in Python), which at 500 Hz (about 10 frames a cycle) is most of a core and
+lengthens every cycle's round trip; the unix hub costs a fraction of that. Both die loudly: a client's
+``recv``/``send`` raises when the hub is gone, which :class:`~titan_driver.transport.network.BusNetwork`
+turns into a dead bus (the driver's watchdogs FAULT; the loop never hangs); a client that dies just
+leaves. Neither listens on a network interface other than loopback (remote) or none at all (unix).
 """
 
 from __future__ import annotations
@@ -56,8 +63,57 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
     return os.getppid() != 1
 
 
+def serve_unix(path: str, stop: threading.Event | None = None) -> dict[str, int]:
+    """Relay frames between the clients of a SOCK_SEQPACKET socket at ``path`` until ``stop`` is set."""
+    import selectors
+
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(path)
+    listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    listener.bind(path)
+    os.chmod(path, 0o600)
+    listener.listen(16)
+    sel = selectors.DefaultSelector()
+    sel.register(listener, selectors.EVENT_READ)
+    clients: list[socket.socket] = []
+    counts = {"relayed": 0, "dropped": 0}
+    dontwait = socket.MSG_DONTWAIT
+    try:
+        while stop is None or not stop.is_set():
+            for key, _ in sel.select(0.2):
+                sock = key.fileobj
+                if sock is listener:
+                    conn, _ = listener.accept()
+                    clients.append(conn)
+                    sel.register(conn, selectors.EVENT_READ)
+                    continue
+                try:
+                    data = sock.recv(64)  # type: ignore[union-attr]
+                except OSError:
+                    data = b""
+                if not data:
+                    sel.unregister(sock)
+                    clients.remove(sock)  # type: ignore[arg-type]
+                    sock.close()  # type: ignore[union-attr]
+                    continue
+                for other in clients:
+                    if other is not sock:
+                        try:
+                            other.send(data, dontwait)
+                            counts["relayed"] += 1
+                        except (BlockingIOError, OSError):
+                            counts["dropped"] += 1  # that client is behind (or dying): its frame is lost
+    finally:
+        for c in clients:
+            c.close()
+        listener.close()
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(path)
+    return counts
+
+
 def serve(port: int, channel: str | None = None, stop: threading.Event | None = None) -> None:
-    """Run the hub until ``stop`` is set (or forever)."""
+    """Run the remote (websocket) hub until ``stop`` is set (or forever)."""
     from can_remote import RemoteServer
 
     logging.getLogger("can_remote").setLevel(logging.WARNING)
@@ -72,43 +128,80 @@ def serve(port: int, channel: str | None = None, stop: threading.Event | None = 
         server.server_close()
 
 
-def wait_listening(port: int, timeout: float = 10.0, proc: subprocess.Popen[bytes] | None = None) -> None:
+def _listening(where: str | int) -> bool:
+    try:
+        if isinstance(where, int):
+            socket.create_connection((HOST, where), timeout=0.2).close()
+        else:
+            probe = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+            try:
+                probe.connect(where)
+            finally:
+                probe.close()
+    except OSError:
+        return False
+    return True
+
+
+def wait_listening(where: str | int, timeout: float = 10.0, proc: subprocess.Popen[bytes] | None = None) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if proc is not None and proc.poll() is not None:
-            raise BusError(f"the CAN hub on {HOST}:{port} exited with status {proc.returncode}")
-        with contextlib.suppress(OSError), socket.create_connection((HOST, port), timeout=0.2):
+            raise BusError(f"the CAN hub on {where} exited with status {proc.returncode}")
+        if _listening(where):
             return
         time.sleep(0.05)
-    raise BusError(f"the CAN hub on {HOST}:{port} did not start within {timeout:g} s")
+    raise BusError(f"the CAN hub on {where} did not start within {timeout:g} s")
 
 
-def spawn_hub(port: int | None = None, **popen: object) -> tuple[subprocess.Popen[bytes], str]:
-    """Start a hub process (dies with its parent); returns it and the ``--bus`` argument to join it."""
-    port = port or free_port()
+def default_hub_path() -> str:
+    import tempfile
+    import uuid
+
+    return os.path.join(tempfile.gettempdir(), f"titan-can-{os.getpid()}-{uuid.uuid4().hex[:6]}.sock")
+
+
+def spawn_hub(kind: str = "unix", **popen: object) -> tuple[subprocess.Popen[bytes], str]:
+    """Start a hub process (it dies with its parent); returns it and the ``--bus`` argument to join it.
+
+    ``kind``: ``unix`` (default) or ``remote`` (python-can-remote on 127.0.0.1).
+    """
+    if kind == "remote":
+        where: str | int = free_port()
+        argv = ["--port", str(where)]
+        bus = f"remote:{HOST}:{where}"
+    elif kind == "unix":
+        where = default_hub_path()
+        argv = ["--unix", where]
+        bus = f"unix:{where}"
+    else:
+        raise BusError(f"unknown CAN hub kind {kind!r}: unix or remote")
     proc = subprocess.Popen(  # type: ignore[call-overload]
-        [sys.executable, "-m", "titan_driver.transport.hub", "--port", str(port)],
-        stdin=subprocess.DEVNULL,
-        **popen,
+        [sys.executable, "-m", "titan_driver.transport.hub", *argv], stdin=subprocess.DEVNULL, **popen
     )
     try:
-        wait_listening(port, proc=proc)
+        wait_listening(where, proc=proc)
     except BaseException:
         proc.kill()
         proc.wait()
         raise
-    return proc, f"remote:{HOST}:{port}"
+    return proc, bus
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m titan_driver.transport.hub", description=__doc__)
-    parser.add_argument("--port", type=int, required=True, help="TCP port on 127.0.0.1")
+    where = parser.add_mutually_exclusive_group(required=True)
+    where.add_argument("--unix", metavar="PATH", help="the unix-socket hub at PATH (interface unix)")
+    where.add_argument("--port", type=int, help="the python-can-remote hub on 127.0.0.1:PORT (interface remote)")
     args = parser.parse_args(argv)
     die_with_parent()
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
-    serve(args.port, stop=stop)
+    if args.unix:
+        serve_unix(args.unix, stop=stop)
+    else:
+        serve(args.port, stop=stop)
     return 0
 
 

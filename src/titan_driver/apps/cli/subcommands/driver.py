@@ -141,7 +141,16 @@ def _run(args: argparse.Namespace) -> int:
     started = [args.start_mode == "hold"]
     ready_since: list[float | None] = [None]
 
+    reset = [False]
+    # SIGUSR1: forget the loop statistics so far (a benchmark measures the steady state after start-up)
+    signal.signal(signal.SIGUSR1, lambda *_: reset.__setitem__(0, True))
+
     def on_cycle(d: object) -> None:
+        if reset[0]:
+            reset[0] = False
+            driver.stats.reset()
+            if getattr(driver, "pacer", None) is not None:
+                driver.pacer.reset()
         # The start mode waits START_MODE_DELAY in hold: cartesian mode tares the JR3 with the mean of
         # the readings just before it, and right after start-up those still carry its filter's settling.
         if not started[0] and driver.mode.value == "hold":
@@ -180,6 +189,8 @@ def _run(args: argparse.Namespace) -> int:
             **driver.status(),
             "recent_wrench": list(recent_wrench),
             "loop_timing": {
+                "missed_periods": getattr(getattr(driver, "pacer", None), "missed_periods", 0),
+                "gc_passes_between_cycles": getattr(getattr(driver, "pacer", None), "collections", 0),
                 "cycles": driver.stats.cycles,
                 "deadline_misses": driver.stats.deadline_misses,
                 "worst_cycle_s": driver.stats.worst_cycle,

@@ -1,0 +1,286 @@
+"""Does the loop hold its period? The station against the machine's floor, each role its own process.
+
+For each rate (50, 500, 1000 Hz) and each condition (idle; two CPU-bound processes competing):
+
+* the floor: an empty loop in its own process, with the driver's pacing (``control.loop.Pacer``) and
+  real-time settings (``apply_realtime``), for ``--duration`` s;
+* the station: ``titan driver --sim`` (its children: the simulator, the telemetry side and, without
+  vcan0, the CAN hub), a console-like client on the control socket (console token, a slow +-Z rate at
+  20 Hz, telemetry in) and a remote monitor on the public endpoint, each its own process, for
+  ``--duration`` s of steady state (the driver's statistics are reset once it is in cartesian mode).
+
+Figures: cycles, missed periods (a cycle that ends more than 1.1 periods after it was due; the same
+test for both), the driver's own deadline misses, worst cycle (start to start), wake-up lateness
+p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the console-like client and in
+the monitor p50/p99, CPU per process (% of one core), and the miss-rate ratio to the floor of the same
+condition (a floor of 0 misses counts as 1 miss, so the ratio stays finite and conservative).
+
+Run: ``python -m benchmarks realtime [--duration S] [--rates 50,500,1000] [--no-load] [--json]``.
+The machine may be shared: read the ratios, not the absolute figures.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchmarks.bus_rtt import cpu_seconds
+
+RATES = (50.0, 500.0, 1000.0)
+WARMUP = 3.0
+"""s in cartesian mode before the steady state is measured."""
+
+FLOOR = """
+import json, sys, time
+from titan_driver.control.loop import LoopStats, Pacer, RealtimeSettings, apply_realtime
+rate, duration = float(sys.argv[1]), float(sys.argv[2])
+settings = RealtimeSettings()
+lines = apply_realtime(settings)
+stats = LoopStats(1.0 / rate)
+pacer = Pacer(1.0 / rate, stats, settings)
+t_end = time.monotonic() + duration
+c0 = time.process_time()
+while time.monotonic() < t_end:
+    start = time.monotonic()
+    stats.record(start, 0.0, start, lockstep=False)
+    pacer.wait()
+print(json.dumps({"cycles": stats.cycles, "missed_periods": pacer.missed_periods, "worst_cycle_s": stats.worst_cycle,
+                  "lateness": stats.lateness_percentiles(), "cpu": (time.process_time() - c0) / duration,
+                  "realtime": lines}))
+"""
+
+CLIENT = """
+import json, math, sys, time, threading
+from titan_driver.wire import ArmKeys, RateCommand, command_payload
+from titan_driver.wire.endpoints import open_control_client, open_session
+from titan_driver.wire.payloads import stamp_seconds
+mode, where, duration = sys.argv[1], sys.argv[2], float(sys.argv[3])
+keys = ArmKeys("arm0")
+s = open_control_client(where) if mode == "console" else open_session(connect=[where])
+lat, measuring = [], threading.Event()
+def joints(sample):
+    if measuring.is_set():
+        lat.append(time.time() - stamp_seconds(json.loads(sample.payload.to_bytes())["header"]))
+sub = s.declare_subscriber(keys.joints, joints)
+rest = s.declare_subscriber(keys.telemetry_all, lambda sample: json.loads(sample.payload.to_bytes()))
+token = s.liveliness().declare_token(keys.console_alive) if mode == "console" else None
+pub = s.declare_publisher(keys.cmd("rate")) if mode == "console" else None
+print("up", flush=True)
+sys.stdin.readline()  # the steady state begins
+measuring.set()
+t0 = time.monotonic()
+while time.monotonic() - t0 < duration:
+    if pub is not None:
+        vz = 0.005 * math.sin(2 * math.pi * 0.5 * (time.monotonic() - t0))
+        pub.put(command_payload(RateCommand("cartesian", (0.0, 0.0, vz, 0.0, 0.0, 0.0)))[1])
+    time.sleep(0.05)
+measuring.clear()
+print(json.dumps(lat), flush=True)
+"""
+
+
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def floor(rate: float, duration: float) -> dict[str, Any]:
+    out = subprocess.run(
+        [sys.executable, "-c", FLOOR, str(rate), str(duration)], capture_output=True, text=True, check=True
+    )
+    return json.loads(out.stdout)
+
+
+def _read(path: Path) -> dict[str, Any]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+
+
+def _wait(pred: Any, timeout: float, what: str) -> Any:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        value = pred()
+        if value:
+            return value
+        time.sleep(0.1)
+    raise RuntimeError(f"timed out waiting for {what}")
+
+
+def station(rate: float, duration: float) -> dict[str, Any]:
+    from titan_driver.transport.hub import free_port
+
+    work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sock = work / "run" / "titan-arm0.sock"
+    report = work / "driver.json"
+    env = {**os.environ, "XDG_RUNTIME_DIR": str(work)}
+    with (work / "driver.log").open("wb") as log:
+        driver = subprocess.Popen(
+            [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", str(rate),
+             "--listen", endpoint, "--control-socket", str(sock), "--start-mode", "cartesian",
+             "--report", str(report), "--sim-log", str(work / "sim.log")],
+            stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
+        )  # fmt: skip
+    clients: dict[str, subprocess.Popen[str]] = {}
+    try:
+        _wait(lambda: _read(report).get("mode") == "cartesian", 90, f"the driver at {rate:g} Hz in cartesian mode")
+        for name, where in (("console", str(sock)), ("monitor", endpoint)):
+            clients[name] = subprocess.Popen(
+                [sys.executable, "-c", CLIENT, name, where, str(duration)],
+                stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
+            )  # fmt: skip
+        for c in clients.values():
+            assert c.stdout is not None and c.stdout.readline().strip() == "up"
+        time.sleep(WARMUP)
+        pids = {k: v for k, v in _read(report)["pids"].items() if v}
+        pids.update({name: c.pid for name, c in clients.items()})
+        driver.send_signal(signal.SIGUSR1)  # reset the loop statistics: steady state from here
+        cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
+        t0 = time.monotonic()
+        for c in clients.values():
+            assert c.stdin is not None
+            c.stdin.write("go\n")
+            c.stdin.flush()
+        latencies = {}
+        for name, c in clients.items():
+            assert c.stdout is not None
+            latencies[name] = json.loads(c.stdout.readline())
+        elapsed = time.monotonic() - t0
+        cpu = {k: (cpu_seconds(p) - cpu0[k]) / elapsed for k, p in pids.items()}
+        time.sleep(0.3)  # one more report
+        r = _read(report)
+    finally:
+        for c in clients.values():
+            c.kill()
+            c.wait()
+        driver.terminate()
+        try:
+            driver.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            driver.kill()
+            driver.wait()
+    timing = r["loop_timing"]
+    return {
+        "cycles": timing["cycles"],
+        "missed_periods": timing["missed_periods"],
+        "deadline_misses": timing["deadline_misses"],
+        "worst_cycle_s": timing["worst_cycle_s"],
+        "lateness": timing["wakeup_lateness_s"],
+        "work_median_s": r["loop"]["work_median_s"],
+        "work_p99_s": r["loop"]["work_p99_s"],
+        "mode": r["mode"],
+        "fault": r["fault"],
+        "telemetry_side": r["telemetry_side"],
+        "telemetry_console": {
+            "n": len(latencies["console"]),
+            "p50_s": _pct(latencies["console"], 50),
+            "p99_s": _pct(latencies["console"], 99),
+        },
+        "telemetry_monitor": {
+            "n": len(latencies["monitor"]),
+            "p50_s": _pct(latencies["monitor"], 50),
+            "p99_s": _pct(latencies["monitor"], 99),
+        },
+        "cpu": cpu,
+        "bus": r["bus_spec"],
+        "realtime": r["realtime"],
+    }
+
+
+def _load(n: int) -> list[subprocess.Popen[bytes]]:
+    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+
+
+def run(rates: tuple[float, ...], duration: float, loads: tuple[int, ...]) -> list[dict[str, Any]]:
+    results = []
+    for load in loads:
+        hogs = _load(load)
+        try:
+            for rate in rates:
+                f = floor(rate, duration)
+                s = station(rate, duration)
+                floor_rate = max(f["missed_periods"], 1) / max(f["cycles"], 1)
+                station_rate = s["missed_periods"] / max(s["cycles"], 1)
+                results.append(
+                    {"rate_hz": rate, "load": load, "duration_s": duration, "floor": f, "station": s,
+                     "miss_ratio": station_rate / floor_rate}
+                )  # fmt: skip
+                _print_row(results[-1])
+        finally:
+            for h in hogs:
+                h.kill()
+                h.wait()
+    return results
+
+
+def _ms(v: float) -> str:
+    return f"{v * 1e3:.2f}"
+
+
+HEADER = (
+    "| load | rate | who | cycles | missed | own misses | worst cycle ms | late p50/p99/p99.9 ms | "
+    "telemetry p50/p99 ms (console, monitor) | CPU % | miss ratio |"
+)
+
+
+def _print_row(row: dict[str, Any]) -> None:
+    f, s = row["floor"], row["station"]
+    lf, ls = f["lateness"], s["lateness"]
+    cpu = ", ".join(f"{k} {v * 100:.0f}" for k, v in s["cpu"].items())
+    tc, tm = s["telemetry_console"], s["telemetry_monitor"]
+    load = f"{row['load']} hogs" if row["load"] else "idle"
+    print(
+        f"| {load} | {row['rate_hz']:g} Hz | floor | {f['cycles']} | {f['missed_periods']} | - | "
+        f"{_ms(f['worst_cycle_s'])} | {_ms(lf['p50'])}/{_ms(lf['p99'])}/{_ms(lf['p999'])} | - | "
+        f"{f['cpu'] * 100:.0f} | |",
+        flush=True,
+    )
+    print(
+        f"| {load} | {row['rate_hz']:g} Hz | station | {s['cycles']} | {s['missed_periods']} | "
+        f"{s['deadline_misses']} | "
+        f"{_ms(s['worst_cycle_s'])} | {_ms(ls['p50'])}/{_ms(ls['p99'])}/{_ms(ls['p999'])} | "
+        f"{_ms(tc['p50_s'])}/{_ms(tc['p99_s'])}, {_ms(tm['p50_s'])}/{_ms(tm['p99_s'])} | {cpu} | "
+        f"{row['miss_ratio']:.2f} |",
+        flush=True,
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks realtime", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--duration", type=float, default=60.0, help="s per measurement (default 60)")
+    parser.add_argument("--rates", default="50,500,1000", help="loop rates, Hz (default 50,500,1000)")
+    parser.add_argument("--no-load", action="store_true", help="skip the runs with two CPU-bound processes")
+    parser.add_argument("--load-only", action="store_true", help="only the runs with two CPU-bound processes")
+    parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON to FILE")
+    args = parser.parse_args(argv if argv is not None else sys.argv[1:])
+    rates = tuple(float(r) for r in args.rates.split(","))
+    loads = (2,) if args.load_only else ((0,) if args.no_load else (0, 2))
+    print(
+        f"realtime: floor vs station, {args.duration:g} s each, rates {', '.join(f'{r:g}' for r in rates)} Hz; "
+        f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (a shared machine: read ratios)"
+    )
+    print(HEADER)
+    print("|---" * (HEADER.count("|") - 1) + "|")
+    results = run(rates, args.duration, loads)
+    if results:
+        print(
+            f"  realtime settings: {'; '.join(results[0]['station']['realtime'])}; bus {results[0]['station']['bus']}"
+        )
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+        print(f"  JSON in {args.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,104 @@
+"""A python-can interface over a unix socket: CAN between processes of one machine without vcan0.
+
+``can.Bus(interface="unix", channel="/path/hub.sock")`` (``--bus unix:/path/hub.sock``) joins the hub
+(:mod:`titan_driver.transport.hub`) that listens on that path; the hub relays each frame to every other
+client. The socket is ``SOCK_SEQPACKET``: one frame per message, in order, reliable, and a peer's death
+is seen at once (end of file). Nothing touches a network interface. Frames travel as Linux's
+``struct can_frame`` (16 bytes: 32-bit ID with the EFF/RTR/ERR flags, DLC, 3 pad bytes, 8 data bytes).
+
+Dead hub: ``recv`` and ``send`` raise :class:`can.CanOperationError` (end of file) or an ``OSError``;
+the driver's :class:`~titan_driver.transport.network.BusNetwork` then treats the bus as gone, so its
+watchdogs FAULT instead of the loop hanging. A full hub (it is behind) drops the frame being sent, as a
+full transmit queue would.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import socket
+import struct
+import time
+from typing import Any
+
+import can
+
+FRAME = struct.Struct("<IB3x8s")
+CAN_EFF_FLAG = 0x80000000
+CAN_RTR_FLAG = 0x40000000
+CAN_ERR_FLAG = 0x20000000
+CAN_EFF_MASK = 0x1FFFFFFF
+
+
+def pack(msg: can.Message) -> bytes:
+    can_id = msg.arbitration_id
+    if msg.is_extended_id:
+        can_id |= CAN_EFF_FLAG
+    if msg.is_remote_frame:
+        can_id |= CAN_RTR_FLAG
+    if msg.is_error_frame:
+        can_id |= CAN_ERR_FLAG
+    return FRAME.pack(can_id, msg.dlc, bytes(msg.data))
+
+
+def unpack(data: bytes, channel: str) -> can.Message:
+    can_id, dlc, payload = FRAME.unpack(data)
+    return can.Message(
+        timestamp=time.time(),
+        arbitration_id=can_id & CAN_EFF_MASK,
+        is_extended_id=bool(can_id & CAN_EFF_FLAG),
+        is_remote_frame=bool(can_id & CAN_RTR_FLAG),
+        is_error_frame=bool(can_id & CAN_ERR_FLAG),
+        dlc=dlc,
+        data=payload[: min(dlc, 8)],
+        channel=channel,
+    )
+
+
+class UnixBus(can.BusABC):
+    """One client of the unix-socket CAN hub at ``channel`` (a path)."""
+
+    def __init__(self, channel: Any, **kwargs: Any) -> None:
+        path = os.fspath(channel)
+        self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+        try:
+            self._sock.connect(path)
+        except OSError as exc:
+            self._sock.close()
+            raise can.CanInitializationError(f"no CAN hub listens on {path}: {exc}") from exc
+        self._fd = self._sock.fileno()
+        self.channel = path
+        self.channel_info = f"unix-socket CAN hub {path}"
+        super().__init__(channel=path, **kwargs)
+
+    def fileno(self) -> int:
+        return self._fd
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        sock = self._sock
+        try:
+            data = sock.recv(64, socket.MSG_DONTWAIT)
+        except BlockingIOError:
+            if timeout == 0:
+                return None, False
+            if not select.select([self._fd], [], [], timeout)[0]:
+                return None, False
+            try:
+                data = sock.recv(64, socket.MSG_DONTWAIT)
+            except BlockingIOError:
+                return None, False
+        if not data:
+            raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
+        if len(data) != FRAME.size:
+            raise can.CanOperationError(f"a {len(data)}-byte message from the CAN hub (a frame is {FRAME.size})")
+        return unpack(data, self.channel), False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        try:
+            self._sock.send(pack(msg), socket.MSG_DONTWAIT)
+        except BlockingIOError as exc:
+            raise can.CanOperationError("the CAN hub is not keeping up: frame dropped") from exc
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self._sock.close()
