@@ -54,10 +54,13 @@ START_TIMEOUT = 30.0
 class DriverService:
     """The loop's end of the telemetry link: snapshots out, validated commands in, both non-blocking."""
 
-    def __init__(self, config: TitanConfig, driver: ArmDriver, settings: ServiceSettings) -> None:
+    def __init__(
+        self, config: TitanConfig, driver: ArmDriver, settings: ServiceSettings, report: str | None = None
+    ) -> None:
         self.config = config
         self.driver = driver
         self.settings = settings
+        self.report_path = report
         self._every = max(1, round(driver.rate / config.telemetry.telemetry_rate))
         self._count = 0
         self.proc: subprocess.Popen[bytes] | None = None
@@ -82,6 +85,7 @@ class DriverService:
         listen: list[str] | None = None,
         connect: list[str] | None = None,
         control_socket: str | None = None,
+        report: str | None = None,
     ) -> DriverService:
         settings = ServiceSettings.from_config(
             config,
@@ -89,7 +93,7 @@ class DriverService:
             connect=tuple(connect) if connect else None,
             control_socket=control_socket,
         )
-        service = cls(config, driver, settings)
+        service = cls(config, driver, settings, report)
         service._spawn()
         return service
 
@@ -114,6 +118,7 @@ class DriverService:
             "modes": MODES,
             "approach": self.config.control.approach,
             "parent": os.getpid(),
+            "report": self.report_path,
         }
         link.write_all(self._out, link.frame_object(link.CONFIG, start))
         # The side answers with one byte once its sessions are open (or dies saying why on stderr).
@@ -298,6 +303,13 @@ class DriverService:
             d.jog_joints(np.zeros(6))
         else:
             raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+
+    def send_report(self, status: dict[str, Any], wrench: list[dict[str, Any]]) -> bool:
+        """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON."""
+        for start in range(0, len(wrench), 40):
+            self._write(link.frame_object(link.WRENCH, wrench[start : start + 40]))
+        data = link.frame_object(link.REPORT, status)
+        return len(data) <= link.PIPE_BUF and self._write(data)
 
     def status(self) -> dict[str, Any]:
         return {

@@ -40,15 +40,29 @@ STOP_TIMEOUT = 2.0
 """s a child gets after SIGTERM before SIGKILL."""
 
 
-def station_bus(argument: str | None, config: TitanConfig) -> tuple[BusSpec, subprocess.Popen[bytes] | None]:
-    """The bus for a station of separate processes: ``--bus``, else vcan0 if it exists, else a new hub."""
+def station_bus(
+    argument: str | None, config: TitanConfig, fifo_priority: int | None = None
+) -> tuple[BusSpec, subprocess.Popen[bytes] | None]:
+    """The bus for a station of separate processes: ``--bus``, else vcan0 if it exists, else a new hub.
+
+    ``--bus unix`` or ``--bus remote`` (no channel) starts a hub of that kind.
+    """
+    if argument in ("unix", "remote"):
+        hub, arg = spawn_hub(argument, fifo_priority=fifo_priority)
+        spec = resolve_bus(arg, config.bus)
+        return BusSpec(spec.interface, spec.channel, spec.bitrate, f"a {argument} CAN hub started for it"), hub
     if argument:
         return resolve_bus(argument, config.bus), None
     if vcan_available("vcan0"):
         return BusSpec("socketcan", "vcan0", int(config.bus.bitrate), "vcan0 exists"), None
-    hub, arg = spawn_hub()
+    hub, arg = spawn_hub(fifo_priority=fifo_priority)
     spec = resolve_bus(arg, config.bus)
-    return BusSpec(spec.interface, spec.channel, spec.bitrate, "no vcan0: CAN hub on loopback"), hub
+    return BusSpec(spec.interface, spec.channel, spec.bitrate, "no vcan0: a unix-socket CAN hub"), hub
+
+
+def helper_priority(loop_priority: int | None, below: int) -> int | None:
+    """The SCHED_FIFO priority of a stand-in for hardware (sim, hub): ``below`` under the loop's."""
+    return max(1, loop_priority - below) if loop_priority else None
 
 
 def write_resolved_config(config: TitanConfig, directory: Path) -> Path:
@@ -95,17 +109,19 @@ class Station:
         sim_report: Path | None = None,
         lockstep: bool = False,
         rate: float | None = None,
+        realtime_priority: int | None = None,
         zenoh: bool = True,
         listen: list[str] | None = None,
         connect: list[str] | None = None,
         control_socket: str | None = None,
+        report: str | None = None,
     ) -> Station:
         hub = None
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
             spec = BusSpec("virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim")
         elif sim_process:
-            spec, hub = station_bus(bus_argument, config)
+            spec, hub = station_bus(bus_argument, config, helper_priority(realtime_priority, 5))
         else:
             spec = resolve_bus(bus_argument, config.bus)
         try:
@@ -124,15 +140,17 @@ class Station:
                 )
                 station.sim_thread.start()
             elif sim_process:
-                station._spawn_sim(lockstep, rate, sim_log, sim_report)
+                station._spawn_sim(lockstep, rate, sim_log, sim_report, helper_priority(realtime_priority, 10))
             if zenoh:
-                station.service = _start_service(station, listen, connect, control_socket)
+                station.service = _start_service(station, listen, connect, control_socket, report)
         except BaseException:
             station.close()
             raise
         return station
 
-    def _spawn_sim(self, lockstep: bool, rate: float | None, log: Path | None, report: Path | None) -> None:
+    def _spawn_sim(
+        self, lockstep: bool, rate: float | None, log: Path | None, report: Path | None, priority: int | None
+    ) -> None:
         self.workdir = Path(tempfile.mkdtemp(prefix="titan-station-"))
         argv = [*TITAN, "sim", "--bus", str(self.bus_spec), "--with-parent"]
         argv += ["--config", str(write_resolved_config(self.config, self.workdir))]
@@ -142,6 +160,8 @@ class Station:
             argv += ["--rate", str(rate)]
         if report:
             argv += ["--report", str(report)]
+        if priority:
+            argv += ["--fifo-priority", str(priority)]
         out = log.open("ab") if log is not None else None
         try:
             self.sim_proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=out)
@@ -196,10 +216,14 @@ class Station:
 
 
 def _start_service(
-    station: Station, listen: list[str] | None, connect: list[str] | None, control_socket: str | None
+    station: Station,
+    listen: list[str] | None,
+    connect: list[str] | None,
+    control_socket: str | None,
+    report: str | None,
 ) -> Any:
     from titan_driver.apps.driver_service import DriverService
 
     return DriverService.start(
-        station.config, station.driver, listen=listen, connect=connect, control_socket=control_socket
+        station.config, station.driver, listen=listen, connect=connect, control_socket=control_socket, report=report
     )

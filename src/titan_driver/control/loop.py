@@ -179,6 +179,21 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
     return lines
 
 
+def fifo(priority: int | None) -> str:
+    """SCHED_FIFO at ``priority`` for this process where permitted; says what it got (never raises).
+
+    For the station's stand-ins for hardware (the simulator, the CAN hub), a little below the loop's
+    priority: real servo processors and a real bus do not wait for the host's other processes either.
+    """
+    if not priority or not hasattr(os, "sched_setscheduler"):
+        return "SCHED_OTHER"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except (PermissionError, OSError) as exc:
+        return f"SCHED_OTHER (SCHED_FIFO not permitted: {exc.strerror})"
+    return f"SCHED_FIFO priority {priority}"
+
+
 class Pacer:
     """Paces a loop on wall time: the next start one period after the last, never a burst to catch up.
 

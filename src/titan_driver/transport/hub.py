@@ -161,7 +161,9 @@ def default_hub_path() -> str:
     return os.path.join(tempfile.gettempdir(), f"titan-can-{os.getpid()}-{uuid.uuid4().hex[:6]}.sock")
 
 
-def spawn_hub(kind: str = "unix", **popen: object) -> tuple[subprocess.Popen[bytes], str]:
+def spawn_hub(
+    kind: str = "unix", fifo_priority: int | None = None, **popen: object
+) -> tuple[subprocess.Popen[bytes], str]:
     """Start a hub process (it dies with its parent); returns it and the ``--bus`` argument to join it.
 
     ``kind``: ``unix`` (default) or ``remote`` (python-can-remote on 127.0.0.1).
@@ -176,6 +178,8 @@ def spawn_hub(kind: str = "unix", **popen: object) -> tuple[subprocess.Popen[byt
         bus = f"unix:{where}"
     else:
         raise BusError(f"unknown CAN hub kind {kind!r}: unix or remote")
+    if fifo_priority:
+        argv += ["--fifo-priority", str(fifo_priority)]
     proc = subprocess.Popen(  # type: ignore[call-overload]
         [sys.executable, "-m", "titan_driver.transport.hub", *argv], stdin=subprocess.DEVNULL, **popen
     )
@@ -193,8 +197,12 @@ def main(argv: list[str] | None = None) -> int:
     where = parser.add_mutually_exclusive_group(required=True)
     where.add_argument("--unix", metavar="PATH", help="the unix-socket hub at PATH (interface unix)")
     where.add_argument("--port", type=int, help="the python-can-remote hub on 127.0.0.1:PORT (interface remote)")
+    parser.add_argument("--fifo-priority", type=int, metavar="N", help="SCHED_FIFO priority where permitted")
     args = parser.parse_args(argv)
     die_with_parent()
+    if args.fifo_priority:
+        with contextlib.suppress(PermissionError, OSError):
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo_priority))
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())

@@ -2,7 +2,9 @@
 
 Loop -> side (one pipe): ``S`` a cycle's numbers (a fixed :data:`CYCLE` struct, ~350 bytes), ``X`` the
 slowly changing text state (mode, nodes, faults, pickled, sent only when it changed), ``E`` an event,
-``C`` the start-up message (configuration and settings). Side -> loop (the other pipe): ``K`` an operator
+``C`` the start-up message (configuration and settings), ``R``/``W`` the status and JR3 readings
+for the driver's ``--report`` file (the side encodes and writes it: 1.4 ms of JSON per report is not
+the loop's business). Side -> loop (the other pipe): ``K`` an operator
 command (a :mod:`titan_driver.wire.commands` object, already parsed and validated by the side).
 
 Each message is one ``os.write`` of at most ``PIPE_BUF`` bytes, so on the loop's non-blocking end a
@@ -28,6 +30,8 @@ force (N), torque (N m), fma threshold and value, fma tripped bits, loop rate (H
 worst cycle (s), bus load (0..1), have_wrench."""
 
 SNAPSHOT, TEXT, EVENT, CONFIG, COMMAND = b"S"[0], b"X"[0], b"E"[0], b"C"[0], b"K"[0]
+REPORT, WRENCH = b"R"[0], b"W"[0]
+"""The driver's status for its ``--report`` file, and JR3 readings for it (the side writes the JSON)."""
 
 
 def frame(kind: int, body: bytes) -> bytes:

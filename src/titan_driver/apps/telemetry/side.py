@@ -12,6 +12,8 @@ for SIGTERM when its parent dies.
 
 from __future__ import annotations
 
+import collections
+import json
 import logging
 import math
 import os
@@ -72,6 +74,8 @@ class TelemetrySide:
         self._last_q: list[float] | None = None
         self._last_stamp = 0.0
         self.latest: StationSnapshot | None = None
+        self.report_path: str | None = start.get("report")
+        self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=200)
 
     def _forward(self, command: object) -> None:
         """A zenoh thread: an accepted command goes to the loop (applied at its next cycle boundary)."""
@@ -93,6 +97,12 @@ class TelemetrySide:
             self._received += 1
             if self._received % self._status_every == 1 or self._status_every == 1:
                 pub.publish_status(snap)
+        elif kind == link.WRENCH:
+            self._wrench.extend(pickle.loads(body))
+        elif kind == link.REPORT:
+            if self.report_path:
+                status = pickle.loads(body)
+                write_json(self.report_path, {**status, "recent_wrench": list(self._wrench)})
         elif kind == link.TEXT:
             self._text = pickle.loads(body)
         elif kind == link.EVENT:
@@ -149,6 +159,14 @@ class TelemetrySide:
             bus_load=load,
             console_present=self.service.console_present,
         )
+
+
+def write_json(path: str, data: dict[str, Any]) -> None:
+    """Atomically: a reader never sees half a file."""
+    tmp = f"{path}.tmp"
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1)
+    os.replace(tmp, path)
 
 
 def _read_start(fd: int) -> dict[str, Any]:

@@ -25,6 +25,8 @@ from typing import Any
 from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, config_from_args
 
 TITAN = [sys.executable, "-m", "titan_driver.apps.cli.main"]
+LOOP_PRIORITY = 50
+"""The driver's default SCHED_FIFO priority; the simulator and the hub run a little below it."""
 STOP_GRACE = 1.5
 """s the station's processes get after SIGTERM before SIGKILL (all stopped within 3 s)."""
 
@@ -89,7 +91,7 @@ def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from titan_driver.apps.station import station_bus, write_resolved_config
+    from titan_driver.apps.station import helper_priority, station_bus, write_resolved_config
 
     config = config_from_args(args)
     workdir = Path(tempfile.mkdtemp(prefix="titan-demo-"))
@@ -109,12 +111,13 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGHUP, signal.SIGTERM):
         signal.signal(sig, on_signal)
     try:
-        spec, hub = station_bus(args.bus, config)
+        spec, hub = station_bus(args.bus, config, helper_priority(LOOP_PRIORITY, 5))
         if hub is not None:
             children.add(hub)
         print(f"titan demo: CAN bus {spec} ({spec.source})", file=sys.stderr, flush=True)
         common = ["--config", str(write_resolved_config(config, workdir))]
         sim_cmd = [*TITAN, "sim", "--bus", str(spec), "--with-parent", *common]
+        sim_cmd += ["--fifo-priority", str(helper_priority(LOOP_PRIORITY, 10))]
         driver_cmd = [*TITAN, "driver", "--bus", str(spec), "--with-parent", *common]
         driver_cmd += ["--control-socket", str(socket), "--start-mode", "cartesian"]
         if args.rate:

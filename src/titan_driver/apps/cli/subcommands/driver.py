@@ -120,12 +120,14 @@ def _run(args: argparse.Namespace) -> int:
         sim_process=args.sim,
         sim_log=args.sim_log,
         sim_report=args.sim_report,
+        realtime_priority=None if args.no_realtime else (args.fifo_priority or None),
         lockstep=args.lockstep,
         rate=args.rate,
         zenoh=not args.no_zenoh,
         listen=args.listen,
         connect=args.connect,
         control_socket=args.control_socket,
+        report=str(args.report) if args.report else None,
     )
     driver = station.driver
     if args.events:
@@ -174,24 +176,34 @@ def _run(args: argparse.Namespace) -> int:
                     driver.move_joints(target)
                 except TitanError as exc:
                     driver.emit("command_rejected", command="move", reason=str(exc))
+        if not args.report:
+            return
         w = driver.jr3.wrench
-        if args.report and w is not None and (not recent_wrench or recent_wrench[-1]["stamp"] != w.stamp):
-            recent_wrench.append(
-                {"stamp": round(w.stamp, 6), "counter": w.counter, "force": list(w.force), "torque": list(w.torque)}
-            )
-        if args.report and time.monotonic() - last_report[0] > 0.25:
+        if w is not None and (not recent_wrench or recent_wrench[-1]["stamp"] != w.stamp):
+            entry = {"stamp": round(w.stamp, 6), "counter": w.counter, "force": list(w.force), "torque": list(w.torque)}
+            recent_wrench.append(entry)
+            new_wrench.append(entry)
+        if time.monotonic() - last_report[0] > 0.25:
             last_report[0] = time.monotonic()
-            _write_report(args.report, report())
+            service = station.service
+            # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
+            # would cost the loop its period at 500 Hz); without one, here.
+            if service is None or not service.send_report(report(with_wrench=False), new_wrench):
+                _write_report(args.report, report())
+            new_wrench.clear()
 
-    def report() -> dict[str, object]:
+    new_wrench: list[dict[str, object]] = []
+
+    def report(with_wrench: bool = True) -> dict[str, object]:
         service = station.service
         return {
             **driver.status(),
-            "recent_wrench": list(recent_wrench),
+            **({"recent_wrench": list(recent_wrench)} if with_wrench else {}),
             "loop_timing": {
                 "missed_periods": getattr(getattr(driver, "pacer", None), "missed_periods", 0),
                 "gc_passes_between_cycles": getattr(getattr(driver, "pacer", None), "collections", 0),
                 "cycles": driver.stats.cycles,
+                "missed_replies": driver.missed_replies,
                 "deadline_misses": driver.stats.deadline_misses,
                 "worst_cycle_s": driver.stats.worst_cycle,
                 "wakeup_lateness_s": driver.stats.lateness_percentiles(),

@@ -41,6 +41,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="exit when the parent process dies (how `titan driver --sim` and `titan demo` start it)",
     )
+    parser.add_argument(
+        "--fifo-priority", type=int, metavar="N",
+        help="SCHED_FIFO priority where permitted (`titan driver --sim` and `titan demo` give the loop's - 10)",
+    )  # fmt: skip
     parser.set_defaults(func=_run)
 
 
@@ -52,6 +56,9 @@ def _run(args: argparse.Namespace) -> int:
         from titan_driver.transport.hub import die_with_parent
 
         die_with_parent()
+    from titan_driver.control.loop import fifo
+
+    scheduler = fifo(args.fifo_priority)
     config = config_from_args(args)
     spec = bus_spec_from_args(args, config)
     bus = open_bus(spec)
@@ -62,7 +69,7 @@ def _run(args: argparse.Namespace) -> int:
     clock = "lockstep" if args.lockstep else "real time"
     print(
         f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
-        f"{args.seed if args.seed is not None else config.sim.seed}",
+        f"{args.seed if args.seed is not None else config.sim.seed}, {scheduler}",
         file=sys.stderr,
         flush=True,
     )
