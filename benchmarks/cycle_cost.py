@@ -118,7 +118,11 @@ def measure(approach: str) -> dict[str, Any]:
     drops0 = sum(d.network.drops.as_dict().values())
     wall = np.empty(CYCLES)
     cpu = np.empty(CYCLES)
+    # as in the loop's process (control.loop.apply_realtime): garbage collection frozen after start-up and
+    # off inside cycles (the pacer runs young-generation passes between cycles, where there is slack)
     gc.collect()
+    gc.freeze()
+    gc.disable()
     for i in range(WARMUP + CYCLES):
         d.set_cartesian_rate(rates)
         c0 = time.thread_time_ns()
@@ -129,6 +133,10 @@ def measure(approach: str) -> dict[str, Any]:
         if i >= WARMUP:
             wall[i - WARMUP] = t1 - t0
             cpu[i - WARMUP] = c1 - c0
+        if i % 10 == 9:
+            gc.collect(0)  # between cycles, untimed
+    gc.enable()
+    gc.unfreeze()
     if d.mode.value != "cartesian":
         raise RuntimeError(f"the {approach} replay left cartesian mode: {d.status()['mode']}")
     bus.shutdown()
@@ -149,7 +157,8 @@ def measure(approach: str) -> dict[str, Any]:
 
 def main() -> None:
     print(f"cycle_cost: ArmDriver.cycle() in cartesian mode, 6 DOF, replaying recorded frames ({CYCLES} cycles)")
-    print("  (cpu: the thread's CPU time per cycle; wall: perf_counter, includes preemption by other processes)")
+    print("  (cpu: the thread's CPU time per cycle; wall: perf_counter, includes preemption by other processes;")
+    print("   gc frozen after start-up and off inside cycles, as in the loop's process)")
     for approach in ("position", "torque"):
         r = measure(approach)
         print(

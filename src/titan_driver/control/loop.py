@@ -125,10 +125,13 @@ class RealtimeSettings:
     gc_slack: float = 0.5
     switch_interval: float = 0.0005
     """sys.setswitchinterval while other threads exist in the process (s)."""
+    spin: float = 0.0
+    """s before each deadline spent yielding instead of sleeping. 0 with SCHED_FIFO and a 1 us timer slack
+    (the kernel's timer wakes the loop on time); a spin of 0.2 ms cost 20 % of a core at 1 kHz here."""
 
     @classmethod
     def off(cls) -> RealtimeSettings:
-        return cls(fifo_priority=None, pin=False, gc_freeze=False, gc_in_cycles=True, switch_interval=0.0)
+        return cls(fifo_priority=None, pin=False, gc_freeze=False, gc_in_cycles=True, switch_interval=0.0, spin=SPIN)
 
 
 def apply_realtime(settings: RealtimeSettings) -> list[str]:
@@ -145,6 +148,18 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
             )
     else:
         lines.append("scheduler: left as is (SCHED_OTHER)")
+    if sys.platform.startswith("linux"):
+        try:
+            import ctypes
+
+            pr_set_timerslack = 29
+            ok = ctypes.CDLL(None).prctl(pr_set_timerslack, 1000, 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            ok = False
+        lines.append(
+            f"timers: {'1 us slack' if ok else 'default slack'}; "
+            + (f"spin {settings.spin * 1e6:.0f} us before each deadline" if settings.spin else "no spin")
+        )
     if settings.pin and hasattr(os, "sched_setaffinity"):
         allowed = sorted(os.sched_getaffinity(0))
         cpu = settings.cpu if settings.cpu is not None else allowed[-1]
@@ -224,7 +239,7 @@ class Pacer:
         if not s.gc_in_cycles and self.next_start - now > s.gc_slack * period and gc.get_count()[0] > 200:
             gc.collect(0)
             self.collections += 1
-        sleep_until(self.next_start)
+        sleep_until(self.next_start, s.spin)
         self.stats.record_wakeup(time.monotonic() - self.next_start)
 
     def reset(self) -> None:
