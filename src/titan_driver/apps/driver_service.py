@@ -61,6 +61,8 @@ class DriverService:
         self.driver = driver
         self.settings = settings
         self.report_path = report
+        self.fifo_priority: int | None = None
+        """SCHED_FIFO priority of the side (below the loop's): fresh telemetry on a loaded machine."""
         self._every = max(1, round(driver.rate / config.telemetry.telemetry_rate))
         self._count = 0
         self.proc: subprocess.Popen[bytes] | None = None
@@ -86,6 +88,7 @@ class DriverService:
         connect: list[str] | None = None,
         control_socket: str | None = None,
         report: str | None = None,
+        fifo_priority: int | None = None,
     ) -> DriverService:
         settings = ServiceSettings.from_config(
             config,
@@ -94,6 +97,7 @@ class DriverService:
             control_socket=control_socket,
         )
         service = cls(config, driver, settings, report)
+        service.fifo_priority = fifo_priority
         service._spawn()
         return service
 
@@ -119,6 +123,7 @@ class DriverService:
             "approach": self.config.control.approach,
             "parent": os.getpid(),
             "report": self.report_path,
+            "fifo_priority": self.fifo_priority,
         }
         link.write_all(self._out, link.frame_object(link.CONFIG, start))
         # The side answers with one byte once its sessions are open (or dies saying why on stderr).

@@ -142,7 +142,9 @@ class Station:
             elif sim_process:
                 station._spawn_sim(lockstep, rate, sim_log, sim_report, helper_priority(realtime_priority, 10))
             if zenoh:
-                station.service = _start_service(station, listen, connect, control_socket, report)
+                station.service = _start_service(
+                    station, listen, connect, control_socket, report, helper_priority(realtime_priority, 20)
+                )
         except BaseException:
             station.close()
             raise
@@ -221,9 +223,16 @@ def _start_service(
     connect: list[str] | None,
     control_socket: str | None,
     report: str | None,
+    fifo_priority: int | None,
 ) -> Any:
     from titan_driver.apps.driver_service import DriverService
 
     return DriverService.start(
-        station.config, station.driver, listen=listen, connect=connect, control_socket=control_socket, report=report
+        station.config,
+        station.driver,
+        listen=listen,
+        connect=connect,
+        control_socket=control_socket,
+        report=report,
+        fifo_priority=fifo_priority,
     )

@@ -198,6 +198,9 @@ def main(argv: list[str] | None = None) -> int:
         signal.signal(sig, on_signal)
     start = _read_start(in_fd)
     reader: link.Reader = start.pop("_reader")
+    from titan_driver.control.loop import fifo
+
+    fifo(start.get("fifo_priority"))
     side = TelemetrySide(start, out_fd)
     try:
         side.service.start()
