@@ -1,0 +1,113 @@
+"""The cross-process CAN bus of machines without vcan0: the unix-socket hub and its python-can interface.
+
+Real processes: the hub runs as ``python -m titan_driver.transport.hub``; the clients are python-can buses.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from titan_driver.transport.hub import spawn_hub
+from titan_driver.transport.network import BusNetwork
+
+
+@pytest.fixture(params=["unix", "remote"])
+def hub(request):
+    proc, bus = spawn_hub(request.param)
+    interface, channel = bus.split(":", 1)
+    yield interface, channel, proc
+    proc.kill()
+    proc.wait()
+
+
+def recv_id(bus: can.BusABC, can_id: int, timeout: float = 2.0) -> can.Message:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = bus.recv(0.1)
+        if msg is not None and msg.arbitration_id == can_id:
+            return msg
+    raise AssertionError(f"no frame 0x{can_id:X} within {timeout} s")
+
+
+def test_every_other_client_gets_each_frame_with_its_fields(hub) -> None:
+    interface, channel, _ = hub
+    a, b, c = (can.Bus(interface=interface, channel=channel) for _ in range(3))
+    try:
+        time.sleep(0.1)
+        a.send(can.Message(arbitration_id=0x181, data=bytes(range(7)), is_extended_id=False))
+        for other in (b, c):
+            got = recv_id(other, 0x181)
+            assert bytes(got.data) == bytes(range(7)) and got.dlc == 7 and not got.is_extended_id
+        a.send(can.Message(arbitration_id=0x1ABCDE0, data=b"\x01", is_extended_id=True))
+        assert recv_id(b, 0x1ABCDE0).is_extended_id
+        assert a.recv(0.2) is None, "a sender does not get its own frame back"
+    finally:
+        for bus in (a, b, c):
+            bus.shutdown()
+
+
+def test_a_dead_hub_makes_a_silent_bus_not_an_exception_or_a_hang(hub) -> None:
+    interface, channel, proc = hub
+    net = BusNetwork(can.Bus(interface=interface, channel=channel))
+    proc.kill()
+    proc.wait()
+    t0 = time.monotonic()
+    assert net.poll(0.3) == 0
+    net.send(0x080)  # the SYNC of a driver on a dead bus: dropped, no exception
+    assert net.dead is not None, "the network must say its bus is gone"
+    assert time.monotonic() - t0 < 1.0
+    assert net.poll_until(lambda: False, 0.1) is False
+    net.shutdown()
+
+
+def test_a_client_that_dies_leaves_the_others_talking(hub) -> None:
+    interface, channel, _ = hub
+    a, b = can.Bus(interface=interface, channel=channel), can.Bus(interface=interface, channel=channel)
+    garbage = subprocess.Popen(
+        [sys.executable, "-c", GARBAGE, interface, channel], stdin=subprocess.DEVNULL, stdout=subprocess.PIPE
+    )
+    try:
+        assert garbage.stdout is not None and garbage.stdout.readline().strip() == b"sent"
+        assert recv_id(b, 0x7FF).dlc == 8
+        garbage.kill()
+        garbage.wait()
+        a.send(can.Message(arbitration_id=0x123, data=b"ok", is_extended_id=False))
+        assert bytes(recv_id(b, 0x123).data) == b"ok"
+    finally:
+        a.shutdown()
+        b.shutdown()
+        garbage.kill()
+        garbage.wait()
+
+
+GARBAGE = """
+import sys, time, can
+bus = can.Bus(interface=sys.argv[1], channel=sys.argv[2])
+time.sleep(0.2)
+for i in range(50):
+    bus.send(can.Message(arbitration_id=0x7FF, data=bytes([0xFF] * 8), is_extended_id=False))
+print("sent", flush=True)
+time.sleep(60)
+"""
+
+
+def test_lockstep_across_processes_on_the_hub(tmp_path: Path) -> None:
+    """``titan driver --sim --lockstep``: simulator and driver in two processes, one period per SYNC."""
+    report = tmp_path / "driver.json"
+    subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--lockstep", "--no-zenoh",
+         "--duration", "3", "--report", str(report)],
+        check=True, stdin=subprocess.DEVNULL, capture_output=True, timeout=120,
+    )  # fmt: skip
+    status = json.loads(report.read_text())
+    assert status["loop"]["cycles"] == 150, "3 s of driver time at 50 Hz in lockstep is exactly 150 cycles"
+    assert status["mode"] == "hold", f"the lockstep station came up: {status['mode']} {status['fault']}"
+    assert status["bus_spec"].startswith(("unix:", "socketcan:"))
+    assert status["loop_timing"]["missed_replies"] == 0
