@@ -6,7 +6,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-NAMES = ("sim_speed", "cycle_cost", "telemetry_cost", "bus_rtt")
+NAMES = ("sim_speed", "cycle_cost", "bus_rtt")
 
 
 def main(argv: list[str]) -> int:
