@@ -41,7 +41,6 @@ from titan_driver.wire.commands import (
     ModeCommand,
     RateCommand,
     ReleaseCommand,
-    describe,
 )
 
 log = logging.getLogger(__name__)
@@ -297,8 +296,8 @@ class DriverService:
             self.commands_applied += 1
         except TitanError as exc:
             self.commands_rejected += 1
-            info = {"source": "console", "reason": str(exc), **describe(command)}  # type: ignore[arg-type]
-            self._write(link.frame_object(link.EVENT, (time.time(), "command_rejected", None, info)))
+            # the side says so (command_rejected event, and the commands topic a recorder keeps)
+            self._write(link.frame_object(link.REJECTED, (command, str(exc))))
 
     def _set_mode(self, mode: str) -> None:
         d = self.driver

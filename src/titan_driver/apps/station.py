@@ -115,7 +115,9 @@ class Station:
         connect: list[str] | None = None,
         control_socket: str | None = None,
         report: str | None = None,
+        on_bus: Callable[[BusSpec], None] | None = None,
     ) -> Station:
+        """``on_bus`` is called with the chosen bus before anything joins it (a recorder's listener)."""
         hub = None
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
@@ -125,6 +127,8 @@ class Station:
         else:
             spec = resolve_bus(bus_argument, config.bus)
         try:
+            if on_bus is not None:
+                on_bus(spec)
             network = BusNetwork(open_bus(spec))
             station = cls(config, spec, ArmDriver(config, network, lockstep=lockstep, rate=rate), hub_proc=hub)
         except BaseException:

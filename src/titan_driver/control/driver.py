@@ -425,12 +425,18 @@ class ArmDriver:
 
         pairs = list(zip(self.nodes, fresh_before, strict=True))
         operational = NodeState.OPERATIONAL
+        # In lockstep the JR3's reading of this SYNC is awaited too: it follows the servo frames, and
+        # whether the final poll caught it was a race between threads, so the same feedback could give
+        # different commands (seen by the recorder's bit-exact regression). In real time it stays optional;
+        # a stale JR3 is not awaited (its loss is the stale check's business, not a reply timeout's).
+        jr3 = self.jr3
+        wrench_before = jr3.wrench if self.lockstep and jr3.ready and not jr3.stale() else False
 
         def complete() -> bool:  # called once per frame received: a plain loop, no generator
-            for n, f in pairs:  # noqa: SIM110
+            for n, f in pairs:
                 if n.cycles_fresh <= f and n.state == operational:
                     return False
-            return True
+            return wrench_before is False or jr3.wrench is not wrench_before
 
         waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
         if not waiting:

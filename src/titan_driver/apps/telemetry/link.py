@@ -30,7 +30,7 @@ force (N), torque (N m), fma threshold and value, fma tripped bits, loop rate (H
 worst cycle (s), bus load (0..1), have_wrench."""
 
 SNAPSHOT, TEXT, EVENT, CONFIG, COMMAND = b"S"[0], b"X"[0], b"E"[0], b"C"[0], b"K"[0]
-REPORT, WRENCH = b"R"[0], b"W"[0]
+REPORT, WRENCH, REJECTED = b"R"[0], b"W"[0], b"J"[0]
 """The driver's status for its ``--report`` file, and JR3 readings for it (the side writes the JSON)."""
 
 

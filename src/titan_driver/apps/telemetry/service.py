@@ -44,6 +44,9 @@ from titan_driver.wire.snapshot import StationSnapshot
 
 log = logging.getLogger(__name__)
 
+INCIDENT_TOPIC = "recorder/incident"
+"""Where the recorder says it wrote an incident file; the driver re-publishes it on ``events``."""
+
 REMOTE_REJECT_REASON = "commands are taken only on the local control endpoint; this peer is read-only"
 
 
@@ -160,6 +163,7 @@ class TelemetryService:
                 self._declared.append(session.declare_queryable(self.keys.config, self._answer_config))
             self._declared.append(self.control.declare_subscriber(self.keys.cmd_all, self._control_command))
             self._declared.append(self.public.declare_subscriber(self.keys.cmd_all, self._remote_command))
+            self._declared.append(self.public.declare_subscriber(self.keys.topic(INCIDENT_TOPIC), self._incident))
             self.console = ConsoleWatch(self.control, self.keys, self._console_changed)
             if self._publisher_thread:
                 self.publisher.start()
@@ -218,6 +222,12 @@ class TelemetryService:
     def reject(self, command: Command, reason: str) -> None:
         """The driver refused an accepted-looking command (e.g. release while faulted): say so."""
         self.event("command_rejected", source="console", reason=reason, **describe(command))
+        self._note_command(source="console", accepted=False, reason=reason, by="driver", **describe(command))
+
+    def _note_command(self, **fields: Any) -> None:
+        """Every operator command on ``commands`` (for the recorder), from any thread; never blocks."""
+        if self.publisher is not None:
+            self.publisher.command(time.time(), **fields)
 
     @property
     def console_present(self) -> bool:
@@ -251,8 +261,10 @@ class TelemetryService:
             command = parse_command(kind, sample.payload.to_bytes(), self.settings.limits)
         except CommandRejected as exc:
             self.event("command_rejected", source="console", key=key, reason=str(exc))
+            self._note_command(source="console", accepted=False, key=key, reason=str(exc))
             return
         self._deliver(command)
+        self._note_command(source="console", accepted=True, **describe(command))
         if not isinstance(command, RateCommand):
             self.event("command_accepted", source="console", **describe(command))
 
@@ -266,6 +278,17 @@ class TelemetryService:
                 return
             self._reject_log[key] = (now, 0)
         self.event("command_rejected", source="remote", key=key, reason=REMOTE_REJECT_REASON, suppressed=suppressed)
+        self._note_command(source="remote", accepted=False, key=key, reason=REMOTE_REJECT_REASON)
+
+    def _incident(self, sample: zenoh.Sample) -> None:
+        """The recorder (its own process, a peer) wrote an incident file: list it among the driver's events."""
+        try:
+            body = payloads.decode(sample.payload.to_bytes())
+            cause, file = str(body["cause"])[:64], str(body["file"])[:512]
+        except (ValueError, KeyError, TypeError):
+            log.warning("undecodable incident note on %s", sample.key_expr)
+            return
+        self.event("incident", source="recorder", cause=cause, file=file)
 
     def _console_changed(self, alive: bool) -> None:
         if alive:

@@ -97,6 +97,9 @@ class TelemetrySide:
             self._received += 1
             if self._received % self._status_every == 1 or self._status_every == 1:
                 pub.publish_status(snap)
+        elif kind == link.REJECTED:
+            command, reason = pickle.loads(body)
+            self.service.reject(command, reason)
         elif kind == link.WRENCH:
             self._wrench.extend(pickle.loads(body))
         elif kind == link.REPORT:

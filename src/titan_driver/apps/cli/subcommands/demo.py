@@ -43,6 +43,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         "--report-dir", type=Path, metavar="DIR",
         help="keep the driver's and the simulator's status in DIR/driver.json and DIR/sim.json",
     )  # fmt: skip
+    parser.add_argument("--record", metavar="DIR", help="record the session into DIR (`titan record`, its own process)")
     parser.set_defaults(func=_run)
 
 
@@ -125,6 +126,8 @@ def _run(args: argparse.Namespace) -> int:
             sim_cmd += ["--rate", str(args.rate)]
         if args.listen:
             driver_cmd += ["--listen", args.listen]
+        if args.record:
+            driver_cmd += ["--record", args.record]
         if args.report_dir:
             args.report_dir.mkdir(parents=True, exist_ok=True)
             driver_cmd += ["--report", str(args.report_dir / "driver.json")]

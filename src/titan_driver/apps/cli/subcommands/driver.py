@@ -83,6 +83,13 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         default="hold",
         help="the mode to enter once every node is ready (default: hold)",
     )
+    parser.add_argument(
+        "--record", type=Path, metavar="DIR",
+        help="start `titan record` as a separate process writing into DIR (CAN log + MCAP; black box on)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--black-box", action="store_true", help="start `titan record --black-box-only` (incident files only)"
+    )
     parser.set_defaults(func=_run)
 
 
@@ -130,6 +137,16 @@ def _run(args: argparse.Namespace) -> int:
         report=str(args.report) if args.report else None,
     )
     driver = station.driver
+    recorder = None
+    if args.record or args.black_box:
+        from titan_driver.apps.recorder.spawn import spawn_recorder
+
+        recorder = spawn_recorder(
+            config_files=args.config,
+            directory=args.record,
+            bus=None if station.bus_spec.is_virtual else str(station.bus_spec),
+            connect=list(args.listen or config.telemetry.listen),
+        )
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = threading.Event()
@@ -233,6 +250,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             _write_report(args.report, report())
         station.close()
+        if recorder is not None:
+            recorder.stop()
     return 0
 
 
