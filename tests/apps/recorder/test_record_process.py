@@ -13,10 +13,10 @@ from pathlib import Path
 
 import zenoh
 from telemetry_source import TelemetrySource, free_port
-from titan_driver.apps.telemetry.endpoints import open_session
 
 from titan_driver.apps.recorder.reading import read_mcap
 from titan_driver.apps.telemetry import ServiceSettings
+from titan_driver.wire.endpoints import open_session
 
 TITAN = [sys.executable, "-m", "titan_driver.apps.cli.main"]
 MAX_LOSS = 0.100  # s: the bound
@@ -193,10 +193,9 @@ def test_the_recorder_outlives_a_killed_driver(tmp_path: Path) -> None:
 
 
 def test_operator_commands_are_recorded_with_source_and_verdict(tmp_path: Path) -> None:
-    from titan_driver.apps.telemetry.commands import command_payload
-    from titan_driver.apps.telemetry.endpoints import open_control_client
-
     from titan_driver.apps.telemetry import ArmKeys, RateCommand
+    from titan_driver.wire.commands import command_payload
+    from titan_driver.wire.endpoints import open_control_client
 
     sock = tmp_path / "run" / "s.sock"
     settings = ServiceSettings(arm="arm0", listen=(f"tcp/127.0.0.1:{free_port()}",), control_socket=str(sock))

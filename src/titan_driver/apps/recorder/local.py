@@ -17,10 +17,10 @@ from typing import Any
 
 from titan_driver.apps.recorder.core import Recorder
 from titan_driver.apps.recorder.files import describe_config
-from titan_driver.apps.telemetry import payloads
-from titan_driver.apps.telemetry.keys import ArmKeys
 from titan_driver.config import resolved_dict
 from titan_driver.transport.bus import BusSpec, open_bus
+from titan_driver.wire import payloads
+from titan_driver.wire.keys import ArmKeys
 
 
 class _LocalTelemetry:
@@ -90,13 +90,13 @@ class LocalRecording:
         return cls(cfg, spec, directory, black_box)
 
     def attach(self, station: Any) -> None:
-        from titan_driver.apps.driver_service import DriverService
+        from titan_driver.apps.local_service import LocalDriverService
 
         cfg = self.config
         status_every = round(float(cfg.telemetry.telemetry_rate) / float(cfg.telemetry.status_rate))
         self.clock = station.driver.clock
         self.telemetry = _LocalTelemetry(self.recorder, self.keys, status_every, self.clock, self.epoch)
-        self.service = DriverService(cfg, station.driver, self.telemetry)  # type: ignore[arg-type]
+        self.service = LocalDriverService(cfg, station.driver, self.telemetry)  # type: ignore[arg-type]
 
     def on_cycle(self, driver: Any) -> None:
         if self.service is not None:

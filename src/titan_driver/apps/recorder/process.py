@@ -19,10 +19,10 @@ import zenoh
 
 from titan_driver.apps.recorder.core import Recorder
 from titan_driver.apps.recorder.files import describe_config
-from titan_driver.apps.telemetry.endpoints import close_quietly, open_session
-from titan_driver.apps.telemetry.keys import ArmKeys
 from titan_driver.apps.telemetry.service import INCIDENT_TOPIC
 from titan_driver.transport.bus import BusSpec, open_bus
+from titan_driver.wire.endpoints import close_quietly, open_session
+from titan_driver.wire.keys import ArmKeys
 
 log = logging.getLogger(__name__)
 

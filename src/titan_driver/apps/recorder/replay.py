@@ -20,9 +20,9 @@ import can
 import zenoh
 
 from titan_driver.apps.recorder.reading import Recording
-from titan_driver.apps.telemetry.endpoints import close_quietly, open_control_listener, open_session
-from titan_driver.apps.telemetry.keys import ArmKeys
 from titan_driver.errors import CommandRejected
+from titan_driver.wire.endpoints import close_quietly, open_control_listener, open_session
+from titan_driver.wire.keys import ArmKeys
 
 log = logging.getLogger(__name__)
 

@@ -71,7 +71,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"titan replay: {sent} frames of {path} onto {args.to_bus}", file=sys.stderr)
         return 0
     from titan_driver.apps.recorder.replay import ReplayServer
-    from titan_driver.apps.telemetry.endpoints import control_socket_path
+    from titan_driver.wire.endpoints import control_socket_path
 
     config = None
     rec = read_any(args.file)
