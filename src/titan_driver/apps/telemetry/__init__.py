@@ -1,7 +1,9 @@
-"""Zenoh telemetry and the operator command endpoint of the driver service.
+"""Zenoh telemetry and the operator command endpoint of the driver service: the telemetry side's code.
 
-The driver fills a :class:`StationSnapshot` each cycle and hands it to :class:`TelemetryService`;
-accepted operator commands come back through :meth:`TelemetryService.drain_commands`.
+The side (:mod:`titan_driver.apps.telemetry.side`, its own process) turns each cycle the loop sends
+through :mod:`~titan_driver.apps.telemetry.link` into a :class:`StationSnapshot` and publishes it with
+:class:`TelemetryService`; accepted operator commands go back to the loop. The wire schema itself
+(keys, payloads, commands) is :mod:`titan_driver.wire`; the names are re-exported here.
 """
 
 from titan_driver.apps.telemetry.service import ServiceSettings, TelemetryService
