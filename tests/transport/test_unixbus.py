@@ -53,6 +53,8 @@ def test_every_other_client_gets_each_frame_with_its_fields(hub) -> None:
             bus.shutdown()
 
 
+# python-can-remote's bus, shut down on a dead socket, raises once more from its __del__ (its own bug)
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_a_dead_hub_makes_a_silent_bus_not_an_exception_or_a_hang(hub) -> None:
     interface, channel, proc = hub
     net = BusNetwork(can.Bus(interface=interface, channel=channel))
