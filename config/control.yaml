@@ -36,5 +36,15 @@ control:
     phase_margin_deg: 30
   rate_limits: [2 in/s, 2 in/s, 2 in/s, 10 deg/s, 10 deg/s, 10 deg/s]
   joint_jog_limit: 10 deg/s
+  # Operator limits (console and control socket): 50 lbf keeps FMA supervision meaningful (the thesis ran
+  # 10 and 20 lbf; the JR3's Z rating is 4000 lbf); moments: 50 lbf at the 0.22 m tool lever.
+  limits:
+    fma_max: [50 lbf, 50 lbf, 50 lbf, 50 N*m, 50 N*m, 50 N*m]
+    max_move_speed_fraction: 1.0
+    # A release asks for confirmation beyond this (the servos would drive the joint back to its command).
+    # The simulated servos lag a full-speed joint move by up to 3.4 deg: a fault in the middle of one
+    # leaves that much, and its release is confirmed.
+    release_confirm_distance: 2 deg
+  rejected_frames_freeze: 5   # cyclic frames of one node (or the JR3) rejected in a row -> freeze
   rate_expiry: 200 ms
   parameter_ramp_time: 500 ms

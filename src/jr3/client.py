@@ -26,6 +26,11 @@ from titan_driver.protocol.ids import Jr3Op
 from titan_driver.transport.drops import DropReason
 from titan_driver.transport.network import BusNetwork
 
+SATURATION_FRACTION = 0.95
+"""Counts at or beyond this fraction of full scale count as saturated: the board subtracts its zero offset (a
+few % of full scale at power-on) from the transducer's clipped counts, so a saturated axis reads full scale
+minus the offset, and never full scale itself."""
+
 
 class Jr3Phase(enum.Enum):
     PING = "ping"
@@ -74,6 +79,7 @@ class Jr3Client:
         stale_timeout: float,
         reply_timeout: float = 0.5,
         on_event: Callable[[str, dict[str, object]], None] | None = None,
+        zero_allowed: Callable[[], bool] | None = None,
     ) -> None:
         self.network = network
         self.frames = Jr3Frames(node_id)
@@ -83,6 +89,10 @@ class Jr3Client:
         self.stale_timeout = stale_timeout
         self.reply_timeout = reply_timeout
         self._on_event = on_event or (lambda kind, info: None)
+        self.zero_allowed = zero_allowed or (lambda: True)
+        """Whether a (re-)initialisation may zero the offsets; the driver says no in cartesian mode."""
+        self.rejected_in_a_row = 0
+        self.fault_reason: str | None = None
         self.phase = Jr3Phase.PING
         self.sensor_state: Jr3State | None = None
         self.force_full_scales: tuple[int, int, int] | None = None
@@ -120,10 +130,17 @@ class Jr3Client:
         if self.phase == Jr3Phase.RUNNING:
             return
         if self.phase == Jr3Phase.SETTLE:
-            if now >= self._settle_until:
-                self.phase = Jr3Phase.ZERO
-            else:
+            if now < self._settle_until:
                 return
+            if not self.zero_allowed():  # keep the offsets: the tool may be in contact
+                self.phase = Jr3Phase.RUNNING
+                self._waiting_since = None
+                self.initialisations += 1
+                self._on_event(
+                    "jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations, "zeroed": False}
+                )
+                return
+            self.phase = Jr3Phase.ZERO
         if self._waiting_since is not None:
             if now - self._waiting_since < self.reply_timeout:
                 return
@@ -196,7 +213,7 @@ class Jr3Client:
         if not self.ready or self.force_full_scales is None or self.moment_full_scales is None:
             self.network.drops.drop(msg.arbitration_id, DropReason.STALE_NODE, "JR3 data before start-up finished")
             return
-        limit = FULL_SCALE_COUNTS
+        limit = SATURATION_FRACTION * FULL_SCALE_COUNTS
         saturated = tuple(abs(c) >= limit for c in (*f, *m))
         self.wrench = Wrench(
             counts_to_forces(f, self.force_full_scales),

@@ -32,9 +32,10 @@ from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import ServiceSettings
 from titan_driver.config import resolved_dict
 from titan_driver.config.models import TitanConfig
-from titan_driver.control.driver import ArmDriver, Event, Mode
-from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.control.driver import MODES, ArmDriver, Event, Mode
+from titan_driver.errors import TitanError
 from titan_driver.wire.commands import (
+    CommandLimits,
     ConsoleLost,
     FmaThresholdCommand,
     FreezeCommand,
@@ -45,7 +46,6 @@ from titan_driver.wire.commands import (
 
 log = logging.getLogger(__name__)
 
-MODES = ("joint", "cartesian")
 START_TIMEOUT = 30.0
 """s for the telemetry side to open its sessions and say it is ready."""
 
@@ -119,6 +119,7 @@ class DriverService:
             "settings": self.settings,
             "resolved": resolved_dict(self.config),
             "modes": MODES,
+            "limits": CommandLimits.from_config(self.config).as_dict(),
             "approach": self.config.control.approach,
             "parent": os.getpid(),
             "report": self.report_path,
@@ -272,6 +273,8 @@ class DriverService:
             tuple(faults),
             tuple(str(a) for a in d.fma_state.action),
             d.mode == Mode.CARTESIAN and self.config.control.approach == "torque",
+            tuple(d.rejected_counts().items()),
+            bool(d.status_valves_held),
         )
 
     # commands, at the cycle boundary --------------------------------------------------------------
@@ -283,7 +286,7 @@ class DriverService:
             elif isinstance(command, FreezeCommand):
                 d.freeze("operator")
             elif isinstance(command, ReleaseCommand):
-                d.release()
+                d.release(confirm=command.confirm)
             elif isinstance(command, RateCommand):
                 if command.space == "joint":
                     d.jog_joints(np.array(command.rate))
@@ -300,13 +303,7 @@ class DriverService:
             self._write(link.frame_object(link.REJECTED, (command, str(exc))))
 
     def _set_mode(self, mode: str) -> None:
-        d = self.driver
-        if mode == "cartesian":
-            d.enter_cartesian()
-        elif mode == "joint":
-            d.jog_joints(np.zeros(6))
-        else:
-            raise CommandRejected(f"unknown mode {mode!r}; modes: {', '.join(MODES)}")
+        self.driver.request_mode(mode)
 
     def send_report(self, status: dict[str, Any], wrench: list[dict[str, Any]]) -> bool:
         """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON."""

@@ -70,7 +70,8 @@ class TelemetrySide:
         )
         self._status_every = max(1, round(float(config.telemetry.telemetry_rate) / float(config.telemetry.status_rate)))
         self._received = 0
-        self._text: tuple[Any, ...] = ("starting", True, (), "unknown", (), ("none",) * 6, False)
+        self._text: tuple[Any, ...] = ("starting", True, (), "unknown", (), ("none",) * 6, False, (), True)
+        self.limits: dict[str, Any] = dict(start.get("limits") or {})
         self._last_q: list[float] | None = None
         self._last_stamp = 0.0
         self.latest: StationSnapshot | None = None
@@ -124,7 +125,7 @@ class TelemetrySide:
         force, torque = list(v[26:29]), list(v[29:32])
         threshold, value, tripped = list(v[32:38]), list(v[38:44]), v[44]
         rate, misses, worst, load, have_wrench = v[45], v[46], v[47], v[48], v[49]
-        mode, frozen, nodes, jr3_state, faults, actions, measured_qd = self._text
+        mode, frozen, nodes, jr3_state, faults, actions, measured_qd, rejected, valves_held = self._text
         if measured_qd:
             velocity = qd
         elif self._last_q is not None and stamp > self._last_stamp:
@@ -161,6 +162,9 @@ class TelemetrySide:
             worst_cycle_s=worst,
             bus_load=load,
             console_present=self.service.console_present,
+            frames_rejected=dict(rejected) if rejected else StationSnapshot().frames_rejected,
+            valves_held=valves_held,
+            operator_limits=self.limits,
         )
 
 
