@@ -8,8 +8,8 @@ from console.messages import EventArrived
 from console.screens.thresholds import ConfirmScreen, ThresholdScreen
 from console.settings import ConsoleSettings
 from titan_driver.apps.telemetry import FmaThresholdCommand, RateCommand, ReleaseCommand
-from titan_driver.apps.telemetry.commands import CommandLimits
 from titan_driver.config import load_config
+from titan_driver.wire.commands import CommandLimits
 
 
 def app_with_limits(limits: dict) -> object:

@@ -27,9 +27,9 @@ from console.input.device import HandController
 from console.settings import ConsoleSettings
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ArmKeys, ModeCommand
-from titan_driver.apps.telemetry.commands import command_payload
-from titan_driver.apps.telemetry.endpoints import open_control_client
 from titan_driver.config import load_config
+from titan_driver.wire.commands import command_payload
+from titan_driver.wire.endpoints import open_control_client
 
 pytestmark = pytest.mark.hil
 

@@ -21,8 +21,10 @@ from typing import Any
 
 import zenoh
 
-from titan_driver.apps.telemetry import payloads
-from titan_driver.apps.telemetry.commands import (
+from titan_driver.apps.telemetry.publisher import TelemetryPublisher
+from titan_driver.errors import CommandRejected
+from titan_driver.wire import payloads
+from titan_driver.wire.commands import (
     Command,
     CommandLimits,
     ConsoleLost,
@@ -30,17 +32,15 @@ from titan_driver.apps.telemetry.commands import (
     describe,
     parse_command,
 )
-from titan_driver.apps.telemetry.endpoints import (
+from titan_driver.wire.endpoints import (
     DEFAULT_LISTEN,
     close_quietly,
     control_socket_path,
     open_control_listener,
     open_session,
 )
-from titan_driver.apps.telemetry.keys import ArmKeys
-from titan_driver.apps.telemetry.publisher import TelemetryPublisher
-from titan_driver.apps.telemetry.snapshot import StationSnapshot
-from titan_driver.errors import CommandRejected
+from titan_driver.wire.keys import ArmKeys
+from titan_driver.wire.snapshot import StationSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -131,12 +131,15 @@ class TelemetryService:
         settings: ServiceSettings | None = None,
         config_provider: Callable[[], dict[str, Any]] | None = None,
         on_command: Callable[[Command | ConsoleLost], None] | None = None,
+        publisher_thread: bool = True,
     ) -> None:
         self.settings = settings or ServiceSettings()
         self.keys = self.settings.keys
         self.commands: queue.SimpleQueue[Command | ConsoleLost] = queue.SimpleQueue()
         self._config_provider = config_provider or dict
         self._on_command = on_command
+        self._publisher_thread = publisher_thread
+        """False: the owner calls ``publisher.publish_fast`` itself (the telemetry side, per cycle received)."""
         self._reject_log: dict[str, tuple[float, int]] = {}
         self._reject_lock = threading.Lock()
         self.public: zenoh.Session | None = None
@@ -163,7 +166,8 @@ class TelemetryService:
             self._declared.append(self.public.declare_subscriber(self.keys.cmd_all, self._remote_command))
             self._declared.append(self.public.declare_subscriber(self.keys.topic(INCIDENT_TOPIC), self._incident))
             self.console = ConsoleWatch(self.control, self.keys, self._console_changed)
-            self.publisher.start()
+            if self._publisher_thread:
+                self.publisher.start()
         except BaseException:
             self.close()
             raise
