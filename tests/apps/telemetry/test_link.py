@@ -9,7 +9,7 @@ from titan_driver.apps.telemetry import link
 
 def test_messages_come_out_whole_however_the_stream_is_split() -> None:
     cycle = link.CYCLE.pack(1.5, 7, *range(6), *range(6), *range(6), *range(6), 1, 2, 3, 4, 5, 6, *range(6),
-                            *range(6), 5, 500.0, 2, 0.003, 0.3, True)  # fmt: skip
+                            *range(6), 5, 500.0, 2, 0.003, 0.3, True, 7, 8, 9, 10, 11, 12)  # fmt: skip
     stream = (
         link.frame(link.SNAPSHOT, cycle)
         + link.frame_object(link.EVENT, (1.0, "mode", 0.5, {"new": "hold"}))
