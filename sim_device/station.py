@@ -190,6 +190,8 @@ class SimulatedStation:
         return {
             "time": round(self.time, 6),
             "syncs": self.stats.syncs,
+            "frames_sent": self.network.frames_sent,
+            "frames_received": self.network.frames_received,
             "q": self.plant.q.tolist(),
             "tool_position": pose.position.tolist(),
             "contact_wrench_tool": self.plant.sensor_wrench().tolist(),

@@ -81,6 +81,7 @@ class RecorderProcess:
             except Exception:
                 log.debug("undeclare failed", exc_info=True)
         if self.bus is not None:
+            self._drain_can()  # what the bus delivered before the stop is recorded too
             self.bus.shutdown()
         self.recorder.close()  # a pending incident is written (and announced) before the session goes
         close_quietly(self.session)
@@ -99,6 +100,17 @@ class RecorderProcess:
                 continue
             if msg is not None:
                 frame(msg)
+
+    def _drain_can(self) -> None:
+        assert self.bus is not None
+        for _ in range(100_000):  # bounded: a bus still busy cannot hold the stop forever
+            try:
+                msg = self.bus.recv(0.05)
+            except can.CanError:
+                return
+            if msg is None:
+                return
+            self.recorder.frame(msg)
 
     def _sample(self, sample: zenoh.Sample) -> None:
         self.recorder.telemetry(str(sample.key_expr), sample.payload.to_bytes())

@@ -29,6 +29,10 @@ LOOP_PRIORITY = 50
 """The driver's default SCHED_FIFO priority; the simulator and the hub run a little below it."""
 STOP_GRACE = 1.5
 """s the station's processes get after SIGTERM before SIGKILL (all stopped within 3 s)."""
+STOP_TOTAL = 2.8
+"""s for all the stages of a stop together."""
+TALKERS, RECORDER, HUB = 0, 1, 2
+"""The stop stages of :class:`Children`."""
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -48,39 +52,48 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 class Children:
-    """The station's processes; stopped together, whatever ends the demo."""
+    """The station's processes; stopped together, whatever ends the demo.
+
+    They stop in stages: the talkers (driver, simulator) first, then the recorder (so that it logs their
+    last frames), then the hub (so that it relays them); all within :data:`STOP_TOTAL`.
+    """
 
     def __init__(self) -> None:
         self.procs: list[subprocess.Popen[bytes]] = []
+        self.stages: list[int] = []
         self._lock = threading.Lock()
         self.stopped = False
 
-    def spawn(self, argv: list[str], log: Path) -> subprocess.Popen[bytes]:
+    def spawn(self, argv: list[str], log: Path, stage: int = TALKERS) -> subprocess.Popen[bytes]:
         with log.open("wb") as out:
             proc = subprocess.Popen(
                 argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
             )
-        self.procs.append(proc)
+        self.add(proc, stage)
         return proc
 
-    def add(self, proc: subprocess.Popen[bytes]) -> None:
+    def add(self, proc: subprocess.Popen[bytes], stage: int = TALKERS) -> None:
         self.procs.append(proc)
+        self.stages.append(stage)
 
     def stop(self, grace: float = STOP_GRACE) -> None:
         with self._lock:
             if self.stopped:
                 return
             self.stopped = True
-        for proc in reversed(self.procs):
-            _signal_group(proc, signal.SIGTERM)
-        deadline = time.monotonic() + grace
-        for proc in self.procs:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
-        for proc in self.procs:
-            if proc.poll() is None:
-                _signal_group(proc, signal.SIGKILL)
-                proc.wait()
+        end = time.monotonic() + STOP_TOTAL
+        for stage in sorted(set(self.stages)):
+            group = [p for p, s in zip(self.procs, self.stages, strict=True) if s == stage]
+            for proc in reversed(group):
+                _signal_group(proc, signal.SIGTERM)
+            deadline = min(end, time.monotonic() + grace)
+            for proc in group:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            for proc in group:
+                if proc.poll() is None:
+                    _signal_group(proc, signal.SIGKILL)
+                    proc.wait()
 
 
 def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
@@ -113,8 +126,10 @@ def _run(args: argparse.Namespace) -> int:
         signal.signal(sig, on_signal)
     try:
         spec, hub = station_bus(args.bus, config, helper_priority(LOOP_PRIORITY, 5))
+        names: list[str] = []
         if hub is not None:
-            children.add(hub)
+            children.add(hub, HUB)
+            names.append("hub")
         print(f"titan demo: CAN bus {spec} ({spec.source})", file=sys.stderr, flush=True)
         common = ["--config", str(write_resolved_config(config, workdir))]
         sim_cmd = [*TITAN, "sim", "--bus", str(spec), "--with-parent", *common]
@@ -126,14 +141,16 @@ def _run(args: argparse.Namespace) -> int:
             sim_cmd += ["--rate", str(args.rate)]
         if args.listen:
             driver_cmd += ["--listen", args.listen]
-        if args.record:
-            driver_cmd += ["--record", args.record]
         if args.report_dir:
             args.report_dir.mkdir(parents=True, exist_ok=True)
             driver_cmd += ["--report", str(args.report_dir / "driver.json")]
             sim_cmd += ["--report", str(args.report_dir / "sim.json")]
+        if args.record:  # joined before anything talks on the bus: every frame of the session is in its log
+            _start_recorder(children, spec, common, args.listen, Path(args.record), workdir)
+            names.append("recorder")
         children.spawn(sim_cmd, workdir / "sim.log")
         children.spawn(driver_cmd, workdir / "driver.log")
+        names += ["sim", "driver"]
         deadline = time.monotonic() + 60
         while not socket.exists():
             if any(c.poll() is not None for c in children.procs) or time.monotonic() > deadline:
@@ -141,7 +158,6 @@ def _run(args: argparse.Namespace) -> int:
                 print(f"error: the station did not start; logs in {workdir}:\n{logs}", file=sys.stderr)
                 return 1
             time.sleep(0.1)
-        names = ("hub", "sim", "driver")[hub is None :]
         pids = ", ".join(f"{name} {p.pid}" for name, p in zip(names, children.procs, strict=True))
         print(f"titan demo: station up ({pids}; logs in {workdir}); control socket {socket}", file=sys.stderr)
         if args.report_dir:
@@ -166,6 +182,23 @@ def _run(args: argparse.Namespace) -> int:
         return 130
     finally:
         children.stop()
+
+
+def _start_recorder(
+    children: Children, spec: object, common: list[str], listen: str | None, directory: Path, workdir: Path
+) -> None:
+    from titan_driver.apps.recorder.spawn import JOIN_TIMEOUT, recorder_argv
+
+    ready = workdir / "record.ready"
+    argv = recorder_argv(
+        config_files=common[1::2], directory=directory, bus=str(spec), connect=[listen] if listen else [], ready=ready
+    )
+    proc = children.spawn(argv, workdir / "record.log", RECORDER)
+    deadline = time.monotonic() + JOIN_TIMEOUT
+    while not ready.exists():
+        if proc.poll() is not None or time.monotonic() > deadline:
+            raise SystemExit(f"error: the recorder did not start; its log: {workdir / 'record.log'}")
+        time.sleep(0.05)
 
 
 def _leave(children: Children, status: int) -> None:

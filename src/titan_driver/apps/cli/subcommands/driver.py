@@ -10,6 +10,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -21,6 +22,10 @@ from titan_driver.apps.cli.common import (
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.control.loop import RealtimeSettings, apply_realtime
 from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.transport.bus import BusSpec
+
+if TYPE_CHECKING:
+    from titan_driver.apps.recorder.spawn import RecorderChild
 
 START_MODE_DELAY = 0.6  # s in hold before --start-mode
 
@@ -121,32 +126,44 @@ def _run(args: argparse.Namespace) -> int:
         die_with_parent()
     config = config_from_args(args)
     moves = _parse_moves(args.move)
-    station = Station.create(
-        config,
-        bus_argument=args.bus,
-        sim_process=args.sim,
-        sim_log=args.sim_log,
-        sim_report=args.sim_report,
-        realtime_priority=None if args.no_realtime else (args.fifo_priority or None),
-        lockstep=args.lockstep,
-        rate=args.rate,
-        zenoh=not args.no_zenoh,
-        listen=args.listen,
-        connect=args.connect,
-        control_socket=args.control_socket,
-        report=str(args.report) if args.report else None,
-    )
-    driver = station.driver
-    recorder = None
-    if args.record or args.black_box:
-        from titan_driver.apps.recorder.spawn import spawn_recorder
+    recorder: list[RecorderChild] = []
 
-        recorder = spawn_recorder(
-            config_files=args.config,
-            directory=args.record,
-            bus=None if station.bus_spec.is_virtual else str(station.bus_spec),
-            connect=list(args.listen or config.telemetry.listen),
+    def on_bus(spec: BusSpec) -> None:
+        """The recorder joins the bus before the driver and the simulator do: every frame is in its log."""
+        if args.record or args.black_box:
+            from titan_driver.apps.recorder.spawn import spawn_recorder
+
+            recorder.append(
+                spawn_recorder(
+                    config_files=args.config,
+                    directory=args.record,
+                    bus=None if spec.is_virtual else str(spec),
+                    connect=list(args.listen or config.telemetry.listen),
+                )
+            )
+
+    try:
+        station = Station.create(
+            config,
+            bus_argument=args.bus,
+            sim_process=args.sim,
+            sim_log=args.sim_log,
+            sim_report=args.sim_report,
+            realtime_priority=None if args.no_realtime else (args.fifo_priority or None),
+            lockstep=args.lockstep,
+            rate=args.rate,
+            zenoh=not args.no_zenoh,
+            listen=args.listen,
+            connect=args.connect,
+            control_socket=args.control_socket,
+            report=str(args.report) if args.report else None,
+            on_bus=on_bus,
         )
+    except BaseException:
+        for child in recorder:
+            child.stop()
+        raise
+    driver = station.driver
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = threading.Event()
@@ -228,6 +245,8 @@ def _run(args: argparse.Namespace) -> int:
             "telemetry_side": service.status() if service is not None else None,
             "realtime": rt_lines,
             "pids": station.pids,
+            "frames_sent": driver.network.frames_sent,
+            "frames_received": driver.network.frames_received,
             "bus_spec": str(station.bus_spec),
         }
 
@@ -250,8 +269,8 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             _write_report(args.report, report())
         station.close()
-        if recorder is not None:
-            recorder.stop()
+        for child in recorder:  # after the station: the last frames on the bus are in the log
+            child.stop()
     return 0
 
 

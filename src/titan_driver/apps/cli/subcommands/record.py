@@ -28,6 +28,15 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     parser.add_argument(
+        "--with-parent",
+        action="store_true",
+        help="stop (files closed) when the parent process dies: how a driver starts it",
+    )
+    parser.add_argument(
+        "--ready", type=Path, metavar="FILE",
+        help="create FILE once the bus is joined, so a parent starts the station's talkers only after it",
+    )  # fmt: skip
+    parser.add_argument(
         "--repair", type=Path, metavar="FILE.mcap",
         help="do not record: rewrite a truncated MCAP (after a kill) whole, summary and index included, "
         "as FILE.repaired.mcap",
@@ -46,6 +55,10 @@ def _run(args: argparse.Namespace) -> int:
     from titan_driver.apps.recorder.process import RecorderProcess
     from titan_driver.transport.bus import resolve_bus
 
+    if args.with_parent:
+        from titan_driver.transport.hub import die_with_parent
+
+        die_with_parent()  # SIGTERM when the parent dies: the handler below closes the files as on any stop
     config = config_from_args(args)
     directory = None if args.black_box_only else (args.dir or Path(config.record.directory))
     bus = None if args.no_can else resolve_bus(args.bus, config.bus)
@@ -54,6 +67,8 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
         signal.signal(sig, lambda *_: stop.set())
     proc = RecorderProcess(config, directory=directory, bus=bus, connect=connect).start()
+    if args.ready:
+        args.ready.touch()
     where = f"into {directory}" if directory else "black box only"
     print(
         f"titan record: {where}; CAN {bus or 'off'}; zenoh {', '.join(connect)}; incidents in "
