@@ -213,7 +213,8 @@ def test_sigkill_loses_at_most_100_ms_of_can_and_telemetry(tmp_path: Path, victi
         _wait(report.exists, 60, "the driver's report")
         bus = BusObserver(json.loads(report.read_text())["bus_spec"])
         observer = Observer(endpoint)
-        _wait(lambda: len(observer.joints) > 50 and len(bus.frames) > 500, 30, "telemetry and frames")
+        mcap = _wait(lambda: next(rec.glob("*.mcap"), None), 30, "the recording")
+        _wait(lambda: mcap.stat().st_size > 60_000 and len(bus.frames) > 1000, 30, "a few seconds recorded")
         recorder = _recorder_child(driver.pid)
         target = recorder if victim == "recorder" else driver.pid
         t_kill = time.time()
@@ -229,7 +230,7 @@ def test_sigkill_loses_at_most_100_ms_of_can_and_telemetry(tmp_path: Path, victi
         if driver.poll() is None:
             driver.send_signal(signal.SIGTERM)
             driver.wait(timeout=15)
-    log, mcap = _log(rec), next(rec.glob("*.mcap"))
+    log = _log(rec)
     seen, missing, can_lost = can_loss(bus.frames, log, t_kill)
     recording = read_mcap(mcap)  # readable: complete, or recovered with a warning
     assert recording.complete == (victim == "driver")
@@ -242,7 +243,7 @@ def test_sigkill_loses_at_most_100_ms_of_can_and_telemetry(tmp_path: Path, victi
         f"SIGKILL of the {victim}: CAN {seen} frames before the kill, {missing} missing ({can_lost * 1e3:.0f} ms); "
         f"MCAP {len(before)} joints samples, {len(gone)} missing ({mcap_lost * 1e3:.0f} ms)"
     )
-    assert seen > 500 and len(before) > 50
+    assert seen > 1000 and len(before) > 50
     assert can_lost <= MAX_LOSS and mcap_lost <= MAX_LOSS
     # both stay tools' input: the report reads the MCAP, cantools the log
     out = subprocess.run([*TITAN, "report", str(mcap)], capture_output=True, text=True)
