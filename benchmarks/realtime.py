@@ -15,7 +15,12 @@ p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the conso
 the monitor p50/p99, CPU per process (% of one core), and the miss-rate ratio to the floor of the same
 condition (a floor of 0 misses counts as 1 miss, so the ratio stays finite and conservative).
 
-Run: ``python -m benchmarks realtime [--duration S] [--rates 50,500,1000] [--no-load] [--json]``.
+With ``--record`` each station runs a second time with ``titan driver --sim --record DIR`` (the recorder its
+own process on the same hub and zenoh: every CAN frame into the candump log, telemetry into MCAP): its misses
+next to those without, both as ratios to the same floor (issue 7: recording adds no misses beyond the noise),
+the recorder's CPU and the bytes it wrote per second.
+
+Run: ``python -m benchmarks realtime [--duration S] [--rates 50,500,1000] [--no-load] [--record] [--json]``.
 The machine may be shared: read the ratios, not the absolute figures.
 """
 
@@ -117,7 +122,25 @@ def _wait(pred: Any, timeout: float, what: str) -> Any:
     raise RuntimeError(f"timed out waiting for {what}")
 
 
-def station(rate: float, duration: float) -> dict[str, Any]:
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _recorder_pid(driver_pid: int) -> int | None:
+    """The ``titan record`` child of the driver (``--record``)."""
+    for pid in _children(driver_pid):
+        try:
+            if b"record" in Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0"):
+                return pid
+        except OSError:
+            continue
+    return None
+
+
+def station(rate: float, duration: float, record: bool = False) -> dict[str, Any]:
     from titan_driver.transport.hub import free_port
 
     work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
@@ -129,7 +152,8 @@ def station(rate: float, duration: float) -> dict[str, Any]:
         driver = subprocess.Popen(
             [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", str(rate),
              "--listen", endpoint, "--control-socket", str(sock), "--start-mode", "cartesian",
-             "--report", str(report), "--sim-log", str(work / "sim.log")],
+             "--report", str(report), "--sim-log", str(work / "sim.log"),
+             *(["--record", str(work / "rec")] if record else [])],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
         )  # fmt: skip
     clients: dict[str, subprocess.Popen[str]] = {}
@@ -145,6 +169,10 @@ def station(rate: float, duration: float) -> dict[str, Any]:
         time.sleep(WARMUP)
         pids = {k: v for k, v in _read(report)["pids"].items() if v}
         pids.update({name: c.pid for name, c in clients.items()})
+        recorder = _recorder_pid(driver.pid) if record else None
+        if recorder is not None:
+            pids["recorder"] = recorder
+        bytes0 = _recorded_bytes(work / "rec")
         driver.send_signal(signal.SIGUSR1)  # reset the loop statistics: steady state from here
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
         t0 = time.monotonic()
@@ -158,6 +186,7 @@ def station(rate: float, duration: float) -> dict[str, Any]:
             latencies[name] = json.loads(c.stdout.readline())
         elapsed = time.monotonic() - t0
         cpu = {k: (cpu_seconds(p) - cpu0[k]) / elapsed for k, p in pids.items()}
+        recorded = (_recorded_bytes(work / "rec") - bytes0) / elapsed
         time.sleep(0.3)  # one more report
         r = _read(report)
     finally:
@@ -195,14 +224,22 @@ def station(rate: float, duration: float) -> dict[str, Any]:
         "cpu": cpu,
         "bus": r["bus_spec"],
         "realtime": r["realtime"],
+        "record": record,
+        "recorded_bytes_per_s": recorded if record else 0.0,
     }
+
+
+def _recorded_bytes(directory: Path) -> int:
+    return sum(p.stat().st_size for p in directory.glob("*.*") if p.suffix in (".log", ".mcap"))
 
 
 def _load(n: int) -> list[subprocess.Popen[bytes]]:
     return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
 
 
-def run(rates: tuple[float, ...], duration: float, loads: tuple[int, ...]) -> list[dict[str, Any]]:
+def run(
+    rates: tuple[float, ...], duration: float, loads: tuple[int, ...], record: bool = False
+) -> list[dict[str, Any]]:
     results = []
     for load in loads:
         hogs = _load(load)
@@ -216,6 +253,10 @@ def run(rates: tuple[float, ...], duration: float, loads: tuple[int, ...]) -> li
                     {"rate_hz": rate, "load": load, "duration_s": duration, "floor": f, "station": s,
                      "miss_ratio": station_rate / floor_rate}
                 )  # fmt: skip
+                if record:
+                    sr = station(rate, duration, record=True)
+                    results[-1]["station_record"] = sr
+                    results[-1]["record_miss_ratio"] = sr["missed_periods"] / max(sr["cycles"], 1) / floor_rate
                 _print_row(results[-1])
         finally:
             for h in hogs:
@@ -236,9 +277,7 @@ HEADER = (
 
 def _print_row(row: dict[str, Any]) -> None:
     f, s = row["floor"], row["station"]
-    lf, ls = f["lateness"], s["lateness"]
-    cpu = ", ".join(f"{k} {v * 100:.0f}" for k, v in s["cpu"].items())
-    tc, tm = s["telemetry_console"], s["telemetry_monitor"]
+    lf = f["lateness"]
     load = f"{row['load']} hogs" if row["load"] else "idle"
     print(
         f"| {load} | {row['rate_hz']:g} Hz | floor | {f['cycles']} | {f['missed_periods']} | - | "
@@ -246,12 +285,23 @@ def _print_row(row: dict[str, Any]) -> None:
         f"{f['cpu'] * 100:.0f} | |",
         flush=True,
     )
+    _print_station(load, row["rate_hz"], "station", s, row["miss_ratio"])
+    if "station_record" in row:
+        sr = row["station_record"]
+        who = f"station + record ({sr['recorded_bytes_per_s'] / 1e3:.0f} kB/s)"
+        _print_station(load, row["rate_hz"], who, sr, row["record_miss_ratio"])
+
+
+def _print_station(load: str, rate: float, who: str, s: dict[str, Any], ratio: float) -> None:
+    ls = s["lateness"]
+    cpu = ", ".join(f"{k} {v * 100:.0f}" for k, v in s["cpu"].items())
+    tc, tm = s["telemetry_console"], s["telemetry_monitor"]
     print(
-        f"| {load} | {row['rate_hz']:g} Hz | station | {s['cycles']} | {s['missed_periods']} | "
+        f"| {load} | {rate:g} Hz | {who} | {s['cycles']} | {s['missed_periods']} | "
         f"{s['deadline_misses']} | "
         f"{_ms(s['worst_cycle_s'])} | {_ms(ls['p50'])}/{_ms(ls['p99'])}/{_ms(ls['p999'])} | "
         f"{_ms(tc['p50_s'])}/{_ms(tc['p99_s'])}, {_ms(tm['p50_s'])}/{_ms(tm['p99_s'])} | {cpu} | "
-        f"{row['miss_ratio']:.2f} |",
+        f"{ratio:.2f} |",
         flush=True,
     )
 
@@ -262,6 +312,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--rates", default="50,500,1000", help="loop rates, Hz (default 50,500,1000)")
     parser.add_argument("--no-load", action="store_true", help="skip the runs with two CPU-bound processes")
     parser.add_argument("--load-only", action="store_true", help="only the runs with two CPU-bound processes")
+    parser.add_argument(
+        "--record", action="store_true", help="each station a second time with --record: the recording's cost"
+    )
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON to FILE")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     rates = tuple(float(r) for r in args.rates.split(","))
@@ -272,7 +325,7 @@ def main(argv: list[str] | None = None) -> None:
     )
     print(HEADER)
     print("|---" * (HEADER.count("|") - 1) + "|")
-    results = run(rates, args.duration, loads)
+    results = run(rates, args.duration, loads, record=args.record)
     if results:
         print(
             f"  realtime settings: {'; '.join(results[0]['station']['realtime'])}; bus {results[0]['station']['bus']}"
