@@ -87,3 +87,29 @@ def test_bad_can_logs(tmp_path: Path) -> None:
     assert len(cut.frames) == 1 and not cut.complete and "truncated" in cut.warning
     out = _cli("replay", str(tmp_path / "a.log"))
     assert out.returncode == 1 and "give the .mcap" in out.stderr and "Traceback" not in out.stderr
+
+
+@pytest.mark.parametrize(
+    "content, expected",
+    [
+        (b"", "empty file (0 bytes)"),
+        (b"\x7fELF\x02\x01\x01" + bytes(64), "no complete candump -L line"),  # ASCII, no newline
+        (b"\x7fELF\x02\x01\x01\xff" + bytes(64), "not a candump log (byte 7 is not ASCII text)"),
+        (b"# a README, not a log\n", "line 1 is not a candump -L line"),
+    ],
+)
+def test_bad_can_log_onto_a_bus_gives_one_clear_error(tmp_path: Path, content: bytes, expected: str) -> None:
+    log = tmp_path / "bad.log"
+    log.write_bytes(content)
+    out = _cli("replay", str(log), "--to-bus", "virtual:titan-bad-input")
+    assert out.returncode == 1 and "Traceback" not in out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: {log}: ") and expected in lines[0], lines
+
+
+def test_a_cut_can_log_plays_its_whole_lines_and_warns(tmp_path: Path) -> None:
+    log = tmp_path / "cut.log"
+    log.write_text("(1.000000) can0 080# R\n(1.001000) can0 181#0102 R\n(1.002000) can0 18")
+    out = _cli("replay", str(log), "--to-bus", "virtual:titan-bad-input", "--all-frames")
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.startswith(f"warning: {log}: truncated") and "2 frames" in out.stderr

@@ -91,13 +91,17 @@ class RecorderProcess:
         assert self.bus is not None
         frame = self.recorder.frame
         recv = self.bus.recv
+        failing = False
         while not self._stop.is_set():
             try:
                 msg = recv(0.1)
             except can.CanError as exc:
-                log.warning("recorder: CAN receive failed: %s", exc)
+                if not failing:  # once per outage (a hub gone at the station's end), not ten times a second
+                    log.warning("recorder: CAN receive failed: %s", exc)
+                failing = True
                 time.sleep(0.1)
                 continue
+            failing = False
             if msg is not None:
                 frame(msg)
 

@@ -191,8 +191,10 @@ def read_canlog(path: str | Path) -> CanLog:
             except (ValueError, IndexError):
                 raise RecordingError(f"{path}: line {number} is not a candump -L line ({line[:60]!r})") from None
         raise RecordingError(f"{path}: not a candump -L log: {exc}") from None
-    if not frames and complete:
-        raise RecordingError(f"{path}: no CAN frame in the file")
+    if not frames:  # a foreign file without a newline looks "cut" at its one line: not a log either
+        raise RecordingError(
+            f"{path}: no CAN frame in the file" if complete else f"{path}: no complete candump -L line in the file"
+        )
     return CanLog(path, frames, complete, warning)
 
 

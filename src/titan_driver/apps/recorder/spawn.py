@@ -70,8 +70,8 @@ def spawn_recorder(
     """
     if bus is None:
         sys.stderr.write(
-            "titan driver: the simulator shares an in-process virtual bus: the recorder gets telemetry only, "
-            "no raw CAN (use --bus with a bus other processes can join)\n"
+            "titan driver: python-can's virtual bus is private to this process: the recorder gets telemetry "
+            "only, no raw CAN (use a bus other processes can join: vcan0, or --bus unix)\n"
         )
     ready = Path(tempfile.mkdtemp(prefix="titan-record-")) / "ready" if wait else None
     argv = recorder_argv(config_files=config_files, directory=directory, bus=bus, connect=connect, ready=ready)
