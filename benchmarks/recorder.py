@@ -3,12 +3,12 @@
 1. Bytes/s: the lockstep contact experiment recorded (candump .log with every frame of both directions,
    MCAP with the telemetry at its configured rate), per second of driver time, at 50 and 500 Hz.
 2. Overhead: ``titan driver --sim`` in real time for ``--duration`` s, three runs alternating without and
-   with ``--record`` (the recorder its own process, on zenoh; no raw CAN here, the bus is in-process):
-   deadline misses each time, and the ratio with/without. A run-to-run spread larger than the difference
-   means: no effect measurable above the noise.
+   with ``--record`` (the recorder its own process, on zenoh and on the station's CAN hub: every frame
+   into the candump log): deadline misses each time, and the ratio with/without. A run-to-run spread
+   larger than the difference means: no effect measurable above the noise.
 
-``recording_run(rate, duration, record)`` is the function a larger benchmark (benchmarks/realtime.py)
-can call for its recording run.
+The full station (console-like client, monitor) with and without recording, each as a ratio to the floor
+of the same run: ``python -m benchmarks realtime --record``.
 """
 
 from __future__ import annotations

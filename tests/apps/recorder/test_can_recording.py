@@ -129,6 +129,8 @@ def test_demo_record_logs_every_frame_of_the_bus(tmp_path: Path) -> None:
         demo.send_signal(signal.SIGTERM)
         _, err = demo.communicate(timeout=15)
     assert demo.returncode == 0, err
+    # staged stop (talkers, recorder, hub): every process of the station is gone with the demo
+    assert [name for name, pid in pids.items() if Path(f"/proc/{pid}").exists()] == []
     driver = json.loads((reports / "driver.json").read_text())
     sim = json.loads((reports / "sim.json").read_text())
     _assert_every_frame(_log(rec), driver, sim)
