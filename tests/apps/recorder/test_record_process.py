@@ -184,5 +184,6 @@ def test_operator_commands_are_recorded_with_source_and_verdict(tmp_path: Path) 
     accepted = [n for n in notes if n["accepted"]]
     assert [n["source"] for n in accepted] == ["console"] * 5
     assert all(n["command"] == "rate" and n["rate"][2] == 0.01 for n in accepted)
-    rejected = [(n["source"], n["key"]) for n in notes if not n["accepted"]]
+    # The two rejections come through two sessions (control socket, public peer): their order is not defined.
+    rejected = sorted((n["source"], n["key"]) for n in notes if not n["accepted"])
     assert rejected == [("console", "titan/arm0/cmd/rate"), ("remote", "titan/arm0/cmd/release")]
