@@ -17,10 +17,13 @@ arm:
     - {name: wrist_pitch,    lower: -90 deg,  upper: 90 deg,  max_velocity: 45 deg/s, max_torque: 200 N*m}
     - {name: wrist_yaw,      lower: -90 deg,  upper: 90 deg,  max_velocity: 45 deg/s, max_torque: 150 N*m}
     - {name: wrist_rotate,   lower: -135 deg, upper: 135 deg, max_velocity: 330 deg/s, max_torque: 100 N*m}
-  # Which servo processor drives which joints, in frame order (two C30 servo processors per arm).
+  # Which servo processor drives which joints, in frame order. A node drives one or two joints, one
+  # E2E-protected frame per direction and cycle: three nodes of two keep the bus within 60 % at 500 Hz
+  # with counter and CRC (the original controller had two dual C30 modules; see README "bus").
   nodes:
-    - {node_id: 1, joints: [waist_yaw, shoulder_pitch, elbow_pitch]}
-    - {node_id: 2, joints: [wrist_pitch, wrist_yaw, wrist_rotate]}
+    - {node_id: 1, joints: [waist_yaw, shoulder_pitch]}
+    - {node_id: 2, joints: [elbow_pitch, wrist_pitch]}
+    - {node_id: 3, joints: [wrist_yaw, wrist_rotate]}
   heartbeat_period: 100 ms
   heartbeat_timeout: 300 ms
   command_timeout: 100 ms

@@ -1,7 +1,10 @@
 """The simulated servo processor's bus side: NMT state machine, heartbeat, commands, EMCY, feedback.
 
 It shares the frame builders with the driver's client (``titan_driver.protocol.servo_frames``) but
-is otherwise its own program: it knows the driver only through frames.
+is otherwise its own program: it knows the driver only through frames. As a real servo processor, it
+puts counter and E2E CRC on its feedback and checks both on every command: a command with a wrong
+length or CRC, a repeated or out-of-sequence counter is dropped and counted (``bad_commands``), and
+the command timeout then holds the valves. Its counters start at 0 after every boot.
 """
 
 from __future__ import annotations
@@ -9,7 +12,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 from titan_driver.errors import ProtocolError
-from titan_driver.protocol.counter import SequenceGate
+from titan_driver.protocol.e2e import ReceiveGate, Verdict
 from titan_driver.protocol.nmt import NMT_TRANSITIONS, NmtCommand, NodeState
 from titan_driver.protocol.servo_frames import STATUS_DIVISOR, EmcyCode, ServoFrames, ServoMode
 
@@ -49,15 +52,18 @@ class SimServoNode:
         self.enabled = False
         self.fault = False
         self.last_command_time: float | None = None
-        self._pending_a: tuple[float, float, bool, int] | None = None
-        self._gate_a = SequenceGate()
-        self._gate_b = SequenceGate()
-        self._gate_t = SequenceGate()
+        # Commands arm on a few consecutive frames after a boot or when they stopped for a command
+        # timeout, as the driver's gates do on feedback.
+        self._gates = {
+            self.frames.command_id: ReceiveGate(window=3, arm_frames=2, loss_after=command_timeout),
+            self.frames.torque_id: ReceiveGate(window=3, arm_frames=2, loss_after=command_timeout),
+        }
         self._next_heartbeat = 0.0
         self._sync_count = 0
         self._out_counters = {"position": 0, "velocity": 0, "status": 0}
         self.timed_out = False
         self.rejected_commands = 0
+        self.bad_commands: dict[str, int] = {"crc": 0, "counter": 0}
 
     # life ------------------------------------------------------------------------------------
     def boot(self, now: float) -> None:
@@ -68,8 +74,10 @@ class SimServoNode:
         self.mode = ServoMode.HOLD
         self.enabled = False
         self._next_heartbeat = now + self.heartbeat_period
-        for gate in (self._gate_a, self._gate_b, self._gate_t):
+        for gate in self._gates.values():
             gate.reset()
+        self._out_counters = dict.fromkeys(self._out_counters, 0)
+        self._sync_count = 0
 
     def on_nmt(self, data: bytes, now: float) -> None:
         if len(data) != 2:
@@ -122,34 +130,37 @@ class SimServoNode:
         self.mode = mode if enable else ServoMode.HOLD
         self.setpoints = setpoints
 
-    def on_command_a(self, data: bytes, now: float) -> None:
-        s0, s1, enable, counter = self.frames.parse_command_a(data)
-        if not self._gate_a.admit(counter):
-            return
-        if self.frames.uses_command_b:
-            self._pending_a = (s0, s1, enable, counter)
-        else:
-            self._accept([s0, s1][: len(self.joint_indices)], ServoMode.POSITION, enable, now)
+    def _admitted(self, can_id: int, data: bytes, now: float) -> bool:
+        if not self.frames.crc_ok(can_id, data):
+            self.bad_commands["crc"] += 1
+            return False
+        counter = self.frames.counter_of(can_id, data)
+        gate = self._gates[can_id]
+        verdict = gate.classify(counter, data, now)
+        if verdict is Verdict.NEXT:
+            gate.commit(counter, data, (), now)
+            return True
+        if verdict in (Verdict.ARMING, Verdict.OUT_OF_SEQUENCE) and gate.offer(counter, data, (), now, _any):
+            return True
+        if verdict is not Verdict.ARMING:
+            self.bad_commands["counter"] += 1
+        return False
 
-    def on_command_b(self, data: bytes, now: float) -> None:
-        s2, enable, counter = self.frames.parse_command_b(data)
-        if not self._gate_b.admit(counter):
+    def on_command(self, data: bytes, now: float) -> None:
+        if not self._admitted(self.frames.command_id, data, now):
             return
-        pending, self._pending_a = self._pending_a, None
-        if pending is None or pending[3] != counter:
-            self.rejected_commands += 1  # halves of different cycles are never mixed
-            return
-        self._accept([pending[0], pending[1], s2], ServoMode.POSITION, enable and pending[2], now)
+        setpoints, enable, _counter = self.frames.parse_position_command(data)
+        self._accept(list(setpoints), ServoMode.POSITION, enable, now)
 
     def on_torque(self, data: bytes, now: float) -> None:
-        torques, enable, counter = self.frames.parse_torque_command(data)
-        if not self._gate_t.admit(counter):
+        if not self._admitted(self.frames.torque_id, data, now):
             return
+        torques, enable, _counter = self.frames.parse_torque_command(data)
         self._accept(list(torques), ServoMode.TORQUE, enable, now)
 
     def _next(self, frame: str) -> int:
         counter = self._out_counters[frame]
-        self._out_counters[frame] = (counter + 1) & 0xF
+        self._out_counters[frame] = (counter + 1) & 0xFF
         return counter
 
     # feedback --------------------------------------------------------------------------------
@@ -182,3 +193,7 @@ class SimServoNode:
                 )
             )
         self._sync_count += 1
+
+
+def _any(previous: Sequence[float], values: Sequence[float], frames: int, elapsed: float) -> bool:
+    return True

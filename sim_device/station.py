@@ -123,8 +123,7 @@ class SimulatedStation:
         net.subscribe(NMT_ID, lambda m: [node.on_nmt(bytes(m.data), self.time) for node in self.nodes])
         net.subscribe(SYNC_ID, lambda m: self.on_sync())
         for node in self.nodes:
-            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time))
-            net.subscribe(Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command(bytes(m.data), self.time))
             net.subscribe(Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time))
         for op in Jr3Op:
             if op in (Jr3Op.SYNC, Jr3Op.ACK, Jr3Op.FORCES, Jr3Op.MOMENTS, Jr3Op.BOOTUP):

@@ -92,7 +92,7 @@ class ServoNodeConfig(Section):
     """One servo processor on the bus and the joints it drives, in frame order."""
 
     node_id: int = Field(ge=1, le=127)
-    joints: list[str] = Field(min_length=1, max_length=3)
+    joints: list[str] = Field(min_length=1, max_length=2)  # one E2E-protected frame per direction
 
 
 class ArmConfig(Section):

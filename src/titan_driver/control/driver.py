@@ -147,6 +147,8 @@ class ArmDriver:
                     )
                     for j in n.joints
                 ],
+                max_velocities=[config.arm.joints[config.arm.joint_index(j)].max_velocity for j in n.joints],
+                period=self.period,
                 on_event=self._device_event,
             )
             for n in config.arm.nodes

@@ -1,4 +1,5 @@
-"""Rolling counters carried in every cyclic command and feedback frame."""
+"""Rolling counters carried in every cyclic command and feedback frame (8 bits; the receive gate is
+``protocol/e2e.py``'s ReceiveGate)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ class RollingCounter:
 
     __slots__ = ("_mask", "_value")
 
-    def __init__(self, bits: int = 4) -> None:
+    def __init__(self, bits: int = 8) -> None:
         self._mask = (1 << bits) - 1
         self._value = self._mask  # so that the first next() gives 0
 
@@ -40,35 +41,3 @@ class CounterCheck:
 
     def reset(self) -> None:
         self._last = None
-
-
-class SequenceGate:
-    """Accepts a frame only when its counter follows the last accepted one.
-
-    A frame out of sequence is dropped; two frames in sequence re-synchronise the gate. So a stray or
-    forged frame on a feedback ID cannot inject data (it would need the next counter *and* a
-    follow-up), while a genuinely lost frame costs one more frame before data flows again.
-    """
-
-    __slots__ = ("_candidate", "_expected", "_mask", "accepted", "rejected")
-
-    def __init__(self, bits: int = 4) -> None:
-        self._mask = (1 << bits) - 1
-        self._expected: int | None = None
-        self._candidate: int | None = None
-        self.accepted = 0
-        self.rejected = 0
-
-    def admit(self, counter: int) -> bool:
-        if self._expected is None or counter == self._expected or counter == self._candidate:
-            self._expected = (counter + 1) & self._mask
-            self._candidate = None
-            self.accepted += 1
-            return True
-        self._candidate = (counter + 1) & self._mask
-        self.rejected += 1
-        return False
-
-    def reset(self) -> None:
-        self._expected = None
-        self._candidate = None

@@ -19,9 +19,9 @@ class Function(IntEnum):
     SYNC = 0x080  # broadcast, no node ID
     EMCY = 0x080  # + node ID (1..127)
     TPDO1 = 0x180  # servo -> driver: joint positions
-    RPDO1 = 0x200  # driver -> servo: position setpoints A
+    RPDO1 = 0x200  # driver -> servo: position setpoints
     TPDO2 = 0x280  # servo -> driver: joint velocities (torque mode)
-    RPDO2 = 0x300  # driver -> servo: position setpoint B
+    RPDO2 = 0x300  # unused since nodes drive at most two joints (was: position setpoint B)
     TPDO3 = 0x380  # servo -> driver: efforts and status
     RPDO3 = 0x400  # driver -> servo: torque setpoints
     HEARTBEAT = 0x700

@@ -4,9 +4,11 @@ Shared by both ends: the driver's client (devices layer) and the simulator's ser
 the same builders, so the two cannot disagree about a layout. Builders are pure: they return
 ``(can_id, payload)`` and send nothing.
 
-Cyclic traffic per node and SYNC: position feedback (TPDO1) always; velocity (TPDO2) while in
-torque mode; efforts and status (TPDO3) every ``STATUS_DIVISOR``-th SYNC. Commands: position
-setpoints in RPDO1 (joints 0, 1) and RPDO2 (joint 2), or torque setpoints in RPDO3.
+Cyclic traffic per node (1 or 2 joints) and SYNC: position feedback (TPDO1) always; velocity
+(TPDO2) while in torque mode; efforts and status (TPDO3) every ``STATUS_DIVISOR``-th SYNC.
+Commands: position setpoints in RPDO1 or torque setpoints in RPDO3, one frame per node and cycle.
+Every cyclic frame is E2E protected (``protocol/e2e.py``): builders fill in the CRC, and
+:meth:`ServoFrames.crc_ok` checks it before any parser's value may be used.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
+from titan_driver.errors import ProtocolError
 from titan_driver.protocol.database import CanDatabase, load_database
 from titan_driver.protocol.ids import Function
 
 STATUS_DIVISOR = 10
-MAX_JOINTS_PER_NODE = 3
+MAX_JOINTS_PER_NODE = 2
 
 
 class ServoMode(IntEnum):
@@ -40,7 +43,7 @@ class EmcyCode(IntEnum):
 
 @dataclass(frozen=True)
 class ServoStatus:
-    efforts: tuple[float, float, float]
+    efforts: tuple[float, ...]
     mode: ServoMode
     fault: bool
     hold: bool
@@ -74,89 +77,95 @@ class ServoFrames:
         db = db or load_database()
         self.node_id = node_id
         self.n_joints = n_joints
-        self._pos = db.layout("POSITION").codec
-        self._vel = db.layout("VELOCITY").codec
-        self._status = db.layout("STATUS").codec
-        self._cmd_a = db.layout("POSITION_CMD_A").codec
-        self._cmd_b = db.layout("POSITION_CMD_B").codec
-        self._torque = db.layout("TORQUE_CMD").codec
+        layouts = {name: db.layout(name) for name in ("POSITION", "VELOCITY", "STATUS", "POSITION_CMD", "TORQUE_CMD")}
+        self._pos = layouts["POSITION"].codec
+        self._vel = layouts["VELOCITY"].codec
+        self._status = layouts["STATUS"].codec
+        self._cmd = layouts["POSITION_CMD"].codec
+        self._torque = layouts["TORQUE_CMD"].codec
         self._emcy = db.layout("EMCY").codec
         self._hb = db.layout("HEARTBEAT").codec
         self.position_id = Function.TPDO1 + node_id
         self.velocity_id = Function.TPDO2 + node_id
         self.status_id = Function.TPDO3 + node_id
-        self.command_a_id = Function.RPDO1 + node_id
-        self.command_b_id = Function.RPDO2 + node_id
+        self.command_id = Function.RPDO1 + node_id
         self.torque_id = Function.RPDO3 + node_id
         self.emcy_id = Function.EMCY + node_id
         self.heartbeat_id = Function.HEARTBEAT + node_id
-        self.uses_command_b = n_joints > 2
+        # One protector per CAN ID: the data ID is folded into its initial CRC state once.
+        self.e2e = {layout.frame_id(node_id): layout.protector(node_id) for layout in layouts.values()}
+        self._counter_byte = {
+            layout.frame_id(node_id): layout.codec.signals[layout.counter_index].start // 8
+            for layout in layouts.values()
+        }
 
     def _pad(self, values: Sequence[float]) -> list[float]:
         if len(values) != self.n_joints:
             raise ValueError(f"node {self.node_id} drives {self.n_joints} joints, got {len(values)} values")
         return [*values, *([0.0] * (MAX_JOINTS_PER_NODE - self.n_joints))]
 
+    def crc_ok(self, can_id: int, data: bytes | bytearray) -> bool:
+        """True when ``data`` has the length of ``can_id``'s message and a valid E2E CRC."""
+        protector = self.e2e.get(can_id)
+        return protector is not None and protector.valid(data)
+
+    def counter_of(self, can_id: int, data: bytes | bytearray) -> int:
+        """The Counter of a cyclic frame (call after :meth:`crc_ok`)."""
+        return data[self._counter_byte[can_id]]
+
+    def _protect(self, can_id: int, payload: bytes) -> tuple[int, bytes]:
+        return can_id, self.e2e[can_id].protect(payload)
+
     # driver -> servo -----------------------------------------------------------------------
-    def position_command(
-        self, setpoints: Sequence[float], counter: int, enable: bool = True
-    ) -> list[tuple[int, bytes]]:
+    def position_command(self, setpoints: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
         sp = self._pad(setpoints)
-        frames = [(self.command_a_id, self._cmd_a.encode((sp[0], sp[1], int(enable), counter)))]
-        if self.uses_command_b:
-            frames.append((self.command_b_id, self._cmd_b.encode((sp[2], int(enable), counter))))
-        return frames
+        return self._protect(self.command_id, self._cmd.encode((sp[0], sp[1], int(enable), 0, counter, 0)))
 
     def torque_command(self, torques: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
         t = self._pad(torques)
-        return self.torque_id, self._torque.encode((t[0], t[1], t[2], int(enable), counter))
+        return self._protect(self.torque_id, self._torque.encode((t[0], t[1], int(enable), 0, counter, 0)))
 
-    def parse_command_a(self, data: bytes) -> tuple[float, float, bool, int]:
-        s0, s1, enable, counter = self._cmd_a.decode(data)
-        return s0, s1, bool(enable), int(counter)
-
-    def parse_command_b(self, data: bytes) -> tuple[float, bool, int]:
-        s2, enable, counter = self._cmd_b.decode(data)
-        return s2, bool(enable), int(counter)
+    def parse_position_command(self, data: bytes) -> tuple[tuple[float, ...], bool, int]:
+        s0, s1, enable, _reserved, counter, _crc = self._cmd.decode(data)
+        return (s0, s1)[: self.n_joints], bool(enable), int(counter)
 
     def parse_torque_command(self, data: bytes) -> tuple[tuple[float, ...], bool, int]:
-        t0, t1, t2, enable, counter = self._torque.decode(data)
-        return (t0, t1, t2)[: self.n_joints], bool(enable), int(counter)
+        t0, t1, enable, _reserved, counter, _crc = self._torque.decode(data)
+        return (t0, t1)[: self.n_joints], bool(enable), int(counter)
 
     # servo -> driver -----------------------------------------------------------------------
     def position_feedback(self, positions: Sequence[float], counter: int) -> tuple[int, bytes]:
         p = self._pad(positions)
-        return self.position_id, self._pos.encode((p[0], p[1], p[2], counter))
+        return self._protect(self.position_id, self._pos.encode((p[0], p[1], counter, 0)))
 
     def parse_position_feedback(self, data: bytes) -> tuple[tuple[float, ...], int]:
-        p0, p1, p2, counter = self._pos.decode(data)
-        return (p0, p1, p2)[: self.n_joints], int(counter)
+        p0, p1, counter, _crc = self._pos.decode(data)
+        return (p0, p1)[: self.n_joints], int(counter)
 
     def velocity_feedback(self, velocities: Sequence[float], counter: int) -> tuple[int, bytes]:
         v = self._pad(velocities)
-        return self.velocity_id, self._vel.encode((v[0], v[1], v[2], counter))
+        return self._protect(self.velocity_id, self._vel.encode((v[0], v[1], counter, 0)))
 
     def parse_velocity_feedback(self, data: bytes) -> tuple[tuple[float, ...], int]:
-        v0, v1, v2, counter = self._vel.decode(data)
-        return (v0, v1, v2)[: self.n_joints], int(counter)
+        v0, v1, counter, _crc = self._vel.decode(data)
+        return (v0, v1)[: self.n_joints], int(counter)
 
     def status(
         self, efforts: Sequence[float], mode: ServoMode, fault: bool, hold: bool, at_limit: int, counter: int
     ) -> tuple[int, bytes]:
         e = self._pad(efforts)
-        return self.status_id, self._status.encode(
-            (e[0], e[1], e[2], int(mode), int(fault), int(hold), at_limit, counter)
+        return self._protect(
+            self.status_id,
+            self._status.encode((e[0], e[1], int(mode), int(fault), int(hold), at_limit, counter, 0)),
         )
 
     def parse_status(self, data: bytes) -> ServoStatus:
-        e0, e1, e2, mode, fault, hold, at_limit, counter = self._status.decode(data)
+        """Raises ProtocolError for a mode that does not exist (3)."""
+        e0, e1, mode, fault, hold, at_limit, counter, _crc = self._status.decode(data)
+        if mode not in (0, 1, 2):
+            raise ProtocolError(f"status of node {self.node_id}: mode {int(mode)} does not exist")
         return ServoStatus(
-            (e0, e1, e2),
-            ServoMode(int(mode) if mode in (0, 1, 2) else 0),
-            bool(fault),
-            bool(hold),
-            int(at_limit),
-            int(counter),
+            (e0, e1)[: self.n_joints], ServoMode(int(mode)), bool(fault), bool(hold), int(at_limit), int(counter)
         )
 
     def emergency(self, code: int, register: int, joint: int, value: float) -> tuple[int, bytes]:

@@ -1,4 +1,9 @@
-"""Counting what the receive path drops, with the reason, so nothing raises out of it."""
+"""Counting what the receive path drops, with the reason, so nothing raises out of it.
+
+The E2E receive gate's reasons (``devices/servo.py``): CRC (length or CRC wrong), COUNTER (repeated or
+out of sequence), IMPLAUSIBLE (out of range, or faster than the joint can move), SUSPICIOUS (a frame
+that another sender's would explain: a counter conflict, a contradicted boot-up or heartbeat state).
+"""
 
 from __future__ import annotations
 
@@ -10,7 +15,10 @@ from enum import Enum
 class DropReason(Enum):
     UNKNOWN_ID = "unknown ID"
     WRONG_LENGTH = "wrong length"
-    COUNTER_JUMP = "counter jump"
+    CRC = "E2E CRC or length wrong"
+    COUNTER = "counter out of sequence"
+    IMPLAUSIBLE = "value implausible"
+    SUSPICIOUS = "suspicious frame"
     OUT_OF_RANGE = "value out of range"
     REMOTE_FRAME = "remote frame"
     EXTENDED_ID = "extended ID"
