@@ -136,6 +136,7 @@ class ServoProcessorClient:
         self._stopped_after: tuple[NodeState, float | None] | None = None  # left OPERATIONAL, last feedback then
         self._last_heartbeat_state: NodeState | None = None
         self._unconfirmed_heartbeats = 0
+        self._arming = False
         for can_id, handler in (
             (f.heartbeat_id, self._on_heartbeat),
             (f.emcy_id, self._on_emcy),
@@ -258,7 +259,10 @@ class ServoProcessorClient:
         values: Sequence[float],
         consistent: Callable[[Sequence[float], Sequence[float], int, float], bool],
     ) -> bool:
-        """Counter and rate checks of a CRC-valid, in-range frame; True when its values may be used."""
+        """Counter and rate checks of a CRC-valid, in-range frame; True when its values may be used.
+
+        Sets ``self._arming`` when the frame is consistent but only counts towards (re-)arming the gate."""
+        self._arming = False
         can_id = msg.arbitration_id
         data = bytes(msg.data)
         gate = self._gates[can_id]
@@ -290,8 +294,8 @@ class ServoProcessorClient:
             return True
         if verdict is Verdict.OUT_OF_SEQUENCE:
             self._reject(can_id, DropReason.COUNTER, f"0x{can_id:03X} counter {counter} out of sequence")
-        else:
-            self.rejected_in_a_row += 1  # arming: not used yet, so not accepted
+            return False
+        self._arming = True  # consistent so far, but not used yet
         return False
 
     def _checked(self, msg: can.Message) -> bytes | None:
@@ -311,11 +315,9 @@ class ServoProcessorClient:
                 if not lo <= p <= hi:
                     self._reject(msg.arbitration_id, DropReason.IMPLAUSIBLE, f"joint {i} at {p:.4f} rad, out of range")
                     return
-        gate = self._gates[msg.arbitration_id]
-        was_armed = gate.armed
         accepted = self._gate(msg, counter, positions, self._position_consistent)
         self._check_contradictions(msg.arbitration_id, counter, accepted)
-        if accepted or (not was_armed and not gate.competing):
+        if accepted or self._arming:
             self._last_position_frame = self.clock.now()
             self.cycles_fresh += 1
             if self._unconfirmed_heartbeats:

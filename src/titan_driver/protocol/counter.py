@@ -16,28 +16,3 @@ class RollingCounter:
     def next(self) -> int:
         self._value = (self._value + 1) & self._mask
         return self._value
-
-
-class CounterCheck:
-    """Checks incoming counters; a jump means frames were lost or repeated."""
-
-    __slots__ = ("_last", "_mask", "jumps")
-
-    def __init__(self, bits: int = 4) -> None:
-        self._mask = (1 << bits) - 1
-        self._last: int | None = None
-        self.jumps = 0
-
-    def check(self, value: int) -> int:
-        """Return how many frames were skipped (0 when in sequence); repeats count as a jump of -1."""
-        last, self._last = self._last, value
-        if last is None:
-            return 0
-        gap = (value - last - 1) & self._mask
-        if gap == 0:
-            return 0
-        self.jumps += 1
-        return -1 if gap == self._mask else gap
-
-    def reset(self) -> None:
-        self._last = None
