@@ -27,3 +27,6 @@ arm:
   heartbeat_period: 100 ms
   heartbeat_timeout: 300 ms
   command_timeout: 100 ms
+  # Torque based: velocity feedback (TPDO2) every N-th SYNC; 0 = none, the driver differences positions.
+  # At 50 Hz every SYNC costs 7 % of the bus; at 500 Hz only 0 fits the 60 % budget (titan bus-budget).
+  velocity_divisor: 1

@@ -33,12 +33,14 @@ class SimServoNode:
         lower: Sequence[float],
         upper: Sequence[float],
         heartbeat_every_sync: bool = False,
+        velocity_divisor: int = 1,
     ) -> None:
         self.node_id = node_id
         # Lockstep convention: a node that is not yet operational answers every SYNC with its heartbeat,
         # so that the driver can pace its SYNCs to the simulator during start-up too (an operational
         # node answers with its TPDOs). Not done on the wall clock, where heartbeats keep their period.
         self.heartbeat_every_sync = heartbeat_every_sync
+        self.velocity_divisor = velocity_divisor  # TPDO2 every N-th SYNC in torque mode; 0: never
         self.joint_indices = tuple(joint_indices)
         self.frames = ServoFrames(node_id, len(self.joint_indices))
         self.send = send
@@ -178,7 +180,7 @@ class SimServoNode:
             return
         mine = self.joint_indices
         self.send(*self.frames.position_feedback([positions[i] for i in mine], self._next("position")))
-        if self.mode == ServoMode.TORQUE:
+        if self.mode == ServoMode.TORQUE and self.velocity_divisor and self._sync_count % self.velocity_divisor == 0:
             self.send(*self.frames.velocity_feedback([velocities[i] for i in mine], self._next("velocity")))
         if self._sync_count % STATUS_DIVISOR == 0:
             limits = sum(1 << k for k, i in enumerate(mine) if at_limit[i])

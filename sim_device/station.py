@@ -103,6 +103,7 @@ class SimulatedStation:
                 lower=lower,
                 upper=upper,
                 heartbeat_every_sync=lockstep,
+                velocity_divisor=config.arm.velocity_divisor,
             )
             for n in config.arm.nodes
         ]

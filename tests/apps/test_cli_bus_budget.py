@@ -53,12 +53,26 @@ def test_json_follows_the_configured_node_map(tmp_path: Path, capsys: pytest.Cap
 def test_table_output(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bus-budget", "--rate", "500", "--bitrate", "500000"]) == 0
     out = capsys.readouterr().out
-    budget = bus_budget(500, 500_000, [(1, 3), (2, 3)], 8, "position")
-    assert "at 500 Hz, 0.5 Mbit/s (position based)" in out
-    assert "POSITION_CMD_B[2]" in out and "0x302" in out
+    budget = bus_budget(500, 500_000, [(1, 2), (2, 2), (3, 2)], 8, "position")
+    assert "at 500 Hz, 0.5 Mbit/s (position based), with E2E counter and CRC" in out
+    assert "POSITION_CMD[3]" in out and "0x203" in out
     assert f"bus load {budget.bus_load:.1%}" in out
     assert "OVER" in out  # 500 Hz does not fit at 500 kbit/s
     assert "Period 2000 us" in out
+
+
+def test_torque_based_at_500_hz_is_over_with_velocity_every_sync_and_within_without(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["bus-budget", "--rate", "500", "--approach", "torque"]) == 0
+    out = capsys.readouterr().out
+    assert "velocity every 1. SYNC" in out and "bus load 72.9% (budget 60%: OVER)" in out
+    assert main(["bus-budget", "--rate", "500", "--approach", "torque", "--velocity-divisor", "0"]) == 0
+    out = capsys.readouterr().out
+    assert "no velocity feedback (positions differenced)" in out and "bus load 55.6% (budget 60%: within)" in out
+    assert "VELOCITY" not in out
+    assert main(["bus-budget", "--rate", "500"]) == 0
+    assert "bus load 57.1% (budget 60%: within)" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("args", [["--rate", "0"], ["--rate", "50", "--bitrate", "-5"]])

@@ -34,7 +34,7 @@ def test_shipped_defaults_load_in_si() -> None:
     assert config.arm.heartbeat_timeout == pytest.approx(0.3)
     assert config.arm.joints[0].lower == pytest.approx(-135 * math.pi / 180)
     assert config.arm.joints[5].max_velocity == pytest.approx(330 * math.pi / 180)
-    assert [n.node_id for n in config.arm.nodes] == [1, 2]
+    assert [n.node_id for n in config.arm.nodes] == [1, 2, 3]
     assert config.jr3.force_full_scale == pytest.approx([1000 * LBF, 1000 * LBF, 4000 * LBF])
     assert config.jr3.moment_full_scale == pytest.approx([4000 * LBF * INCH] * 3)
     assert config.jr3.force_resolution == pytest.approx(11.8 / 16 * LBF)

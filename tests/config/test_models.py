@@ -19,6 +19,7 @@ NODES = "\n".join(
         "  nodes:",
         "    - {{node_id: {a}, joints: [{ja}]}}",
         "    - {{node_id: {b}, joints: [{jb}]}}",
+        "    - {{node_id: {c}, joints: [{jc}]}}",
     ]
 )
 
@@ -38,8 +39,10 @@ def problems(tmp_path: Path, text: str) -> list[str]:
     return [line.strip() for line in lines[1:]]
 
 
-def nodes(tmp_path: Path, ja: str, jb: str, a: int = 1, b: int = 2) -> list[str]:
-    return problems(tmp_path, NODES.format(a=a, b=b, ja=ja, jb=jb))
+def nodes(
+    tmp_path: Path, ja: str, jb: str, jc: str = "wrist_yaw, wrist_rotate", a: int = 1, b: int = 2, c: int = 3
+) -> list[str]:
+    return problems(tmp_path, NODES.format(a=a, b=b, c=c, ja=ja, jb=jb, jc=jc))
 
 
 # units per field ---------------------------------------------------------------------------------
@@ -135,46 +138,45 @@ def test_plate_normal_is_normalised_and_not_zero(tmp_path: Path) -> None:
 
 # node-to-joint map -------------------------------------------------------------------------------
 def test_joint_on_two_nodes(tmp_path: Path) -> None:
-    assert nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow_pitch", "wrist_pitch, wrist_yaw, elbow_pitch") == [
+    assert nodes(tmp_path, "waist_yaw, shoulder_pitch", "elbow_pitch, wrist_pitch", "elbow_pitch, wrist_rotate") == [
         f"{tmp_path / 'overlay.yaml'}: arm.nodes: joints ['elbow_pitch'] are mapped to more than one node"
     ]
 
 
 def test_unknown_joint(tmp_path: Path) -> None:
-    (line,) = nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow", "wrist_pitch, wrist_yaw, wrist_rotate")
+    (line,) = nodes(tmp_path, "waist_yaw, shoulder_pitch", "elbow, wrist_pitch")
     assert line.startswith(f"{tmp_path / 'overlay.yaml'}: arm.nodes: unknown joints ['elbow']; known: ")
     assert str(list(JOINT_NAMES)) in line
 
 
 def test_unmapped_joint(tmp_path: Path) -> None:
-    assert nodes(tmp_path, "waist_yaw, shoulder_pitch", "wrist_pitch, wrist_yaw, wrist_rotate") == [
+    assert nodes(tmp_path, "waist_yaw, shoulder_pitch", "wrist_pitch") == [
         f"{tmp_path / 'overlay.yaml'}: arm.nodes: joints ['elbow_pitch'] are mapped to no servo node"
     ]
 
 
 def test_duplicate_node_id(tmp_path: Path) -> None:
-    lines = nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow_pitch", "wrist_pitch, wrist_yaw, wrist_rotate", 2, 2)
-    assert lines == [f"{tmp_path / 'overlay.yaml'}: arm.nodes: servo node IDs must be unique, got [2, 2]"]
+    lines = nodes(tmp_path, "waist_yaw, shoulder_pitch", "elbow_pitch, wrist_pitch", a=2, b=2)
+    assert lines == [f"{tmp_path / 'overlay.yaml'}: arm.nodes: servo node IDs must be unique, got [2, 2, 3]"]
 
 
 def test_too_many_joints_on_one_node(tmp_path: Path) -> None:
-    (line,) = nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow_pitch, wrist_pitch", "wrist_yaw, wrist_rotate")
-    assert "arm.nodes.0.joints: List should have at most 3 items" in line
+    (line,) = nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow_pitch", "wrist_pitch")
+    assert "arm.nodes.0.joints: List should have at most 2 items" in line
 
 
 def test_jr3_node_id_equal_to_a_servo_node_id(tmp_path: Path) -> None:
     # Both files are named: the one that set jr3.node_id and the one that set arm.nodes.
     assert problems(tmp_path, "jr3:\n  node_id: 2\n") == [
         f"{tmp_path / 'overlay.yaml'}, {DEFAULT_CONFIG_DIR / 'arm.yaml'}: jr3.node_id: "
-        "JR3 node ID 2 is also a servo node ID (arm.nodes: [1, 2])"
+        "JR3 node ID 2 is also a servo node ID (arm.nodes: [1, 2, 3])"
     ]
 
 
 def test_servo_node_moved_onto_the_jr3_id_names_both_files(tmp_path: Path) -> None:
-    wrist = "wrist_pitch, wrist_yaw, wrist_rotate"
-    assert nodes(tmp_path, "waist_yaw, shoulder_pitch, elbow_pitch", wrist, 1, 8) == [
+    assert nodes(tmp_path, "waist_yaw, shoulder_pitch", "elbow_pitch, wrist_pitch", a=1, b=8) == [
         f"{DEFAULT_CONFIG_DIR / 'jr3.yaml'}, {tmp_path / 'overlay.yaml'}: jr3.node_id: "
-        "JR3 node ID 8 is also a servo node ID (arm.nodes: [1, 8])"
+        "JR3 node ID 8 is also a servo node ID (arm.nodes: [1, 8, 3])"
     ]
 
 

@@ -7,7 +7,7 @@ import pytest
 from titan_driver.protocol.budget import BUDGET_FRACTION, bus_budget, cyclic_frames
 from titan_driver.transport.network import frame_bits_worst
 
-DEFAULT_NODES = [(1, 3), (2, 3)]
+DEFAULT_NODES = [(1, 2), (2, 2), (3, 2)]
 
 
 def worst_bits(dlc: int) -> int:
@@ -31,43 +31,49 @@ def test_position_approach_frames() -> None:
     frames = cyclic_frames(DEFAULT_NODES, 8, "position")
     assert [(f.name, f.can_id, f.dlc, f.per_cycle) for f in frames] == [
         ("SYNC", 0x080, 0, 1),
-        ("POSITION[1]", 0x181, 8, 1),
-        ("STATUS[1]", 0x381, 8, 0.1),
-        ("POSITION_CMD_A[1]", 0x201, 8, 1),
-        ("POSITION_CMD_B[1]", 0x301, 5, 1),
-        ("POSITION[2]", 0x182, 8, 1),
-        ("STATUS[2]", 0x382, 8, 0.1),
-        ("POSITION_CMD_A[2]", 0x202, 8, 1),
-        ("POSITION_CMD_B[2]", 0x302, 5, 1),
+        ("POSITION[1]", 0x181, 7, 1),
+        ("STATUS[1]", 0x381, 7, 0.1),
+        ("POSITION_CMD[1]", 0x201, 8, 1),
+        ("POSITION[2]", 0x182, 7, 1),
+        ("STATUS[2]", 0x382, 7, 0.1),
+        ("POSITION_CMD[2]", 0x202, 8, 1),
+        ("POSITION[3]", 0x183, 7, 1),
+        ("STATUS[3]", 0x383, 7, 0.1),
+        ("POSITION_CMD[3]", 0x203, 8, 1),
         ("JR3_FORCES[8]", 0x608, 8, 1),
         ("JR3_MOMENTS[8]", 0x688, 8, 1),
     ]
 
 
-def test_torque_approach_frames_and_two_joint_node() -> None:
+def test_torque_approach_frames() -> None:
     frames = cyclic_frames([(3, 2)], 9, "torque")
-    assert [(f.name, f.can_id, f.dlc) for f in frames] == [
-        ("SYNC", 0x080, 0),
-        ("POSITION[3]", 0x183, 8),
-        ("STATUS[3]", 0x383, 8),
-        ("VELOCITY[3]", 0x283, 7),
-        ("TORQUE_CMD[3]", 0x403, 7),
-        ("JR3_FORCES[9]", 0x609, 8),
-        ("JR3_MOMENTS[9]", 0x689, 8),
+    assert [(f.name, f.can_id, f.dlc, f.per_cycle) for f in frames] == [
+        ("SYNC", 0x080, 0, 1),
+        ("POSITION[3]", 0x183, 7, 1),
+        ("STATUS[3]", 0x383, 7, 0.1),
+        ("VELOCITY[3]", 0x283, 6, 1),
+        ("TORQUE_CMD[3]", 0x403, 7, 1),
+        ("JR3_FORCES[9]", 0x609, 8, 1),
+        ("JR3_MOMENTS[9]", 0x689, 8, 1),
     ]
-    two = cyclic_frames([(3, 2)], 9, "position")
-    assert "POSITION_CMD_B[3]" not in [f.name for f in two]
+    assert [f.per_cycle for f in cyclic_frames([(3, 2)], 9, "torque", velocity_divisor=5) if "VEL" in f.name] == [0.2]
+    assert not [f for f in cyclic_frames([(3, 2)], 9, "torque", velocity_divisor=0) if "VEL" in f.name]
 
 
-@pytest.mark.parametrize("approach", ["position", "torque"])
-def test_500_hz_at_1_mbit_fits_the_budget(approach: str) -> None:
-    budget = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, approach)
-    bits = sum(f.per_cycle * worst_bits(f.dlc) for f in budget.frames)
-    assert budget.bits_per_cycle_worst == pytest.approx(bits)
-    assert budget.bus_load == pytest.approx(bits * 500 / 1_000_000)
-    assert budget.bus_load <= 0.60
-    assert budget.within_budget
-    assert BUDGET_FRACTION == 0.60
+def test_500_hz_at_1_mbit_with_e2e() -> None:
+    """Position based fits (57.1 %); torque based with velocity every SYNC does not (72.9 %), without it fits."""
+    position = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, "position")
+    bits = sum(f.per_cycle * worst_bits(f.dlc) for f in position.frames)
+    assert position.bits_per_cycle_worst == pytest.approx(bits) == 55 + 3 * (125 + 12.5 + 135) + 2 * 135
+    assert position.bus_load == pytest.approx(0.57125)
+    assert position.within_budget and BUDGET_FRACTION == 0.60
+    torque = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, "torque")
+    assert torque.bits_per_cycle_worst == pytest.approx(55 + 3 * (125 + 12.5 + 115 + 125) + 2 * 135)
+    assert torque.bus_load == pytest.approx(0.72875) and not torque.within_budget
+    every_5th = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, "torque", velocity_divisor=5)
+    assert every_5th.bus_load == pytest.approx(0.59075) and every_5th.within_budget
+    differenced = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, "torque", velocity_divisor=0)
+    assert differenced.bus_load == pytest.approx(0.55625) and differenced.within_budget
 
 
 def test_load_scales_with_rate_and_bitrate() -> None:
@@ -81,7 +87,7 @@ def test_load_scales_with_rate_and_bitrate() -> None:
 
 def test_frames_per_cycle() -> None:
     budget = bus_budget(500, 1_000_000, DEFAULT_NODES, 8, "position")
-    assert budget.frames_per_cycle == pytest.approx(1 + 2 * (1 + 0.1 + 1 + 1) + 2)
+    assert budget.frames_per_cycle == pytest.approx(1 + 3 * (1 + 0.1 + 1) + 2)
 
 
 def test_as_dict() -> None:

@@ -42,8 +42,8 @@ def random_values(message: cantools.database.Message, rng: random.Random) -> lis
 
 
 def test_every_message_of_the_dbc_is_covered() -> None:
-    assert len(MESSAGES) == 31
-    assert {m.name for m in MESSAGES} >= {"SYNC", "POSITION_SERVO1", "JR3_FORCES", "TORQUE_CMD_SERVO2"}
+    assert len(MESSAGES) == 36
+    assert {m.name for m in MESSAGES} >= {"SYNC", "POSITION_SERVO1", "JR3_FORCES", "TORQUE_CMD_SERVO3"}
 
 
 @pytest.mark.parametrize("message", MESSAGES, ids=lambda m: m.name)
@@ -98,14 +98,14 @@ def test_out_of_range_value_names_the_signal(message: cantools.database.Message)
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
 def test_non_finite_value_names_the_signal(bad: float) -> None:
-    codec = _codec_from_cantools(DB.get_message_by_name("POSITION_CMD_A_SERVO1"))
-    with pytest.raises(ProtocolError, match=r'signal "Setpoint1" of "POSITION_CMD_A_SERVO1": .* is not finite'):
-        codec.encode([0.1, bad, 1, 3])
+    codec = _codec_from_cantools(DB.get_message_by_name("POSITION_CMD_SERVO1"))
+    with pytest.raises(ProtocolError, match=r'signal "Setpoint1" of "POSITION_CMD_SERVO1": .* is not finite'):
+        codec.encode([0.1, bad, 1, 0, 3, 0])
 
 
 def test_wrong_number_of_values() -> None:
     codec = _codec_from_cantools(DB.get_message_by_name("TORQUE_CMD_SERVO1"))
-    with pytest.raises(ProtocolError, match=r'message "TORQUE_CMD_SERVO1" takes 5 values, got 3'):
+    with pytest.raises(ProtocolError, match=r'message "TORQUE_CMD_SERVO1" takes 6 values, got 3'):
         codec.encode([1.0, 2.0, 3.0])
 
 
@@ -134,14 +134,15 @@ def test_offset_signal() -> None:
 
 def test_cantools_decode_command_line_reads_our_frames(tmp_path: object) -> None:
     """A candump log of frames our builders produce decodes with `python -m cantools decode`."""
-    node1 = ServoFrames(1, 3)
-    node2 = ServoFrames(2, 3)
+    node1 = ServoFrames(1, 2)
+    node2 = ServoFrames(2, 2)
+    node3 = ServoFrames(3, 2)
     db = load_database()
     forces = db.layout("JR3_FORCES")
     frames = [
-        node1.position_feedback([0.5, -1.25, 2.0], 7),
-        *node2.position_command([0.1, -0.2, 0.3], 4),
-        node2.torque_command([100.0, -50.5, 12.0], 9),
+        node1.position_feedback([0.5, -1.25], 7),
+        node2.position_command([0.1, -0.2], 4),
+        node3.torque_command([100.0, -50.5], 9),
         node1.heartbeat(0x05),
         node2.emergency(0x8130, 0x10, 0xFF, 0.125),
         (forces.frame_id(8), forces.codec.encode([271.4979, -0.2714979, 1085.9916, 42])),
@@ -160,18 +161,16 @@ def test_cantools_decode_command_line_reads_our_frames(tmp_path: object) -> None
     decoded = parse_decode_output(result.stdout)
     assert [name for name, _ in decoded] == [
         "POSITION_SERVO1",
-        "POSITION_CMD_A_SERVO2",
-        "POSITION_CMD_B_SERVO2",
-        "TORQUE_CMD_SERVO2",
+        "POSITION_CMD_SERVO2",
+        "TORQUE_CMD_SERVO3",
         "HEARTBEAT_SERVO1",
         "EMCY_SERVO2",
         "JR3_FORCES",
     ]
     expected: list[dict[str, float | str]] = [
-        {"Position0": 0.5, "Position1": -1.25, "Position2": 2.0, "Counter": 7},
-        {"Setpoint0": 0.1, "Setpoint1": -0.2, "Enable": 1, "Counter": 4},
-        {"Setpoint2": 0.3, "Enable": 1, "Counter": 4},
-        {"Torque0": 100.0, "Torque1": -50.5, "Torque2": 12.0, "Enable": 1, "Counter": 9},
+        {"Position0": 0.5, "Position1": -1.25, "Counter": 7, "CRC": frames[0][1][6]},
+        {"Setpoint0": 0.1, "Setpoint1": -0.2, "Enable": 1, "Reserved": 0, "Counter": 4, "CRC": frames[1][1][7]},
+        {"Torque0": 100.0, "Torque1": -50.5, "Enable": 1, "Reserved": 0, "Counter": 9, "CRC": frames[2][1][6]},
         {"State": "operational"},
         {"ErrorCode": 0x8130, "ErrorRegister": 0x10, "Joint": 0xFF, "Value": 0.125},
         {"Fx": 271.4979, "Fy": -0.2714979, "Fz": 1085.9916, "FrameCounter": 42},
@@ -182,7 +181,7 @@ def test_cantools_decode_command_line_reads_our_frames(tmp_path: object) -> None
             if isinstance(value, str):
                 assert signals[key] == value, (name, key)
             else:
-                assert float(signals[key].split()[0]) == pytest.approx(value, abs=1e-6), (name, key)
+                assert float(signals[key].split()[0]) == pytest.approx(value, abs=3e-7), (name, key)
 
 
 def parse_decode_output(text: str) -> list[tuple[str, dict[str, str]]]:

@@ -1,4 +1,4 @@
-"""The simulated servo processor: NMT life cycle, command gates and checks, timeout, TPDOs per SYNC."""
+"""The simulated servo processor: NMT life cycle, E2E checks of commands, timeout, protected TPDOs per SYNC."""
 
 from __future__ import annotations
 
@@ -20,13 +20,13 @@ NO_LIMIT = [False] * 6
 
 
 class Node:
-    """A SimServoNode for joints 3, 4, 5 (node 2) and the frames it sent."""
+    """A SimServoNode for joints 3, 4 (node 2: wrist pitch and yaw, +-90 deg) and the frames it sent."""
 
-    def __init__(self, n_joints: int = 3) -> None:
+    def __init__(self, n_joints: int = 2) -> None:
         self.sent: list[tuple[int, bytes]] = []
         self.node = SimServoNode(
             2,
-            [3, 4, 5][:n_joints],
+            [3, 4][:n_joints],
             send=lambda can_id, data: self.sent.append((can_id, data)),
             heartbeat_period=0.1,
             command_timeout=0.1,
@@ -40,17 +40,15 @@ class Node:
         return out
 
     def operational(self) -> SimServoNode:
+        """Booted, started, and its command gate armed by one disabled command (counter 255)."""
         self.node.boot(0.0)
         self.node.on_nmt(bytes([NmtCommand.START, 2]), 0.0)
+        self.node.on_command(self.frames.position_command([0.0] * self.frames.n_joints, 255, False)[1], 0.0)
         self.take()
         return self.node
 
     def command(self, setpoints: list[float], counter: int, now: float, enable: bool = True) -> None:
-        for can_id, data in self.frames.position_command(setpoints, counter, enable):
-            if can_id == self.frames.command_a_id:
-                self.node.on_command_a(data, now)
-            else:
-                self.node.on_command_b(data, now)
+        self.node.on_command(self.frames.position_command(setpoints, counter, enable)[1], now)
 
     def sync(self) -> list[tuple[int, bytes]]:
         self.node.on_sync(Q, W, E, NO_LIMIT)
@@ -100,7 +98,7 @@ def test_nmt_for_another_node_is_ignored_and_broadcast_is_not() -> None:
 def test_nmt_stop_holds_and_reset_reboots() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, 0.2, 0.3], 0, 0.0)
+    n.command([0.1, 0.2], 0, 0.0)
     assert node.mode == ServoMode.POSITION
     node.on_nmt(bytes([NmtCommand.STOP, 2]), 0.01)
     assert (node.state, node.mode) == (NodeState.STOPPED, ServoMode.HOLD)
@@ -121,60 +119,72 @@ def test_commands_are_ignored_unless_operational() -> None:
     n = Node()
     n.node.boot(0.0)
     n.take()
-    n.command([0.1, 0.2, 0.3], 0, 0.0)
+    n.command([0.1, 0.2], 0, 0.0)
+    n.command([0.1, 0.2], 1, 0.0)
     assert n.node.mode == ServoMode.HOLD
-    assert n.node.setpoints == [0.0, 0.0, 0.0]
+    assert n.node.setpoints == [0.0, 0.0]
     assert n.node.rejected_commands == 1
-    _, data = n.frames.torque_command([5.0, 5.0, 5.0], 1)
+    _, data = n.frames.torque_command([5.0, 5.0], 2)
+    n.node.on_torque(data, 0.0)
+    _, data = n.frames.torque_command([5.0, 5.0], 3)
     n.node.on_torque(data, 0.0)
     assert n.node.mode == ServoMode.HOLD and n.node.rejected_commands == 2
 
 
-def test_position_command_of_both_halves() -> None:
+def test_the_first_command_after_boot_only_arms_the_gate() -> None:
+    n = Node()
+    n.node.boot(0.0)
+    n.node.on_nmt(bytes([NmtCommand.START, 2]), 0.0)
+    n.command([0.1, -0.2], 7, 0.0)
+    assert n.node.mode == ServoMode.HOLD
+    n.command([0.1, -0.2], 8, 0.01)
+    assert n.node.mode == ServoMode.POSITION and n.node.setpoints == pytest.approx([0.1, -0.2], abs=6e-7)
+    assert n.node.bad_commands == {"crc": 0, "counter": 0}
+
+
+def test_position_command() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, -0.2, 0.3], 0, 0.0)
+    n.command([0.1, -0.2], 0, 0.0)
     assert node.mode == ServoMode.POSITION and node.enabled
-    assert node.setpoints == pytest.approx([0.1, -0.2, 0.3], abs=1e-7)
-    n.command([0.2, -0.1, 0.0], 1, 0.01, enable=False)
+    assert node.setpoints == pytest.approx([0.1, -0.2], abs=6e-7)
+    n.command([0.2, -0.1], 1, 0.01, enable=False)
     assert node.mode == ServoMode.HOLD and not node.enabled
 
 
-def test_halves_of_different_counters_are_never_mixed() -> None:
+def test_a_command_with_a_bad_crc_or_counter_is_dropped_counted_and_the_timeout_holds() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, 0.1, 0.1], 0, 0.0)
-    (_, a1), (_, b1) = n.frames.position_command([0.5, 0.5, 0.5], 1)
-    (_, a2), _ = n.frames.position_command([0.9, 0.9, 0.9], 2)
-    node.on_command_a(a1, 0.01)
-    node.on_command_a(a2, 0.02)  # A of cycle 2 replaces A of cycle 1
-    node.on_command_b(b1, 0.02)  # B of cycle 1 must not be joined to A of cycle 2
-    assert node.setpoints == pytest.approx([0.1, 0.1, 0.1], abs=1e-7)
-    assert node.rejected_commands == 1
+    n.command([0.1, 0.1], 0, 0.0)
+    _, good = n.frames.position_command([0.5, 0.5], 1)
+    for bit in range(64):  # every single bit flip of a genuine command
+        flipped = bytearray(good)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        node.on_command(bytes(flipped), 0.01)
+    node.on_command(good[:7], 0.01)  # a wrong length, too
+    assert node.bad_commands["crc"] == 65
+    n.command([0.5, 0.5], 0, 0.02)  # a repeat of the last counter
+    n.command([0.5, 0.5], 9, 0.02)  # too far ahead
+    assert node.bad_commands["counter"] == 2
+    assert node.setpoints == pytest.approx([0.1, 0.1], abs=6e-7)
+    node.tick(0.12)
+    assert node.mode == ServoMode.HOLD and node.timed_out
 
 
-def test_b_without_a_is_rejected() -> None:
-    n = Node()
+def test_one_joint_node() -> None:
+    n = Node(n_joints=1)
     node = n.operational()
-    (_, _a), (_, b) = n.frames.position_command([0.5, 0.5, 0.5], 0)
-    node.on_command_b(b, 0.0)
-    assert node.mode == ServoMode.HOLD and node.rejected_commands == 1
-
-
-def test_two_joint_node_takes_frame_a_alone() -> None:
-    n = Node(n_joints=2)
-    node = n.operational()
-    n.command([0.25, -0.5], 0, 0.0)
+    n.command([0.25], 0, 0.0)
     assert node.mode == ServoMode.POSITION
-    assert node.setpoints == pytest.approx([0.25, -0.5], abs=1e-7)
+    assert node.setpoints == pytest.approx([0.25], abs=6e-7)
 
 
 def test_out_of_range_setpoint_is_rejected_with_emcy() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, 0.1, 0.1], 0, 0.0)
-    n.command([0.1, math.radians(95), 0.1], 1, 0.01)  # wrist_yaw range is +-90 deg
-    assert node.setpoints == pytest.approx([0.1, 0.1, 0.1], abs=1e-7)
+    n.command([0.1, 0.1], 0, 0.0)
+    n.command([0.1, math.radians(95)], 1, 0.01)  # wrist_yaw range is +-90 deg
+    assert node.setpoints == pytest.approx([0.1, 0.1], abs=6e-7)
     assert node.rejected_commands == 1
     ((can_id, data),) = n.take()
     assert can_id == 0x082
@@ -186,7 +196,7 @@ def test_out_of_range_setpoint_is_rejected_with_emcy() -> None:
 def test_command_timeout_holds_and_sends_emcy() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, 0.1, 0.1], 0, 0.0)
+    n.command([0.1, 0.1], 0, 0.0)
     node.tick(0.1)  # exactly the timeout: still fine
     assert node.mode == ServoMode.POSITION
     n.take()
@@ -197,18 +207,20 @@ def test_command_timeout_holds_and_sends_emcy() -> None:
     assert emcys[0].value == pytest.approx(0.12, abs=1e-3)
     node.tick(0.15)
     assert not [1 for can_id, _ in n.take() if can_id == 0x082]  # one EMCY per timeout
-    n.command([0.2, 0.2, 0.2], 1, 0.16)
+    n.command([0.2, 0.2], 1, 0.16)  # after a command timeout the gate re-arms on two frames
+    assert node.mode == ServoMode.HOLD
+    n.command([0.2, 0.2], 2, 0.17)
     assert node.mode == ServoMode.POSITION and not node.timed_out
 
 
 def test_out_of_sequence_command_is_ignored() -> None:
     n = Node()
     node = n.operational()
-    n.command([0.1, 0.1, 0.1], 0, 0.0)
-    n.command([0.3, 0.3, 0.3], 7, 0.01)  # counter jumps: dropped
-    assert node.setpoints == pytest.approx([0.1, 0.1, 0.1], abs=1e-7)
-    n.command([0.2, 0.2, 0.2], 1, 0.02)
-    assert node.setpoints == pytest.approx([0.2, 0.2, 0.2], abs=1e-7)
+    n.command([0.1, 0.1], 0, 0.0)
+    n.command([0.3, 0.3], 7, 0.01)  # counter jumps: dropped
+    assert node.setpoints == pytest.approx([0.1, 0.1], abs=6e-7)
+    n.command([0.2, 0.2], 1, 0.02)
+    assert node.setpoints == pytest.approx([0.2, 0.2], abs=6e-7)
 
 
 def test_no_tpdos_unless_operational() -> None:
@@ -224,27 +236,28 @@ def test_position_feedback_every_sync_and_status_every_10th() -> None:
     per_sync = [n.sync() for _ in range(25)]
     for frames in per_sync:
         assert frames[0][0] == 0x182
+        assert all(n.frames.crc_ok(can_id, data) for can_id, data in frames)
     positions = [n.frames.parse_position_feedback(f[0][1]) for f in per_sync]
-    assert [c for _, c in positions] == [k % 16 for k in range(25)]
-    assert positions[0][0] == pytest.approx(Q[3:], abs=8e-6)
+    assert [c for _, c in positions] == list(range(25))
+    assert positions[0][0] == pytest.approx(Q[3:5], abs=8e-6)
     status_syncs = [k for k, frames in enumerate(per_sync) if any(i == 0x382 for i, _ in frames)]
     assert status_syncs == list(range(0, 25, STATUS_DIVISOR))
     statuses = [n.frames.parse_status(d) for frames in per_sync for i, d in frames if i == 0x382]
     assert [s.counter for s in statuses] == [0, 1, 2]  # its own counter
-    assert statuses[0].efforts == tuple(E[3:]) and statuses[0].hold and statuses[0].mode == ServoMode.HOLD
+    assert statuses[0].efforts == tuple(E[3:5]) and statuses[0].hold and statuses[0].mode == ServoMode.HOLD
     assert not any(i == 0x282 for frames in per_sync for i, _ in frames)  # no velocity outside torque mode
 
 
 def test_velocity_frames_only_in_torque_mode() -> None:
     n = Node()
     node = n.operational()
-    _, data = n.frames.torque_command([100.0, -50.0, 25.0], 0)
-    node.on_torque(data, 0.0)
-    assert node.mode == ServoMode.TORQUE and node.setpoints == [100.0, -50.0, 25.0]
+    for counter in (0, 1):  # the torque frame has its own gate: two frames arm it
+        node.on_torque(n.frames.torque_command([100.0, -50.0], counter)[1], 0.0)
+    assert node.mode == ServoMode.TORQUE and node.setpoints == [100.0, -50.0]
     frames = n.sync()
     assert [i for i, _ in frames] == [0x182, 0x282, 0x382]
     velocities, counter = n.frames.parse_velocity_feedback(frames[1][1])
-    assert velocities == pytest.approx(W[3:], abs=1e-4) and counter == 0
+    assert velocities == pytest.approx(W[3:5], abs=1e-4) and counter == 0
     status = n.frames.parse_status(frames[2][1])
     assert status.mode == ServoMode.TORQUE and not status.hold
 
@@ -254,4 +267,15 @@ def test_at_limit_bits_are_the_nodes_own_joints() -> None:
     n.operational()
     n.node.on_sync(Q, W, E, [True, False, False, False, True, True])
     status = next(n.frames.parse_status(d) for i, d in n.take() if i == 0x382)
-    assert status.at_limit == 0b110
+    assert status.at_limit == 0b10
+
+
+def test_counters_start_at_zero_after_a_reboot() -> None:
+    n = Node()
+    n.operational()
+    for _ in range(5):
+        n.sync()
+    n.node.on_nmt(bytes([NmtCommand.RESET_NODE, 2]), 0.1)
+    n.node.on_nmt(bytes([NmtCommand.START, 2]), 0.1)
+    n.take()
+    assert n.frames.parse_position_feedback(n.sync()[0][1])[1] == 0

@@ -93,12 +93,12 @@ def test_extended_and_remote_frames_are_dropped(buses: tuple[BusNetwork, can.Bus
 
 def test_wrong_length_is_counted_not_raised(buses: tuple[BusNetwork, can.BusABC]) -> None:
     network, _ = buses
-    frames = ServoFrames(1, 3)
+    frames = ServoFrames(1, 2)
     network.subscribe(frames.position_id, lambda m: frames.parse_position_feedback(bytes(m.data)))
     network.dispatch(frame(frames.position_id, b"\x00" * 3))
     (drop,) = network.drops.recent
     assert drop.reason == DropReason.WRONG_LENGTH
-    assert drop.detail == 'message "POSITION_SERVO1" needs 8 bytes, got 3'
+    assert drop.detail == 'message "POSITION_SERVO1" needs 7 bytes, got 3'
 
 
 def test_protocol_error_without_length_is_out_of_range(buses: tuple[BusNetwork, can.BusABC]) -> None:
@@ -184,8 +184,9 @@ def test_poll_until_times_out(buses: tuple[BusNetwork, can.BusABC]) -> None:
 def test_drop_counter_keeps_the_last_few() -> None:
     drops = DropCounter(keep=3)
     for i in range(5):
-        drops.drop(0x100 + i, DropReason.COUNTER_JUMP, str(i))
+        drops.drop(0x100 + i, DropReason.COUNTER, str(i))
     drops.drop(0x200, DropReason.UNKNOWN_ID)
-    assert drops.total == 6
-    assert [d.detail for d in drops.recent] == ["3", "4", ""]
-    assert drops.as_dict() == {"counter jump": 5, "unknown ID": 1}
+    drops.drop(0x182, DropReason.CRC)
+    assert drops.total == 7
+    assert [d.detail for d in drops.recent] == ["4", "", ""]
+    assert drops.as_dict() == {"counter out of sequence": 5, "unknown ID": 1, "E2E CRC or length wrong": 1}

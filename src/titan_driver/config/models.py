@@ -109,6 +109,9 @@ class ArmConfig(Section):
     """The driver declares a node lost after this long without a heartbeat (s)."""
     command_timeout: Duration = Field(0.1, gt=0)
     """A servo processor closes its valves (hold) when commands stop for longer than this (s)."""
+    velocity_divisor: int = Field(1, ge=0, le=240)
+    """Torque based: the nodes send velocity feedback every N-th SYNC (CANopen transmission type N); 0: never,
+    the driver differences positions (what 500 Hz needs to stay within the bus budget: ``titan bus-budget``)."""
     ready_position: list[Angle] | None = None
     """Joint angles of the ready pose (rad); None: the kinematics' default ready pose."""
 

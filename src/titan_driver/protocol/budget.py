@@ -2,7 +2,11 @@
 
 Worst-case bit lengths for classic CAN with 11-bit IDs (DESIGN.md section 4): an 8-byte frame is
 111 bits, 135 with worst-case stuffing; SYNC (no data) 55. The cyclic exchange must fit in 60 % of
-the period at the target rate.
+the period at the target rate. Every servo frame carries its E2E counter and CRC (two bytes), which
+is why a node drives at most two joints: one frame per direction per node and cycle.
+
+Velocity feedback (torque based) is sent every ``velocity_divisor``-th SYNC (its CANopen transmission
+type), or not at all (0): the driver then differences positions.
 """
 
 from __future__ import annotations
@@ -78,7 +82,11 @@ class BusBudget:
 
 
 def cyclic_frames(
-    nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str, db: CanDatabase | None = None
+    nodes: Sequence[tuple[int, int]],
+    jr3_node: int,
+    approach: str,
+    db: CanDatabase | None = None,
+    velocity_divisor: int = 1,
 ) -> list[CyclicFrame]:
     """The frames of one period; ``nodes`` is (node ID, number of joints) per servo processor."""
     db = db or load_database()
@@ -98,22 +106,29 @@ def cyclic_frames(
         frames.append(frame("POSITION", node, 1, "servo -> driver"))
         frames.append(frame("STATUS", node, 1 / STATUS_DIVISOR, "servo -> driver"))
         if approach == "torque":
-            frames.append(frame("VELOCITY", node, 1, "servo -> driver"))
+            if velocity_divisor:
+                frames.append(frame("VELOCITY", node, 1 / velocity_divisor, "servo -> driver"))
             frames.append(frame("TORQUE_CMD", node, 1, "driver -> servo"))
         else:
-            frames.append(frame("POSITION_CMD_A", node, 1, "driver -> servo"))
-            if n_joints > 2:
-                frames.append(frame("POSITION_CMD_B", node, 1, "driver -> servo"))
+            frames.append(frame("POSITION_CMD", node, 1, "driver -> servo"))
     frames.append(frame("JR3_FORCES", jr3_node, 1, "JR3 -> driver"))
     frames.append(frame("JR3_MOMENTS", jr3_node, 1, "JR3 -> driver"))
     return frames
 
 
 def bus_budget(
-    rate_hz: float, bitrate: int, nodes: Sequence[tuple[int, int]], jr3_node: int, approach: str = "position"
+    rate_hz: float,
+    bitrate: int,
+    nodes: Sequence[tuple[int, int]],
+    jr3_node: int,
+    approach: str = "position",
+    velocity_divisor: int = 1,
 ) -> BusBudget:
     if approach not in ("position", "torque"):
         raise ValueError(f"approach must be 'position' or 'torque', got {approach!r}")
     if rate_hz <= 0 or bitrate <= 0:
         raise ValueError(f"rate ({rate_hz} Hz) and bitrate ({bitrate} bit/s) must be positive")
-    return BusBudget(rate_hz, bitrate, approach, tuple(cyclic_frames(nodes, jr3_node, approach)))
+    if velocity_divisor < 0:
+        raise ValueError(f"velocity divisor must be 0 (off) or positive, got {velocity_divisor}")
+    frames = cyclic_frames(nodes, jr3_node, approach, velocity_divisor=velocity_divisor)
+    return BusBudget(rate_hz, bitrate, approach, tuple(frames))

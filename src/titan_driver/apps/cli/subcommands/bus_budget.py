@@ -22,6 +22,12 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         choices=("position", "torque"),
         help="which command frames (default: the configured approach)",
     )
+    parser.add_argument(
+        "--velocity-divisor",
+        type=int,
+        metavar="N",
+        help="torque based: velocity feedback every N-th SYNC, 0 none (default: arm.velocity_divisor)",
+    )
     parser.add_argument("--json", action="store_true", help="print JSON")
     parser.set_defaults(func=_run)
 
@@ -32,11 +38,20 @@ def _run(args: argparse.Namespace) -> int:
         raise ConfigError(f"--rate ({args.rate} Hz) and --bitrate ({args.bitrate} bit/s) must be positive")
     nodes = [(n.node_id, len(n.joints)) for n in config.arm.nodes]
     approach = args.approach or config.control.approach
-    budget = bus_budget(args.rate, args.bitrate, nodes, config.jr3.node_id, approach)
+    divisor = config.arm.velocity_divisor if args.velocity_divisor is None else args.velocity_divisor
+    if divisor < 0:
+        raise ConfigError(f"--velocity-divisor must be 0 (no velocity feedback) or positive, got {divisor}")
+    budget = bus_budget(args.rate, args.bitrate, nodes, config.jr3.node_id, approach, divisor)
     if args.json:
         print(json.dumps(budget.as_dict(), indent=1))
         return 0
-    print(f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based):")
+    extra = ""
+    if approach == "torque":
+        extra = f", velocity every {divisor}. SYNC" if divisor else ", no velocity feedback (positions differenced)"
+    print(
+        f"Cyclic frames of one period at {args.rate:g} Hz, {args.bitrate / 1e6:g} Mbit/s ({approach} based{extra}),"
+        " with E2E counter and CRC:"
+    )
     print(f"  {'frame':<22} {'ID':>6} {'bytes':>5} {'per cycle':>9} {'bits (worst)':>12}  direction")
     for f in budget.frames:
         print(
