@@ -160,6 +160,9 @@ class ArmDriver:
             filter_cutoff=config.jr3.filter_cutoff,
             zero_delay=config.jr3.zero_delay,
             stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
+            force_full_scales=config.jr3.force_full_scale,
+            moment_full_scales=config.jr3.moment_full_scale,
+            period=self.period,
             on_event=self._device_event,
         )
         self.mode = Mode.STARTING

@@ -103,8 +103,8 @@ Consistency = Callable[[Sequence[float], Sequence[float], int, float], bool]
 class _Candidate:
     __slots__ = ("length", "next", "stamp", "values")
 
-    def __init__(self, counter: int, values: Sequence[float], stamp: float) -> None:
-        self.next = (counter + 1) % COUNTER_MODULO
+    def __init__(self, counter: int, values: Sequence[float], stamp: float, modulo: int) -> None:
+        self.next = (counter + 1) % modulo
         self.values = tuple(values)
         self.stamp = stamp
         self.length = 1
@@ -127,12 +127,15 @@ class ReceiveGate:
 
     MAX_CANDIDATES = 4
 
-    def __init__(self, *, window: int = 3, arm_frames: int = 3, loss_after: float) -> None:
-        if not 1 <= window < COUNTER_MODULO // 2 or arm_frames < 1 or loss_after <= 0:
+    def __init__(
+        self, *, window: int = 3, arm_frames: int = 3, loss_after: float, modulo: int = COUNTER_MODULO
+    ) -> None:
+        if not 1 <= window < modulo // 2 or arm_frames < 1 or loss_after <= 0:
             raise ValueError(
-                f"gate needs 1 <= window < 128, arm_frames >= 1, loss_after > 0 "
+                f"gate needs 1 <= window < modulo / 2, arm_frames >= 1, loss_after > 0 "
                 f"(got {window}, {arm_frames}, {loss_after})"
             )
+        self.modulo = modulo
         self.window = window
         self.arm_frames = arm_frames
         self.loss_after = loss_after
@@ -160,7 +163,7 @@ class ReceiveGate:
             last = None
         if last is None:
             return Verdict.ARMING
-        ahead = (counter - last) % COUNTER_MODULO
+        ahead = (counter - last) % self.modulo
         if ahead == 0:
             return Verdict.REPEAT if payload == self.last_payload else Verdict.CONFLICT
         if ahead <= self.window:
@@ -169,7 +172,7 @@ class ReceiveGate:
 
     def elapsed_frames(self, counter: int) -> int:
         """Frames since the last accepted one (1 = the very next)."""
-        return (counter - (self.last_counter or 0)) % COUNTER_MODULO
+        return (counter - (self.last_counter or 0)) % self.modulo
 
     def commit(self, counter: int, payload: bytes, values: Sequence[float], now: float) -> None:
         """Take a NEXT frame that passed the caller's plausibility checks."""
@@ -193,11 +196,11 @@ class ReceiveGate:
                 chosen = cand
                 break
         if chosen is None:
-            chosen = _Candidate(counter, values, now)
+            chosen = _Candidate(counter, values, now, self.modulo)
             self._candidates.append(chosen)
             del self._candidates[: -self.MAX_CANDIDATES]
         else:
-            chosen.next = (counter + 1) % COUNTER_MODULO
+            chosen.next = (counter + 1) % self.modulo
             chosen.values = tuple(values)
             chosen.stamp = now
             chosen.length += 1
