@@ -118,6 +118,8 @@ class SimulatedStation:
         For tests: the JR3 frame counter ties a host's reading to the true wrench of the same SYNC
         whatever each side's clock says (a driver started before the simulator counts more SYNCs)."""
         self._subscribe()
+        # A real servo processor and the JR3 board filter by ID in their CAN controllers.
+        self.network.apply_kernel_filters()
 
     def _subscribe(self) -> None:
         net = self.network

@@ -268,20 +268,30 @@ class Jr3Client:
         return False
 
     def _on_forces(self, msg: can.Message) -> None:
-        self._forces = self.frames.parse_data(bytes(msg.data))
+        half = self.frames.parse_data(bytes(msg.data))
+        if self._forces is not None:
+            self._unpaired(msg.arbitration_id, self._forces[1])
+        self._forces = half
         self._pair(msg)
 
     def _on_moments(self, msg: can.Message) -> None:
-        self._moments = self.frames.parse_data(bytes(msg.data))
+        half = self.frames.parse_data(bytes(msg.data))
+        if self._moments is not None:
+            self._unpaired(msg.arbitration_id, self._moments[1])
+        self._moments = half
         self._pair(msg)
+
+    def _unpaired(self, can_id: int, counter: int) -> None:
+        """A half replaced before its partner came: counted and dropped (every frame is accounted for)."""
+        self.unpaired += 1
+        self.network.drops.drop(can_id, DropReason.COUNTER, f"JR3: half of frame {counter} never paired")
 
     def _pair(self, msg: can.Message) -> None:
         if self._forces is None or self._moments is None:
             return
         (f, fc), (m, mc) = self._forces, self._moments
         if fc != mc:
-            # Keep the newer half and wait for its partner; count the pairing failure.
-            self.unpaired += 1
+            # Keep the newer half and wait for its partner; the older is dropped when replaced.
             return
         self._forces = self._moments = None
         if not self.ready or self.force_full_scales is None or self.moment_full_scales is None:

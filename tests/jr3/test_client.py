@@ -209,8 +209,9 @@ def test_halves_pair_only_when_counters_match(rig: Rig) -> None:
     inject(rig, Jr3Op.FORCES, (100, 0, 0), c)
     inject(rig, Jr3Op.MOMENTS, (0, 0, 50), c + 1)  # a different acquisition
     assert rig.client.wrench is before
+    inject(rig, Jr3Op.FORCES, (200, 0, 0), c + 1)  # its partner: the forces of frame c are dropped unpaired
     assert rig.client.unpaired == 1
-    inject(rig, Jr3Op.FORCES, (200, 0, 0), c + 1)  # its partner
+    assert rig.network.drops.recent[-1].detail == f"JR3: half of frame {c} never paired"
     w = rig.client.wrench
     assert w is not None and w.counter == c + 1
     assert w.force[0] == pytest.approx(200 * 4448 / 16384)
