@@ -93,8 +93,8 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HilStation]:
 def test_start_up_boot_nmt_operational(station: HilStation) -> None:
     wait_for(lambda: station.status().get("mode") in ("hold", "joint"), what="the driver to be ready")
     log = station.events()
-    assert sum(1 for e in log if e["kind"] == "node_boot") == 2
-    assert {e["node"] for e in log if e["kind"] == "node_state" and e["state"] == "operational"} == {1, 2}
+    assert sum(1 for e in log if e["kind"] == "node_boot") == 3
+    assert {e["node"] for e in log if e["kind"] == "node_state" and e["state"] == "operational"} == {1, 2, 3}
     assert any(e["kind"] == "jr3_ready" for e in log)
     ready = next(e for e in log if e["kind"] == "mode" and e["new"] == "hold")
     boot = next(e for e in log if e["kind"] == "node_boot")
@@ -110,7 +110,8 @@ def test_joint_move_reaches_its_target(station: HilStation) -> None:
     target = np.array(READY_Q)
     target[1], target[2] = math.radians(FIRST_TARGET["shoulder_pitch"]), math.radians(FIRST_TARGET["elbow_pitch"])
     assert np.allclose(accepted[0]["target"], target, atol=1e-6)
-    assert station.status()["bus"]["drops"].get("counter jump", 0) == 0
+    drops = station.status()["bus"]["drops"]
+    assert drops.get("counter out of sequence", 0) == 0 and drops.get("E2E CRC or length wrong", 0) == 0
 
 
 def test_jr3_reads_the_plate_force_within_its_resolution(station: HilStation) -> None:
@@ -144,7 +145,7 @@ def send_garbage(channel: str, rounds: int) -> None:
     import can
 
     frames = [can.Message(arbitration_id=i, data=bytes(8), is_extended_id=False) for i in (0x123, 0x555, 0x7FF, 0x6A1)]
-    frames += [can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)]  # wrong length
+    frames += [can.Message(arbitration_id=0x181, data=b"\x01\x02\x03", is_extended_id=False)]  # wrong length: E2E
     frames += [can.Message(arbitration_id=0x608, data=b"\x01\x02", is_extended_id=False)]  # wrong length
     frames += [can.Message(arbitration_id=0x701, data=b"\x42", is_extended_id=False)]  # no such NMT state
     frames += [can.Message(arbitration_id=0x1ABCDEF, data=bytes(4), is_extended_id=True)]  # extended ID
@@ -170,8 +171,9 @@ def test_garbage_frames_are_counted_and_dropped_while_the_loop_goes_on(station: 
     # never reach it; what does reach it malformed is counted and dropped.
     assert new("unknown ID") == 0
     assert new("extended ID") == 0
-    assert new("wrong length") >= 2 * 20
-    assert new("value out of range") >= 20
+    assert new("wrong length") >= 20  # the JR3's
+    assert new("E2E CRC or length wrong") >= 20  # the servo processor's: length and CRC checked together
+    assert new("suspicious frame") >= 20  # the heartbeat with no such state
     assert new("remote frame") >= 20
     assert after["mode"] in ("hold", "joint"), after
     moved = np.abs(np.array(after["joints"]["position"]) - np.array(before["joints"]["position"]))

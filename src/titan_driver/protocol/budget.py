@@ -104,7 +104,7 @@ def cyclic_frames(
     frames = [frame("SYNC", 0, 1, "driver -> all")]
     for node, n_joints in nodes:
         if not 1 <= n_joints <= 2:
-            raise ValueError(f"node {node}: a servo processor drives 1 or 2 joints (one frame each way), got {n_joints}")
+            raise ValueError(f"node {node}: a servo processor drives 1 or 2 joints (one frame each way): {n_joints}")
         frames.append(frame("POSITION", node, 1, "servo -> driver"))
         frames.append(frame("STATUS", node, 1 / STATUS_DIVISOR, "servo -> driver"))
         if approach == "torque":
