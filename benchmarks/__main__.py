@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-NAMES = ("sim_speed", "cycle_cost", "telemetry_cost")
+NAMES = ("sim_speed", "cycle_cost", "telemetry_cost", "receive_path")
 
 
 def main(argv: list[str]) -> int:

@@ -3,9 +3,9 @@
 1. Record: a lockstep run with the in-process simulator (the plate ``GAP`` below the ready tool point,
    as in ``titan experiment stability-sweep``) approaches and presses the plate in cartesian mode with
    a force target and the online stiffness estimate; the frames the driver receives in each of
-   ``RECORD`` consecutive cycles of steady contact are recorded: 160 cycles hold a whole number of
-   periods of the 4-bit rolling counters for the feedback sent every cycle and for that sent every
-   10th, so replaying them in a loop keeps every sequence gate in order (the run checks: no drops).
+   ``RECORD`` consecutive cycles of steady contact are recorded. Replayed in a loop, each pass gets
+   its frames' 8-bit E2E counters (and CRCs) and the JR3's 16-bit frame counters moved on, as the
+   devices would have counted, so every receive gate stays in order (the run checks: no drops).
 2. Replay: the simulator is stopped and the driver's bus is replaced by :class:`ReplayBus`, a python-can
    bus with no peer: on each SYNC the driver sends it queues the next recorded cycle's frames for
    ``recv``, and every frame the driver sends is dropped. Each timed cycle is one real
@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import gc
 import time
-from collections import deque
+from collections import Counter, deque
 from typing import Any
 
 import can
@@ -29,10 +29,10 @@ import numpy as np
 
 from titan_driver.apps.station import Station
 from titan_driver.config import load_config
-from titan_driver.protocol.ids import SYNC_ID
+from titan_driver.protocol.ids import SYNC_ID, Jr3Op
 
 RECORD = 160
-"""Cycles recorded (a multiple of 16 counter steps for every feedback frame's own rate)."""
+"""Cycles recorded (replayed with their counters moved on)."""
 CYCLES = 3000
 """Timed cycles per approach."""
 WARMUP = 100
@@ -104,6 +104,29 @@ def _record(approach: str) -> tuple[Any, list[list[can.Message]], np.ndarray]:
     return d, cycles, rates
 
 
+def _restamped(d: Any, cycles: list[list[can.Message]], total: int) -> list[list[can.Message]]:
+    """``total`` cycles: the recording repeated, counters and CRCs moved on per pass (done before timing)."""
+    frames = {cid: n.frames for n in d.nodes for cid in n.frames.e2e}
+    jr3_ids = {d.jr3.frames.id(op) for op in (Jr3Op.FORCES, Jr3Op.MOMENTS)}
+    per_pass = Counter(m.arbitration_id for cycle in cycles for m in cycle)
+    out = []
+    for i in range(total):
+        k, cycle = divmod(i, len(cycles))
+        k += 1  # the recording itself was pass 0: the replay goes on from where it ended
+        restamped = []
+        for m in cycles[cycle]:
+            data, cid = bytes(m.data), m.arbitration_id
+            if cid in frames:
+                f = frames[cid]
+                data = f.restamp(cid, data, f.counter_of(cid, data) + k * per_pass[cid])
+            elif cid in jr3_ids:
+                counter = (int.from_bytes(data[6:8], "little") + k * per_pass[cid]) & 0xFFFF
+                data = data[:6] + counter.to_bytes(2, "little")
+            restamped.append(can.Message(arbitration_id=cid, data=data, is_extended_id=False))
+        out.append(restamped)
+    return out
+
+
 def measure(approach: str) -> dict[str, Any]:
     """Median and p99 (us) of ``ArmDriver.cycle()`` replaying recorded frames, and a few checks.
 
@@ -111,7 +134,7 @@ def measure(approach: str) -> dict[str, Any]:
     counts the time other processes hold the core); ``wall_*``: ``perf_counter``.
     """
     d, cycles, rates = _record(approach)
-    bus = ReplayBus(cycles)
+    bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
     d.network.bus = bus
     d.lockstep = True
     received0 = d.network.frames_received

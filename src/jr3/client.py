@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import enum
 import math
+import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -54,6 +55,7 @@ from titan_driver.protocol.ids import Jr3Op
 from titan_driver.transport.drops import DropReason
 from titan_driver.transport.network import BusNetwork
 
+_PAYLOAD = struct.Struct("<6h")
 JUMP_FRACTION = 0.02
 """A change of more than 2 % of an axis' full scale (356 N on Z, 89 N on X and Y, 9 N m) between two
 samples needs the next sample's confirmation. Contact forces in the thesis tasks are tens of newtons
@@ -154,6 +156,8 @@ class Jr3Client:
         )
         self._pending: tuple[int, tuple[int, ...], float, tuple[int, ...]] | None = None
         self._jump_counts = JUMP_FRACTION * FULL_SCALE_COUNTS
+        self._limit_key: tuple[float, float] | None = None
+        self._limit = 0.0
         for op, handler in (
             (Jr3Op.ACK, self._on_ack),
             (Jr3Op.FORCES, self._on_forces),
@@ -311,13 +315,20 @@ class Jr3Client:
         if self.filter_cutoff <= 0:
             return True
         dt = max(elapsed, frames * self.period)
-        limit = (1.0 - math.exp(-2.0 * math.pi * self.filter_cutoff * dt)) * 2 * FULL_SCALE_COUNTS + 8
-        return all(abs(c - p) <= limit for p, c in zip(previous, counts, strict=True))
+        key = (dt, self.filter_cutoff)
+        if key != self._limit_key:  # one exp per new interval, not per pair
+            self._limit = (1.0 - math.exp(-2.0 * math.pi * self.filter_cutoff * dt)) * 2 * FULL_SCALE_COUNTS + 8
+            self._limit_key = key
+        limit = self._limit
+        for p, c in zip(previous, counts):  # noqa: B905, SIM110 (six axes each; a loop is faster than all())
+            if abs(c - p) > limit:
+                return False
+        return True
 
     def _admit(self, can_id: int, counter: int, counts: tuple[int, ...]) -> bool:
         now = self.clock.now()
         gate = self._gate
-        payload = bytes(c & 0xFF for c in counts) + bytes((c >> 8) & 0xFF for c in counts)
+        payload = _PAYLOAD.pack(*counts)  # what the gate compares to tell a repeat from a conflict
         verdict = gate.classify(counter, payload, now)
         if verdict is Verdict.REPEAT:
             self._reject(can_id, DropReason.COUNTER, f"frame counter {counter} repeated")

@@ -242,8 +242,11 @@ class ServoProcessorClient:
     ) -> bool:
         if self._vmax is None:
             return True
-        dt = max(elapsed, frames * self.period) * RATE_MARGIN
-        for p0, p1, vmax in zip(previous, values, self._vmax, strict=True):
+        dt = frames * self.period
+        if elapsed > dt:
+            dt = elapsed
+        dt *= RATE_MARGIN
+        for p0, p1, vmax in zip(previous, values, self._vmax):  # noqa: B905, SIM110 (per joint; faster than all())
             if abs(p1 - p0) > vmax * dt + RATE_FLOOR:
                 return False
         return True
@@ -254,19 +257,18 @@ class ServoProcessorClient:
 
     def _gate(
         self,
-        msg: can.Message,
+        can_id: int,
+        data: bytes,
         counter: int,
         values: Sequence[float],
         consistent: Callable[[Sequence[float], Sequence[float], int, float], bool],
+        now: float,
     ) -> bool:
         """Counter and rate checks of a CRC-valid, in-range frame; True when its values may be used.
 
         Sets ``self._arming`` when the frame is consistent but only counts towards (re-)arming the gate."""
         self._arming = False
-        can_id = msg.arbitration_id
-        data = bytes(msg.data)
         gate = self._gates[can_id]
-        now = self.clock.now()
         verdict = gate.classify(counter, data, now)
         if verdict is Verdict.NEXT:
             frames = gate.elapsed_frames(counter)
@@ -309,23 +311,27 @@ class ServoProcessorClient:
         data = self._checked(msg)
         if data is None:
             return
+        can_id = msg.arbitration_id
         positions, counter = self.frames.parse_position_feedback(data)
         if self._range:
-            for i, (p, (lo, hi)) in enumerate(zip(positions, self._range, strict=True)):
+            for p, (lo, hi) in zip(positions, self._range):  # noqa: B905 (both have one entry per joint)
                 if not lo <= p <= hi:
-                    self._reject(msg.arbitration_id, DropReason.IMPLAUSIBLE, f"joint {i} at {p:.4f} rad, out of range")
+                    i = positions.index(p)
+                    self._reject(can_id, DropReason.IMPLAUSIBLE, f"joint {i} at {p:.4f} rad, out of range")
                     return
-        accepted = self._gate(msg, counter, positions, self._position_consistent)
-        self._check_contradictions(msg.arbitration_id, counter, accepted)
+        now = self.clock.now()
+        accepted = self._gate(can_id, data, counter, positions, self._position_consistent, now)
+        if self._boot_shadow is not None or self._stopped_after is not None:
+            self._check_contradictions(can_id, counter, accepted)
         if accepted or self._arming:
-            self._last_position_frame = self.clock.now()
+            self._last_position_frame = now
             self.cycles_fresh += 1
             if self._unconfirmed_heartbeats:
                 self._unconfirmed_heartbeats = 0
                 self.watchdog.feed()  # the heartbeat it sent is confirmed by its feedback
         if accepted:
             self.feedback.positions[:] = positions
-            self.feedback.position_stamp = self.clock.now()
+            self.feedback.position_stamp = now
 
     def _check_contradictions(self, can_id: int, counter: int, armed_now: bool) -> None:
         """Cyclic feedback that goes on in sequence contradicts a boot-up or a non-operational heartbeat."""
@@ -356,7 +362,7 @@ class ServoProcessorClient:
                 if abs(v) > VELOCITY_MARGIN * vmax:
                     self._reject(msg.arbitration_id, DropReason.IMPLAUSIBLE, f"joint {i} at {v:.3f} rad/s")
                     return
-        if self._gate(msg, counter, velocities, self._always):
+        if self._gate(msg.arbitration_id, data, counter, velocities, self._always, self.clock.now()):
             self.feedback.velocities[:] = velocities
             self.feedback.velocity_stamp = self.clock.now()
 
@@ -369,7 +375,7 @@ class ServoProcessorClient:
         except ProtocolError as exc:
             self._reject(msg.arbitration_id, DropReason.IMPLAUSIBLE, str(exc))
             return
-        if self._gate(msg, status.counter, status.efforts, self._always):
+        if self._gate(msg.arbitration_id, data, status.counter, status.efforts, self._always, self.clock.now()):
             self.feedback.status = status
             self.feedback.efforts[:] = status.efforts
             if status.fault and self.fault_reason is None:

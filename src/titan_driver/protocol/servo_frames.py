@@ -113,6 +113,12 @@ class ServoFrames:
         """The Counter of a cyclic frame (call after :meth:`crc_ok`)."""
         return data[self._counter_byte[can_id]]
 
+    def restamp(self, can_id: int, data: bytes, counter: int) -> bytes:
+        """``data`` with another Counter and its CRC recomputed (replays, and forgers in the tests)."""
+        out = bytearray(data)
+        out[self._counter_byte[can_id]] = counter & 0xFF
+        return self.e2e[can_id].protect(bytes(out))
+
     def _protect(self, can_id: int, payload: bytes) -> tuple[int, bytes]:
         return can_id, self.e2e[can_id].protect(payload)
 
