@@ -55,7 +55,7 @@ def demo_snapshot(t: float = 0.0, stamp: float = 1_700_000_000.25) -> StationSna
         mode="position_impedance",
         modes=["idle", "position", "position_impedance", "torque_impedance"],
         frozen=False,
-        nodes={"sp1": "operational", "sp2": "operational", "jr3": "operational"},
+        nodes={"sp1": "operational", "sp2": "operational", "sp3": "operational", "jr3": "operational"},
         jr3_state="ok",
         faults=[],
         loop_rate_hz=500.0,
