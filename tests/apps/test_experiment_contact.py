@@ -76,3 +76,16 @@ def test_torque_with_estimate_reaches_fd_within_resolution(torque_runs: dict[boo
 def test_position_estimate_is_close_to_the_true_stiffness(position_runs: dict[bool, ContactResult]) -> None:
     r = position_runs[True]
     assert r.estimated_stiffness_lbf_per_in == pytest.approx(r.true_stiffness_lbf_per_in, rel=0.1)
+
+
+def test_torque_without_node_velocity_frames_reaches_fd_within_resolution() -> None:
+    """The bus budget's fix for 500 Hz (arm.velocity_divisor: 0): the driver differences positions instead."""
+    cfg = load_config()
+    cfg.arm.velocity_divisor = 0
+    r = run_contact(cfg, approach="torque", estimate_stiffness=True, record=False)
+    assert r.frozen == ""
+    assert r.steady_force_lbf == pytest.approx(20.0, abs=RESOLUTION_LBF)
+    assert not r.lost_contact
+    assert r.settle_time_s is not None and r.settle_time_s < 1.5
+    assert r.fma_trips == 0
+    assert r.cross_axis_max_abs_force_lbf < 2.0
