@@ -23,6 +23,7 @@ import json
 import math
 import os
 import subprocess
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -96,7 +97,9 @@ def _rmem(size: int) -> Iterator[None]:
 @contextlib.contextmanager
 def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[FloodStation]:
     group = ProcessGroup(tmp)
-    report, capture, sock = tmp / "driver.json", tmp / "commands.log", tmp / "run" / "titan-arm0.sock"
+    report, capture = tmp / "driver.json", tmp / "commands.log"
+    # The VM's pytest directory is a 9p share, which cannot hold a Unix socket: the control socket goes to /tmp.
+    sock = Path(tempfile.mkdtemp(prefix="titan-flood-")) / "run" / "titan-arm0.sock"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     timing = ["--lockstep"] if lockstep else []
     with _rmem(RMEM):
