@@ -137,15 +137,17 @@ def _watch_status(station: FloodStation) -> None:
 
 
 def _settle(station: FloodStation, timeout: float = 120.0) -> dict[str, int]:
-    """Wait until the driver has worked through what is queued: its drop counts stop changing."""
-    last, stable = None, 0
+    """Wait until the driver has worked through what is queued: its drop counts stay the same while the
+    loop goes on for 5 more cycles (a cycle drains the whole queue before its report is written)."""
+    last, cycles_at_change = None, -1
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         time.sleep(0.3)
-        drops = station.drops()
-        stable = stable + 1 if drops == last else 0
-        last = drops
-        if stable >= 3:
+        status = station.status()
+        drops, cycles = dict(status.get("bus", {}).get("drops", {})), status.get("loop", {}).get("cycles", 0)
+        if drops != last:
+            last, cycles_at_change = drops, cycles
+        elif cycles >= cycles_at_change + 5:
             return drops
     raise AssertionError("the driver's drop counts never settled")
 
