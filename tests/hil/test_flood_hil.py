@@ -234,6 +234,7 @@ def _report(name: str, station: FloodStation, result: FloodResult, largest: floa
         "mode_after": station.status().get("mode"),
     }
     print("FLOOD " + json.dumps(line))
+    (station.report.parent / "flood.json").write_text(json.dumps(line, indent=1))  # kept with the test's logs
     record = os.environ.get("TITAN_FLOOD_RECORD")
     if record:
         with open(record, "a") as f:
