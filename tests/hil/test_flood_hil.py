@@ -102,6 +102,8 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
     sock = Path(tempfile.mkdtemp(prefix="titan-flood-")) / "run" / "titan-arm0.sock"
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     timing = ["--lockstep"] if lockstep else []
+    # The VM boots without a network; zenoh's public endpoint and the test's telemetry client use loopback.
+    subprocess.run(["ip", "link", "set", "lo", "up"], check=False, capture_output=True)
     with _rmem(RMEM):
         with capture.open("wb") as out:
             dump = subprocess.Popen(["candump", "-L", "vcan0,200:7FC"], stdout=out, stderr=subprocess.STDOUT)
