@@ -21,8 +21,8 @@ are full: 3 x int16 + a 16-bit frame counter), so the data get the checks that f
   while a genuine step arrives one sample late;
 * full scales: those in the board's acknowledge must match the configured ones (0.5 %), else
   ``fault_reason`` is set and the client never becomes ready;
-* re-zeroing (start-up after a boot-up) only when the driver's ``zero_allowed()`` says so (not in
-  contact): until then the client waits in the ZERO phase, not ready.
+* re-zeroing (start-up after a boot-up, or the operator's) only when the driver's ``zero_allowed()``
+  says so (not in contact): otherwise the start-up ends without zeroing ("jr3_ready" with zeroed False).
 
 What remains unprotected: anyone on the bus can send well-formed frames with the next frame counter
 (a forger who copies the counter and stays within 2 % of full scale per sample, or moves in steps
@@ -55,6 +55,10 @@ from titan_driver.protocol.ids import Jr3Op
 from titan_driver.transport.drops import DropReason
 from titan_driver.transport.network import BusNetwork
 
+SATURATION_FRACTION = 0.95
+"""Counts at or beyond this fraction of full scale count as saturated: the board subtracts its zero offset (a
+few % of full scale at power-on) from the transducer's clipped counts, so a saturated axis reads full scale
+minus the offset, and never full scale itself."""
 _PAYLOAD = struct.Struct("<6h")
 JUMP_FRACTION = 0.02
 """A change of more than 2 % of an axis' full scale (356 N on Z, 89 N on X and Y, 9 N m) between two
@@ -185,12 +189,17 @@ class Jr3Client:
         if self.phase == Jr3Phase.RUNNING:
             return
         if self.phase == Jr3Phase.SETTLE:
-            if now >= self._settle_until:
-                self.phase = Jr3Phase.ZERO
-            else:
+            if now < self._settle_until:
                 return
-        if self.phase == Jr3Phase.ZERO and self._waiting_since is None and not self.zero_allowed():
-            return  # re-zeroing now would take a contact load as zero: wait, not ready
+            if not self.zero_allowed():  # keep the offsets: the tool may be in contact
+                self.phase = Jr3Phase.RUNNING
+                self._waiting_since = None
+                self.initialisations += 1
+                self._on_event(
+                    "jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations, "zeroed": False}
+                )
+                return
+            self.phase = Jr3Phase.ZERO
         if self._waiting_since is not None:
             if now - self._waiting_since < self.reply_timeout:
                 return
@@ -370,7 +379,7 @@ class Jr3Client:
 
     def _use(self, f: tuple[int, int, int], m: tuple[int, int, int], counter: int) -> None:
         assert self.force_full_scales is not None and self.moment_full_scales is not None
-        limit = FULL_SCALE_COUNTS
+        limit = SATURATION_FRACTION * FULL_SCALE_COUNTS
         saturated = tuple(abs(c) >= limit for c in (*f, *m))
         self.wrench = Wrench(
             counts_to_forces(f, self.force_full_scales),

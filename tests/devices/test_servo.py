@@ -302,7 +302,7 @@ def test_velocity_and_status_feedback_and_the_status_fault_latches(rig: Rig) -> 
     rig.inject(*rig.frames.status([0.0, 0.0], ServoMode.HOLD, True, True, 0, 9))  # out of sequence: unused
     assert rig.client.mode == ServoMode.TORQUE and rig.client.fault_reason is None
     rig.inject(*rig.frames.status([0.0, 0.0], ServoMode.HOLD, True, True, 0, 3))
-    assert rig.client.fault_reason == f"servo node {NODE} reports a fault (status)"
+    assert rig.client.fault_reason == "STATUS fault bit set"  # the driver prefixes the node
     assert rig.events[-1] == ("servo_fault", {"node": NODE, "reason": rig.client.fault_reason})
     rig.client.clear_fault()
     assert rig.client.fault_reason is None
@@ -314,7 +314,7 @@ def test_emcy_is_parsed_reported_and_latches_a_fault(rig: Rig) -> None:
     rig.inject(*rig.frames.emergency(EmcyCode.PRESSURE_FAULT, 0x01, 1, 2.5))
     emcy = rig.client.feedback.emergencies[-1]
     assert (emcy.code, emcy.register, emcy.joint, emcy.value) == (0x5000, 0x01, 1, 2.5)
-    assert rig.client.fault_reason == f"servo node {NODE}: pressure fault on joint 1 (value 2.5)"
+    assert rig.client.fault_reason == "EMCY pressure fault on joint 1 (value 2.5)"
     assert ("servo_fault", {"node": NODE, "reason": rig.client.fault_reason}) in rig.events
     assert rig.events[-1] == (
         "emcy",

@@ -222,7 +222,8 @@ def test_saturation_flags(rig: Rig) -> None:
     start(rig)
     for k in range(4):  # a ramp within the filter's reach, each step confirmed by the next
         inject_pair(rig, (4096 * (k + 1) - 1, -4096 * (k + 1), 0), (0, 0, 4096 * (k + 1)), times=1)
-    inject_pair(rig, (16383, -16384, 0), (0, 0, 16384), times=2)
+    # 95 % of full scale (15564.8 counts) and beyond: the board's zero offset keeps a clipped axis below 16384
+    inject_pair(rig, (15564, -15565, 0), (0, 0, 16384), times=2)
     w = rig.client.wrench
     assert w is not None
     assert w.saturated == (False, True, False, False, False, True)
@@ -377,14 +378,14 @@ def test_no_re_zeroing_after_a_reboot_while_zero_is_not_allowed(rig: Rig) -> Non
     rig.pump()
     for _ in range(200):
         rig.cycle()
-    assert rig.client.phase == Jr3Phase.ZERO and not rig.client.ready
-    assert Jr3Op.ZERO_OFFSETS not in rig.ops()[n:]
+    assert rig.client.ready and Jr3Op.ZERO_OFFSETS not in rig.ops()[n:]
+    assert ("jr3_ready", {"node": NODE, "initialisations": 2, "zeroed": False}) in rig.events
     assert rig.client.zero_offsets() is False  # nor on the operator's request
+    assert Jr3Op.ZERO_OFFSETS not in rig.ops()[n:]
     rig.zero_ok[0] = True
-    rig.cycle()
+    assert rig.client.zero_offsets() is True
+    rig.pump()
     assert rig.ops()[-1] == Jr3Op.ZERO_OFFSETS
-    rig.cycle()
-    assert rig.client.ready
 
 
 def test_operator_zero_and_filter(rig: Rig) -> None:

@@ -229,7 +229,7 @@ class ServoProcessorClient:
         self.feedback.emergencies.append(emcy)
         del self.feedback.emergencies[:-16]
         if emcy.code != 0 and self.fault_reason is None:
-            self.fault_reason = f"servo node {self.node_id}: {emcy.description}"
+            self.fault_reason = f"EMCY {emcy.description}"  # the driver names the node
             self._on_event("servo_fault", {"node": self.node_id, "reason": self.fault_reason})
         self._on_event(
             "emcy",
@@ -379,7 +379,7 @@ class ServoProcessorClient:
             self.feedback.status = status
             self.feedback.efforts[:] = status.efforts
             if status.fault and self.fault_reason is None:
-                self.fault_reason = f"servo node {self.node_id} reports a fault (status)"
+                self.fault_reason = "STATUS fault bit set"
                 self._on_event("servo_fault", {"node": self.node_id, "reason": self.fault_reason})
 
     @property

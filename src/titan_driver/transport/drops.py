@@ -17,6 +17,7 @@ class DropReason(Enum):
     WRONG_LENGTH = "wrong length"
     CRC = "E2E CRC or length wrong"
     COUNTER = "counter out of sequence"
+    COUNTER_JUMP = "counter out of sequence"  # the same reason (an alias): the name the driver's status uses
     IMPLAUSIBLE = "value implausible"
     SUSPICIOUS = "suspicious frame"
     OUT_OF_RANGE = "value out of range"
