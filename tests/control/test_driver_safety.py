@@ -279,7 +279,9 @@ def test_node_reboot_freezes_with_valves_held_and_release_needs_confirmation_whe
         moved = r.true_q()
         moved[node.joint_indices[0]] += math.radians(3)
         r.sim.plant.reset(moved)
-        r.cycles(2)
+        # A 3 deg jump in one period is faster than the joint can move: the E2E gate rejects it as implausible
+        # until it counts the stream as lost (10 periods) and re-arms on 3 consistent frames at the new place.
+        r.cycles(15)
         with pytest.raises(CommandRejected, match=r"is 3\.0 deg from its commanded position \(limit 2\.0 deg\)"):
             d.release()
         d.release(confirm=True)

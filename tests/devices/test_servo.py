@@ -101,7 +101,7 @@ def test_position_and_torque_commands_carry_counter_and_crc(rig: Rig) -> None:
         0,
     )
     assert rig.frames.parse_position_command(bytes(b.data))[1:] == (False, 1)
-    assert rig.frames.parse_torque_command(bytes(t.data)) == ((10.0, -20.0), True, 2)
+    assert rig.frames.parse_torque_command(bytes(t.data)) == ((10.0, -20.0), True, 0)  # its own counter
 
 
 def test_heartbeat_watchdog_on_lockstep_time(rig: Rig) -> None:

@@ -151,7 +151,8 @@ class StatusPanel(Panel):
         text.append(f"mode {s['mode']}  ")
         text.append("FROZEN" if s["frozen"] else "active", style="bold red" if s["frozen"] else "bold green")
         text.append(f"  jr3 {s['jr3']}\n")
-        nodes = " ".join(f"{n}:{st[:4]}" for n, st in s["nodes"].items())
+        # "1:oper 2:oper 3:oper jr3:oper": three servo nodes and the JR3 fit the panel's 40 columns
+        nodes = " ".join(f"{n.removeprefix('sp')}:{st[:4]}" for n, st in s["nodes"].items())
         text.append(f"nodes {nodes}\n")
         loop = s["loop"]
         worst = loop["worst_cycle_s"]

@@ -112,7 +112,10 @@ class ServoProcessorClient:
         self._vmax = [float(v) for v in max_velocities] if max_velocities is not None else None
         if self._vmax is not None and len(self._vmax) != n:
             raise ValueError(f"node {node_id}: {len(self._vmax)} joint speeds for {n} joints")
-        self._counter = RollingCounter(8)
+        # One counter per data ID, as E2E wants: switching between position and torque frames continues
+        # each ID's own sequence, so the servo processor's gate on that ID never sees a jump.
+        self._position_counter = RollingCounter(8)
+        self._torque_counter = RollingCounter(8)
         f = self.frames
         self._gates = {
             f.position_id: ReceiveGate(window=GATE_WINDOW, arm_frames=ARM_FRAMES, loss_after=LOSS_PERIODS * period),
@@ -163,10 +166,10 @@ class ServoProcessorClient:
 
     # commands --------------------------------------------------------------------------------
     def send_positions(self, setpoints: Sequence[float], enable: bool = True) -> None:
-        self.network.send(*self.frames.position_command(setpoints, self._counter.next(), enable))
+        self.network.send(*self.frames.position_command(setpoints, self._position_counter.next(), enable))
 
     def send_torques(self, torques: Sequence[float], enable: bool = True) -> None:
-        self.network.send(*self.frames.torque_command(torques, self._counter.next(), enable))
+        self.network.send(*self.frames.torque_command(torques, self._torque_counter.next(), enable))
 
     # reporting -------------------------------------------------------------------------------
     def _suspect(self, can_id: int, detail: str) -> None:
