@@ -119,9 +119,11 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
             group([*TITAN, "sim", "--bus", "socketcan:vcan0", *timing], name="sim")
             # In real time in the VM the station also faults on its own (issue 9): reaching the mode once is
             # the start condition; the setpoint checks hold in whatever mode the flood leaves it.
+            # Holding: HOLD, or FROZEN after a recovery (every node and the JR3 were healthy; valves held).
+            ready = {start_mode, "frozen"} if start_mode == "hold" else {start_mode}
             wait_for(
-                lambda: any(e["kind"] == "mode" and e["new"] == start_mode for e in events(driver.read_log())),
-                what=f"the driver in {start_mode} mode",
+                lambda: any(e["kind"] == "mode" and e["new"] in ready for e in events(driver.read_log())),
+                what=f"the driver in {' or '.join(sorted(ready))} mode",
             )
             telemetry.start()
             yield station
