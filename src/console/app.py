@@ -3,16 +3,17 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any, Protocol
+from typing import Any, ClassVar, Protocol
 
 from textual.app import App
+from textual.binding import Binding, BindingType
 from textual.message import Message
 
 from console.display import Units
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
 from console.screens.main import MainScreen
 from console.settings import ConsoleSettings
-from titan_driver.apps.telemetry.commands import Command
+from titan_driver.wire.commands import Command
 
 
 class Client(Protocol):
@@ -34,9 +35,16 @@ class TitanConsole(App[None]):
     CSS_PATH = "console.tcss"
     TITLE = "Titan console"
     ENABLE_COMMAND_PALETTE = False
+    # Ctrl+C quits (as in every terminal program; Textual's default only hints at Ctrl+Q): `titan demo`
+    # then stops its station, and a console that quits is a console gone: the driver freezes.
+    BINDINGS: ClassVar[list[BindingType]] = [Binding("ctrl+c", "quit", "quit", show=False, priority=True)]
 
-    def __init__(self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False) -> None:
+    def __init__(
+        self, settings: ConsoleSettings, client_factory: ClientFactory, read_only: bool = False, hand: Any = None
+    ) -> None:
         super().__init__()
+        self.hand = hand
+        """The evdev hand controller (console.input.device.HandController), if any."""
         self.settings = settings
         self.read_only = read_only
         self.units = Units(settings.imperial)
@@ -79,6 +87,7 @@ def make_app(
     settings: ConsoleSettings | None = None,
     client_factory: ClientFactory | None = None,
     read_only: bool = False,
+    hand: Any = None,
 ) -> TitanConsole:
     """The console app; without a factory it connects to the local driver's control socket."""
     settings = settings or ConsoleSettings()
@@ -86,4 +95,4 @@ def make_app(
         from console.client import control_client_factory
 
         client_factory = control_client_factory(settings.arm)
-    return TitanConsole(settings, client_factory, read_only=read_only)
+    return TitanConsole(settings, client_factory, read_only=read_only, hand=hand)

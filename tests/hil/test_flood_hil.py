@@ -137,7 +137,7 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
 def _watch_status(station: FloodStation) -> None:
     """A telemetry client on the public endpoint, as a monitor would be: stamps every status sample."""
     from titan_driver.apps.telemetry import ArmKeys
-    from titan_driver.apps.telemetry.endpoints import open_session
+    from titan_driver.wire.endpoints import open_session
 
     session = open_session(connect=[station.endpoint])
     session.declare_subscriber(ArmKeys("arm0").status, lambda sample: station.statuses.append(time.monotonic()))
@@ -305,8 +305,8 @@ def test_flood_while_holding_never_moves_a_setpoint(tmp_path: Path, lockstep: bo
 @pytest.mark.parametrize("lockstep", [True, False], ids=["lockstep", "real-time"])
 def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tmp_path: Path, lockstep: bool) -> None:
     from titan_driver.apps.telemetry import ArmKeys, RateCommand
-    from titan_driver.apps.telemetry.commands import command_payload
-    from titan_driver.apps.telemetry.endpoints import open_control_client
+    from titan_driver.wire.commands import command_payload
+    from titan_driver.wire.endpoints import open_control_client
 
     with flood_station(tmp_path, lockstep=lockstep, start_mode="cartesian") as station:
         client = open_control_client(station.socket)

@@ -2,9 +2,9 @@
 
 One :meth:`CartesianController.cycle` per control period, called by ``ArmDriver._compute_and_send``:
 
-1. the JR3 wrench (tool frame, zeroed at start-up in free space, so it reads contact only) minus the
-   tare taken on entry, rotated into the base frame with the measured tool rotation; stale or saturated
-   data freezes the arm (event ``jr3_stale`` / ``jr3_saturated``);
+1. the JR3 wrench (tool frame) minus the tare taken on entry and minus the tool's weight in the present
+   orientation (``control.tool_load``), so it reads contact only, rotated into the base frame with the
+   measured tool rotation; stale or saturated data freezes the arm (event ``jr3_stale`` / ``jr3_saturated``);
 2. the FMA supervisor (``control.fma``): trips and releases are ``fma_trip`` / ``fma_release`` events; a
    freeze trip holds that DOF's virtual trajectory, accommodation adds its correction to ``x_v``;
 3. the force target (if engaged): its contact setpoint bounds ``x_v`` along its DOF, so one constant
@@ -99,7 +99,7 @@ class CartesianController:
         self.approach: Approach = approach or cfg.approach
         self.period = float(driver.period)
         self.kinematics = driver.kinematics
-        self.dynamics = TitanDynamics(self.kinematics)
+        self.dynamics = TitanDynamics(self.kinematics, payload_mass=driver.config.arm.tool.mass)  # the tool's mass
         section = (
             cfg.impedance if self.approach == "position" or cfg.torque_impedance is None else (cfg.torque_impedance)
         )
@@ -246,6 +246,9 @@ class CartesianController:
         tw[3:] = w.torque
         tw -= self.tare
         r = self.pose.rotation  # type: ignore[union-attr]
+        tool = getattr(driver, "tool", None)  # the tool's weight in this orientation (control.tool_load)
+        if tool is not None and tool.mass:
+            tw -= tool.weight(r)
         np.dot(r, tw[:3], out=self.wrench[:3])
         np.dot(r, tw[3:], out=self.wrench[3:])
         return True

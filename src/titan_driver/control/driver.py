@@ -32,12 +32,16 @@ construction (the driver refuses to start with a StabilityError naming the DOF) 
 change. The operator API for it, used by the zenoh service:
 
 * ``enter_cartesian(approach=None)``: hand-controller mode from HOLD/JOINT; tares the JR3 with the
-  last ``TARE_WINDOW`` s of free-space readings;
+  last ``TARE_WINDOW`` s of free-space readings (tool weight removed, ``control.tool_load``); refused when
+  their compensated force differs from the last tare by more than ``arm.tool.rest_force_limit``;
+* ``tare()``: re-estimate the JR3 offsets at rest, outside cartesian mode (also automatic, once, the first
+  time the arm rests after the JR3 zeroed itself);
 * ``set_cartesian_rate(rates6)``: m/s, rad/s in the base frame; expires after ``control.rate_expiry``;
 * ``set_fma_threshold(dof, value)``: N or N m, 0 = unsupervised;
 * ``set_impedance(params, ramp_time=None)``: ramped; StabilityError if the guard refuses it;
 * ``set_force_target(dof, surface, force, press_direction=-1, estimate=False)`` / ``clear_force_target()``;
-* properties ``tool_pose``, ``base_wrench``, ``fma_state``, ``estimator_report``, ``cartesian_report``.
+* properties ``tool_pose``, ``base_wrench``, ``tool_wrench`` (compensated, sensor frame), ``fma_state``,
+  ``estimator_report``, ``cartesian_report``.
 """
 
 from __future__ import annotations
@@ -66,9 +70,10 @@ from titan_driver.control.cartesian import (
 )
 from titan_driver.control.fma import FmaState
 from titan_driver.control.impedance import ImpedanceParams, dof_index
-from titan_driver.control.loop import LoopStats, sleep_until
+from titan_driver.control.loop import LoopStats, Pacer, RealtimeSettings
 from titan_driver.control.stability_guard import StabilityGuard
 from titan_driver.control.stiffness_estimator import StiffnessEstimate
+from titan_driver.control.tool_load import ToolLoad
 from titan_driver.devices.servo import ServoProcessorClient
 from titan_driver.errors import CommandRejected, ConfigError, ControlError, StabilityError
 from titan_driver.protocol.ids import SYNC_ID
@@ -92,6 +97,9 @@ MODES = ("joint", "cartesian")
 
 class SetpointError(ControlError):
     """A setpoint that must never reach the encoder (NaN, inf, wrong shape): the cycle faults."""
+
+
+REST_MOTION = 1e-3  # rad: the arm is at rest once no joint moved more than this for TARE_WINDOW
 
 
 class Mode(Enum):
@@ -223,6 +231,12 @@ class ArmDriver:
         self.bus_load = 0.0
         self._wrench_history: deque[tuple[float, ...]] = deque(maxlen=max(1, round(TARE_WINDOW * self.rate)))
         self._wrench_counter: int | None = None
+        # The tool's weight (control.tool_load): history holds readings minus the weight, so their mean is the
+        # offset; tool_offset is the last tare (None until the arm first rests after the JR3 zeroed).
+        self.tool = ToolLoad.from_config(config.arm.tool)
+        self.tool_offset: np.ndarray | None = None
+        self._rest_q: np.ndarray | None = None
+        self._rest_since = 0.0
         # The stability guard: refuse to start with an impedance outside the boundary (with margin).
         self.stability_guard = self._guard(config.control.approach)
         self.stability_guard.check(self._configured_impedance(config.control.approach))
@@ -239,6 +253,9 @@ class ArmDriver:
 
     def _device_event(self, kind: str, info: dict[str, Any]) -> None:
         self.emit(kind, **info)
+        if kind == "jr3_ready":  # the JR3 zeroed itself: the old offsets no longer hold
+            self.tool_offset = None
+            self._wrench_history.clear()
         if self.mode == Mode.STARTING:
             return
         if kind == "node_boot":
@@ -437,6 +454,18 @@ class ArmDriver:
         self._move = None
         self._jog[:] = 0
         tare = np.mean(np.array(self._wrench_history), axis=0) if self._wrench_history else None
+        if tare is not None and self.tool_offset is not None:
+            residual = float(np.linalg.norm(tare[:3] - self.tool_offset[:3]))
+            limit = self.config.arm.tool.rest_force_limit
+            if residual > limit:
+                reason = (
+                    f"cartesian mode refused: the tool-compensated force at rest is {residual:.1f} N, more than "
+                    f"{limit:.1f} N (a wrong tool in arm.tool, or a drifting sensor: check the tool, tare at rest)"
+                )
+                self.emit("cartesian_refused", reason=reason, force=round(residual, 3))
+                raise CommandRejected(reason)
+        if tare is not None:
+            self.tool_offset = tare.copy()
         self.cartesian_controller.start(self, tare)
         self._set_mode(Mode.CARTESIAN, f"cartesian ({self.cartesian_controller.approach} based)")
         self.emit(
@@ -517,6 +546,35 @@ class ArmDriver:
         self.cartesian_controller.disengage_force_target()
         self.emit("force_target", dof=None)
 
+    def tare(self) -> None:
+        """Re-estimate the JR3 offsets (tool weight removed) from the last TARE_WINDOW s; only at rest."""
+        if self.mode == Mode.CARTESIAN:
+            raise CommandRejected("tare: leave cartesian mode first (the tool may be in contact)")
+        if not self.jr3.ready or self.jr3.stale():
+            raise CommandRejected("tare: the JR3 is not running")
+        if not self.at_rest or len(self._wrench_history) < (self._wrench_history.maxlen or 1):
+            raise CommandRejected(f"tare: the arm must be at rest for {TARE_WINDOW:g} s first")
+        self.tool_offset = np.mean(np.array(self._wrench_history), axis=0)
+        self.emit("tare", offset=[round(float(v), 4) for v in self.tool_offset], auto=False)
+
+    @property
+    def at_rest(self) -> bool:
+        """No joint moved more than REST_MOTION for the last TARE_WINDOW s."""
+        return self._rest_q is not None and self.clock.now() - self._rest_since >= TARE_WINDOW - 1e-9
+
+    @property
+    def tool_wrench(self) -> np.ndarray:
+        """JR3 wrench compensated for the tool's weight and the tare, sensor frame (N, N m)."""
+        if self.mode == Mode.CARTESIAN:
+            return self.cartesian_controller._tool_wrench.copy()
+        w = self.jr3.wrench
+        if w is None:
+            return np.zeros(6)
+        raw = (*w.force, *w.torque)
+        if self.tool_offset is None:
+            return np.array(raw)  # not tared yet: what the JR3 zeroed itself to
+        return self.tool.compensate(raw, self.tool_pose.rotation, self.tool_offset)
+
     @property
     def tool_pose(self) -> Any:
         """The measured tool pose (titan_driver.arm.Pose) from the last joint feedback."""
@@ -524,14 +582,12 @@ class ArmDriver:
 
     @property
     def base_wrench(self) -> np.ndarray:
-        """Contact wrench on the tool, base frame (N, N m), as cartesian mode sees it (tared)."""
+        """Contact wrench on the tool, base frame (N, N m), as cartesian mode sees it (tool weight removed, tared)."""
         if self.mode == Mode.CARTESIAN:
             return self.cartesian_controller.wrench.copy()
-        w = self.jr3.wrench
-        if w is None:
-            return np.zeros(6)
+        w = self.tool_wrench
         r = self.tool_pose.rotation
-        return np.concatenate([r @ np.array(w.force), r @ np.array(w.torque)])
+        return np.concatenate([r @ w[:3], r @ w[3:]])
 
     @property
     def fma_state(self) -> FmaState:
@@ -663,10 +719,23 @@ class ArmDriver:
                 self.q[i] = fb.positions[k]
                 self.qd[i] = fb.velocities[k]
                 self.effort[i] = fb.efforts[k]
+        now = self.clock.now()
+        if self._rest_q is None or float(np.max(np.abs(self.q - self._rest_q))) > REST_MOTION:
+            self._rest_q = self.q.copy()
+            self._rest_since = now
         w = self.jr3.wrench
         if w is not None and w.counter != self._wrench_counter and self.mode != Mode.CARTESIAN:
             self._wrench_counter = w.counter
-            self._wrench_history.append((*w.force, *w.torque))
+            if self.tool.mass:
+                weight = self.tool.weight(self.kinematics.forward(self.q).rotation)
+                self._wrench_history.append(
+                    tuple(a - b for a, b in zip((*w.force, *w.torque), weight.tolist(), strict=True))
+                )
+            else:
+                self._wrench_history.append((*w.force, *w.torque))
+            if self.tool_offset is None and self.at_rest and len(self._wrench_history) == self._wrench_history.maxlen:
+                self.tool_offset = np.mean(np.array(self._wrench_history), axis=0)
+                self.emit("tare", offset=[round(float(v), 4) for v in self.tool_offset], auto=True)
         if not self._have_feedback and all(n.feedback.position_stamp is not None for n in self.nodes):
             # Start-up, nothing commanded yet: the only time a measured position becomes the command.
             self._have_feedback = True
@@ -859,10 +928,15 @@ class ArmDriver:
         duration: float | None = None,
         stop: Any = None,
         on_cycle: Callable[[ArmDriver], None] | None = None,
+        realtime: RealtimeSettings | None = None,
     ) -> None:
-        """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``."""
+        """Cycle until ``duration`` (driver clock, s) or ``stop.is_set()``.
+
+        ``realtime``: the process's real-time hygiene (``control.loop.apply_realtime`` applied by the
+        caller); here it decides whether the collector may run between cycles (:class:`Pacer`).
+        """
         t0 = self.clock.now()
-        next_start = time.monotonic()
+        pacer = self.pacer = Pacer(self.period, self.stats, realtime)
         while duration is None or self.clock.now() - t0 < duration - 1e-9:
             if stop is not None and stop.is_set():
                 break
@@ -873,10 +947,7 @@ class ArmDriver:
                 except Exception as exc:  # a hook's failure is a cycle's failure: hold, valves closed, FAULT
                     self._cycle_failed(exc)
             if not self.lockstep:
-                next_start += self.period
-                if time.monotonic() > next_start + self.period:
-                    next_start = time.monotonic()  # overran badly: do not try to catch up in a burst
-                sleep_until(next_start)
+                pacer.wait()
 
     @property
     def status_valves_held(self) -> bool:

@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import sys
 import threading
-import time
 from pathlib import Path
 
 from titan_driver.apps.cli.common import (
@@ -36,6 +36,15 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         metavar="FILE",
         help="keep FILE updated with the true state (joints, contact wrench) as JSON",
     )
+    parser.add_argument(
+        "--with-parent",
+        action="store_true",
+        help="exit when the parent process dies (how `titan driver --sim` and `titan demo` start it)",
+    )
+    parser.add_argument(
+        "--fifo-priority", type=int, metavar="N",
+        help="SCHED_FIFO priority where permitted (`titan driver --sim` and `titan demo` give the loop's - 10)",
+    )  # fmt: skip
     parser.set_defaults(func=_run)
 
 
@@ -43,33 +52,42 @@ def _run(args: argparse.Namespace) -> int:
     from sim_device.station import SimulatedStation
     from titan_driver.transport.bus import open_bus
 
+    if args.with_parent:
+        from titan_driver.transport.hub import die_with_parent
+
+        die_with_parent()
+    from titan_driver.control.loop import fifo
+
+    scheduler = fifo(args.fifo_priority)
     config = config_from_args(args)
     spec = bus_spec_from_args(args, config)
     bus = open_bus(spec)
     station = SimulatedStation(config, bus, lockstep=args.lockstep, rate=args.rate, seed=args.seed)
     stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, lambda *_: stop.set())
     clock = "lockstep" if args.lockstep else "real time"
     print(
         f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
-        f"{args.seed if args.seed is not None else config.sim.seed}",
+        f"{args.seed if args.seed is not None else config.sim.seed}, {scheduler}",
         file=sys.stderr,
         flush=True,
     )
     if args.report:
-        last = [0.0]
-
+        # From a thread, not from the SYNC handler: with no driver (no SYNC) the report still shows the
+        # servo processors going to hold on their command timeout.
         def report() -> None:
-            if time.monotonic() - last[0] > 0.25:
-                last[0] = time.monotonic()
-                _write(args.report, station.truth())
+            while not stop.wait(0.25):
+                with contextlib.suppress(RuntimeError):  # the history changed under the copy: next time
+                    _write(args.report, station.truth())
 
-        station.after_sync = report
+        threading.Thread(target=report, name="titan-sim-report", daemon=True).start()
     try:
         stats = station.run(args.duration, stop)
     except KeyboardInterrupt:
         stats = station.stats
     finally:
+        stop.set()
         if args.report:
             _write(args.report, station.truth())
         bus.shutdown()

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from titan_driver.arm.geometry import JOINT_NAMES as JOINT_NAMES  # re-exported for the payloads
+from titan_driver.config.models import JOINT_NAMES as JOINT_NAMES  # re-exported for the payloads
 
 #: Cartesian DOFs in the base/task frame: forces along X, Y, Z (N), moments about them (N m).
 DOF_NAMES: tuple[str, ...] = ("x", "y", "z", "roll", "pitch", "yaw")
@@ -44,9 +44,11 @@ class StationSnapshot:
     rpy: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     """Roll, pitch, yaw (rad) of the same orientation, for people."""
 
-    # wrench measured by the JR3, in the tool frame
+    # wrench measured by the JR3, in the tool frame: tool weight and tare removed (control.tool_load), and raw
     force: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
     torque: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    raw_force: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    raw_torque: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
 
     # FMA supervisor, per Cartesian DOF (DOF_NAMES order)
     fma_threshold: list[float] = field(default_factory=_six)

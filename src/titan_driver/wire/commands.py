@@ -12,9 +12,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
-from titan_driver.apps.telemetry.snapshot import DOF_NAMES, JOINT_NAMES
 from titan_driver.errors import CommandRejected
 from titan_driver.units import INCH, LBF
+from titan_driver.wire.snapshot import DOF_NAMES, JOINT_NAMES
 
 RateSpace = Literal["cartesian", "joint"]
 
@@ -104,13 +104,21 @@ class ReleaseCommand:
 
 
 @dataclass(frozen=True)
+class TareCommand:
+    """Re-estimate the JR3 offsets (tool weight removed); the driver accepts it only at rest."""
+
+    sent: float = 0.0
+    received: float = 0.0
+
+
+@dataclass(frozen=True)
 class ConsoleLost:
     """Not sent by anyone: put in the command queue when the console's liveliness token vanishes."""
 
     received: float = field(default_factory=time.monotonic)
 
 
-Command = RateCommand | ModeCommand | FmaThresholdCommand | FreezeCommand | ReleaseCommand
+Command = RateCommand | ModeCommand | FmaThresholdCommand | FreezeCommand | ReleaseCommand | TareCommand
 
 
 def _number(body: dict[str, Any], name: str, kind: str) -> float:
@@ -210,6 +218,8 @@ def parse_command(
         if not isinstance(confirm, bool):
             raise CommandRejected(f'release command: field "confirm" must be true or false, got {confirm!r}')
         return ReleaseCommand(confirm, sent, received)
+    if kind == "tare":
+        return TareCommand(sent, received)
     raise CommandRejected(f'unknown command kind "{kind}"')
 
 
@@ -226,6 +236,8 @@ def command_payload(command: Command) -> tuple[str, bytes]:
         kind, body = "freeze", {"reason": command.reason}
     elif isinstance(command, ReleaseCommand):
         kind, body = "release", {"confirm": command.confirm}
+    elif isinstance(command, TareCommand):
+        kind, body = "tare", {}
     else:
         raise TypeError(f"not a command: {command!r}")
     body["stamp"] = now
@@ -242,4 +254,6 @@ def describe(command: Command) -> dict[str, Any]:
         return {"command": "fma", "dof": command.dof_name, "threshold": command.threshold}
     if isinstance(command, FreezeCommand):
         return {"command": "freeze", "reason": command.reason}
+    if isinstance(command, TareCommand):
+        return {"command": "tare"}
     return {"command": "release", "confirm": command.confirm}
