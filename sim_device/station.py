@@ -106,6 +106,7 @@ class SimulatedStation:
                 lower=lower,
                 upper=upper,
                 heartbeat_every_sync=lockstep,
+                velocity_divisor=config.arm.velocity_divisor,
             )
             for n in config.arm.nodes
         ]
@@ -120,14 +121,15 @@ class SimulatedStation:
         For tests: the JR3 frame counter ties a host's reading to the true wrench of the same SYNC
         whatever each side's clock says (a driver started before the simulator counts more SYNCs)."""
         self._subscribe()
+        # A real servo processor and the JR3 board filter by ID in their CAN controllers.
+        self.network.apply_kernel_filters()
 
     def _subscribe(self) -> None:
         net = self.network
         net.subscribe(NMT_ID, lambda m: [node.on_nmt(bytes(m.data), self.time) for node in self.nodes])
         net.subscribe(SYNC_ID, lambda m: self.on_sync())
         for node in self.nodes:
-            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command_a(bytes(m.data), self.time))
-            net.subscribe(Function.RPDO2 + node.node_id, lambda m, n=node: n.on_command_b(bytes(m.data), self.time))
+            net.subscribe(Function.RPDO1 + node.node_id, lambda m, n=node: n.on_command(bytes(m.data), self.time))
             net.subscribe(Function.RPDO3 + node.node_id, lambda m, n=node: n.on_torque(bytes(m.data), self.time))
         for op in Jr3Op:
             if op in (Jr3Op.SYNC, Jr3Op.ACK, Jr3Op.FORCES, Jr3Op.MOMENTS, Jr3Op.BOOTUP):

@@ -187,6 +187,8 @@ class ArmDriver:
                     )
                     for j in n.joints
                 ],
+                max_velocities=[config.arm.joints[config.arm.joint_index(j)].max_velocity for j in n.joints],
+                period=self.period,
                 on_event=self._device_event,
             )
             for n in config.arm.nodes
@@ -198,6 +200,9 @@ class ArmDriver:
             filter_cutoff=config.jr3.filter_cutoff,
             zero_delay=config.jr3.zero_delay,
             stale_timeout=max(config.jr3.stale_timeout, 2.5 * self.period),
+            force_full_scales=config.jr3.force_full_scale,
+            moment_full_scales=config.jr3.moment_full_scale,
+            period=self.period,
             on_event=self._device_event,
             zero_allowed=self._jr3_zero_allowed,
         )
