@@ -47,8 +47,10 @@ from titan_driver.wire.commands import (
 
 log = logging.getLogger(__name__)
 
-START_TIMEOUT = 30.0
-"""s for the telemetry side to open its sessions and say it is ready."""
+START_TIMEOUT = 120.0
+"""s for the telemetry side to open its sessions and say it is ready. A start-up deadline, not a watchdog:
+the loop does not run (and nothing is commanded) until the side is up. A fresh interpreter importing zenoh
+takes 1-2 s on this machine but 30 s and more in the emulated HIL VM, whose imports come over 9p."""
 
 
 class DriverService:
