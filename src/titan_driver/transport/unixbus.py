@@ -75,23 +75,31 @@ class UnixBus(can.BusABC):
         return self._fd
 
     def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """The next frame that passes the filters (as a kernel filter would: the others never surface).
+
+        Filtering here, not in ``BusABC.recv``: there, with ``timeout=0`` one filtered-out frame ends the
+        call with None, so a driver polling with 0 would read one unwanted frame per cycle while the queue
+        fills and the hub drops its real feedback (found by the real-time flood, tests/apps/test_flood_realtime.py).
+        """
         sock = self._sock
-        try:
-            data = sock.recv(64, socket.MSG_DONTWAIT)
-        except BlockingIOError:
-            if timeout == 0:
-                return None, False
-            if not select.select([self._fd], [], [], timeout)[0]:
-                return None, False
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
             try:
                 data = sock.recv(64, socket.MSG_DONTWAIT)
             except BlockingIOError:
-                return None, False
-        if not data:
-            raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
-        if len(data) != FRAME.size:
-            raise can.CanOperationError(f"a {len(data)}-byte message from the CAN hub (a frame is {FRAME.size})")
-        return unpack(data, self.channel), False
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None, True
+                if not select.select([self._fd], [], [], remaining)[0]:
+                    return None, True
+                continue
+            if not data:
+                raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
+            if len(data) != FRAME.size:
+                raise can.CanOperationError(f"a {len(data)}-byte message from the CAN hub (a frame is {FRAME.size})")
+            msg = unpack(data, self.channel)
+            if self._matches_filters(msg):
+                return msg, True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:
