@@ -30,8 +30,6 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import pytest
-
 from tests.flood_common import (
     RATE,
     SETPOINT_TOLERANCE,
@@ -254,4 +252,3 @@ def test_realtime_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_
         check_accounting(result, PER_ID)
         assert result.sent >= 100_000
         assert worst_jerk < SETPOINT_TOLERANCE, f"a setpoint step changed by {worst_jerk:.6f} rad"
-
