@@ -53,6 +53,32 @@ def test_every_other_client_gets_each_frame_with_its_fields(hub) -> None:
             bus.shutdown()
 
 
+def test_a_poll_reads_past_frames_its_filters_drop() -> None:
+    """A driver polls with timeout 0 once per cycle: frames of IDs it does not listen to must not end that
+    poll (in python-can's ``BusABC.recv`` one filtered-out frame does), or a babbler's garbage fills its
+    queue and the hub drops the real feedback (found by tests/apps/test_flood_realtime.py)."""
+    proc, bus = spawn_hub("unix")
+    channel = bus.split(":", 1)[1]
+    sender, receiver = (can.Bus(interface="unix", channel=channel) for _ in range(2))
+    try:
+        net = BusNetwork(receiver)
+        got: list[int] = []
+        net.subscribe(0x181, lambda m: got.append(m.arbitration_id))
+        net.apply_kernel_filters()
+        time.sleep(0.1)
+        for i in range(50):
+            sender.send(can.Message(arbitration_id=0x123, data=bytes([i]), is_extended_id=False))
+        sender.send(can.Message(arbitration_id=0x181, data=bytes(7), is_extended_id=False))
+        time.sleep(0.3)  # every frame is in the receiver's queue
+        assert net.poll(0.0) == 1 and got == [0x181], "one poll must serve the whole queue"
+        assert net.frames_received == 1, "the filtered frames never reach the receive path"
+    finally:
+        sender.shutdown()
+        receiver.shutdown()
+        proc.kill()
+        proc.wait()
+
+
 # python-can-remote's bus, shut down on a dead socket, raises once more from its __del__ (its own bug)
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
 def test_a_dead_hub_makes_a_silent_bus_not_an_exception_or_a_hang(hub) -> None:
