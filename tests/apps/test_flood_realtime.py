@@ -225,6 +225,7 @@ def test_realtime_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_
                 time.sleep(0.05)
 
         sender = threading.Thread(target=operator, daemon=True)
+        t_rate = time.time()  # the capture's stamps are wall-clock time too
         sender.start()
         try:
             time.sleep(2.0)
@@ -239,7 +240,7 @@ def test_realtime_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_
         mode_after = station.status().get("mode")
         cmds = commands(station.capture)
         worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)
-        moved = [c[1] for c in cmds[1] if c[0] <= t_flood]
+        moved = [c[1] for c in cmds[1] if t_rate <= c[0] <= t_flood]  # under the rate, before the flood
         distance = math.dist(moved[0], moved[-1]) if moved else 0.0
         figures = {
             "largest_setpoint_step_change_rad": worst_jerk,

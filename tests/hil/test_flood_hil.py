@@ -227,6 +227,7 @@ def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tm
                 time.sleep(0.05)
 
         sender = threading.Thread(target=operator, daemon=True)
+        t_rate = time.time()  # the capture's stamps are wall-clock time too
         sender.start()
         try:
             time.sleep(2.0)
@@ -241,7 +242,7 @@ def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tm
         cmds = commands(station.capture)
         t_flood = flood_start(station.capture, start_line)
         worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)
-        moved = [c[1] for c in cmds[1] if c[0] <= t_flood]
+        moved = [c[1] for c in cmds[1] if t_rate <= c[0] <= t_flood]  # under the rate, before the flood
         distance = math.dist(moved[0], moved[-1]) if moved else 0.0
         figures = {
             "largest_setpoint_step_change_rad": worst_jerk,
