@@ -41,18 +41,6 @@ COUNTER_WINDOW = 4  # a capture that missed a frame or three still follows the d
 Command = tuple[float, tuple[float, ...], bool]  # (capture stamp, setpoints in rad, enable)
 
 
-def events(log: str) -> list[dict[str, Any]]:
-    """The driver's ``--events`` JSON lines in a log."""
-    out = []
-    for line in log.splitlines():
-        if line.startswith("{"):
-            try:
-                out.append(json.loads(line))
-            except ValueError:
-                continue
-    return out
-
-
 def commands(capture: Path) -> dict[int, list[Command]]:
     """The driver's position commands per node from a candump ``-L`` log: E2E-valid and in the driver's sequence.
 

@@ -38,14 +38,13 @@ from tests.flood_common import (
     check_accounting,
     commands,
     delta,
-    events,
     flood_result,
     largest_change_from_hold,
     largest_step_changes,
     report_line,
     settle,
 )
-from tests.hil.helpers import TITAN, ProcessGroup, read_json, wait_for
+from tests.hil.helpers import TITAN, ProcessGroup, events, read_json, wait_for
 from tests.station_fixture import free_port
 from titan_driver.transport.hub import spawn_hub
 from titan_driver.transport.unixbus import FRAME
