@@ -214,7 +214,7 @@ class SimulatedStation:
     def run(self, duration: float | None = None, stop: object = None) -> SimStats:
         """Serve the bus until ``duration`` simulated seconds passed or ``stop.is_set()``.
 
-        In real time the physics advances in 5 ms chunks with the bus served between them; when the
+        In real time the physics advances in chunks (:func:`realtime_chunk`) with the bus served between them; when the
         machine cannot keep up the simulation slips (it never bursts to catch up, which would starve
         the bus and trip the command timeouts) and counts the slip.
         """
@@ -229,7 +229,7 @@ class SimulatedStation:
             self.boot()
         wall0 = time.monotonic()
         sim0 = self.time
-        chunk = max(self.plant.inner_dt, round(0.005 / self.plant.inner_dt) * self.plant.inner_dt)
+        chunk = realtime_chunk(self.plant.inner_dt, self.period)
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
                 if self.lockstep:
@@ -249,3 +249,18 @@ class SimulatedStation:
             self.stats.sim_time = self.time
             self.stats.wall_time = time.monotonic() - wall0
         return self.stats
+
+
+REALTIME_CHUNK = 0.005
+"""s of physics a real-time simulator advances at most between two looks at the bus."""
+
+
+def realtime_chunk(inner_dt: float, control_period: float) -> float:
+    """Physics advanced in one go in real time: at most 5 ms and half a control period, whole inner steps.
+
+    A SYNC that arrives while a chunk is computed waits for it; a real servo processor answers within
+    microseconds. With 5 ms chunks at 1 kHz the answer could come several periods late, so the driver
+    overran waiting for it: half a period keeps the wait within the driver's reply window (0.6 period).
+    """
+    longest = min(REALTIME_CHUNK, control_period / 2)
+    return max(1, int(longest / inner_dt + 1e-9)) * inner_dt
