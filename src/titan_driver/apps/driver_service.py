@@ -26,8 +26,7 @@ import sys
 import time
 from typing import Any
 
-import numpy as np
-
+from titan_driver.apps.operator_commands import apply_command
 from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import ServiceSettings
 from titan_driver.config import resolved_dict
@@ -36,13 +35,6 @@ from titan_driver.control.driver import MODES, ArmDriver, Event, Mode
 from titan_driver.errors import TitanError
 from titan_driver.wire.commands import (
     CommandLimits,
-    ConsoleLost,
-    FmaThresholdCommand,
-    FreezeCommand,
-    ModeCommand,
-    RateCommand,
-    ReleaseCommand,
-    TareCommand,
 )
 
 log = logging.getLogger(__name__)
@@ -285,31 +277,12 @@ class DriverService:
     def _apply(self, command: object) -> None:
         d = self.driver
         try:
-            if isinstance(command, ConsoleLost):
-                d.freeze("console lost")
-            elif isinstance(command, FreezeCommand):
-                d.freeze("operator")
-            elif isinstance(command, ReleaseCommand):
-                d.release(confirm=command.confirm)
-            elif isinstance(command, TareCommand):
-                d.tare()
-            elif isinstance(command, RateCommand):
-                if command.space == "joint":
-                    d.jog_joints(np.array(command.rate))
-                else:
-                    d.set_cartesian_rate(np.array(command.rate))
-            elif isinstance(command, FmaThresholdCommand):
-                d.set_fma_threshold(command.dof, command.threshold)
-            elif isinstance(command, ModeCommand):
-                self._set_mode(command.mode)
+            apply_command(d, command)
             self.commands_applied += 1
         except TitanError as exc:
             self.commands_rejected += 1
             # the side says so (command_rejected event, and the commands topic a recorder keeps)
             self._write(link.frame_object(link.REJECTED, (command, str(exc))))
-
-    def _set_mode(self, mode: str) -> None:
-        self.driver.request_mode(mode)
 
     def send_report(self, status: dict[str, Any], wrench: list[dict[str, Any]]) -> bool:
         """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON."""

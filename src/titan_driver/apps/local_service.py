@@ -14,16 +14,10 @@ import time
 
 import numpy as np
 
+from titan_driver.apps.operator_commands import apply_command
 from titan_driver.apps.telemetry import (
     CommandLimits,
-    ConsoleLost,
-    FmaThresholdCommand,
-    FreezeCommand,
-    ModeCommand,
-    RateCommand,
-    ReleaseCommand,
     StationSnapshot,
-    TareCommand,
     TelemetryService,
 )
 from titan_driver.apps.telemetry.side import rotation_to_quaternion
@@ -72,30 +66,11 @@ class LocalDriverService:
     def _apply(self, command: object) -> None:
         d = self.driver
         try:
-            if isinstance(command, ConsoleLost):
-                d.freeze("console lost")
-            elif isinstance(command, FreezeCommand):
-                d.freeze("operator")
-            elif isinstance(command, ReleaseCommand):
-                d.release(confirm=command.confirm)
-            elif isinstance(command, TareCommand):
-                d.tare()
-            elif isinstance(command, RateCommand):
-                if command.space == "joint":
-                    d.jog_joints(np.array(command.rate))
-                else:
-                    d.set_cartesian_rate(np.array(command.rate))
-            elif isinstance(command, FmaThresholdCommand):
-                d.set_fma_threshold(command.dof, command.threshold)
-            elif isinstance(command, ModeCommand):
-                self._set_mode(command.mode)
+            apply_command(d, command)
             self.commands_applied += 1
         except TitanError as exc:
             self.commands_rejected += 1
             self.telemetry.reject(command, str(exc))  # type: ignore[arg-type]
-
-    def _set_mode(self, mode: str) -> None:
-        self.driver.request_mode(mode)
 
     def snapshot(self) -> StationSnapshot:
         d = self.driver
