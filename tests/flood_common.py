@@ -7,11 +7,13 @@ commands in candump's ``-L`` format (``(stamp) iface ID#DATA``) and judge them t
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
+import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -182,3 +184,34 @@ def report_line(case: str, lockstep: bool, result: FloodResult, figures: dict[st
         with open(record, "a") as f:
             f.write(json.dumps(line) + "\n")
     return line
+
+
+@contextlib.contextmanager
+def operator_rate_stream(socket: Path, rate: tuple[float, ...]) -> Iterator[float]:
+    """The console's rate stream on the control socket (20 Hz while the stick is held) while the block runs.
+
+    Yields the wall time the stream started (the capture's stamps are wall-clock time too)."""
+    from titan_driver.wire import ArmKeys, RateCommand
+    from titan_driver.wire.commands import command_payload
+    from titan_driver.wire.endpoints import open_control_client
+
+    client = open_control_client(socket)
+    stop = threading.Event()
+
+    def operator() -> None:
+        seq = 0
+        while not stop.is_set():
+            seq += 1
+            kind, body = command_payload(RateCommand("cartesian", rate, sent=time.time(), seq=seq))
+            client.put(ArmKeys("arm0").cmd(kind), body)
+            time.sleep(0.05)
+
+    sender = threading.Thread(target=operator, daemon=True)
+    started = time.time()
+    sender.start()
+    try:
+        yield started
+    finally:
+        stop.set()
+        sender.join(timeout=5)
+        client.close()

@@ -24,7 +24,6 @@ import random
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from tests.flood_common import (
     flood_result,
     largest_change_from_hold,
     largest_step_changes,
+    operator_rate_stream,
     report_line,
     settle,
 )
@@ -207,35 +207,13 @@ def test_realtime_flood_while_holding_never_moves_a_setpoint(tmp_path: Path) -> 
 
 
 def test_realtime_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tmp_path: Path) -> None:
-    from titan_driver.wire import ArmKeys, RateCommand
-    from titan_driver.wire.commands import command_payload
-    from titan_driver.wire.endpoints import open_control_client
-
     with realtime_station(tmp_path, start_mode="cartesian") as station:
-        client = open_control_client(station.socket)
-        stop = threading.Event()
-
-        def operator() -> None:  # the console's rate stream: 20 Hz while the stick is held
-            seq = 0
-            while not stop.is_set():
-                seq += 1
-                kind, body = command_payload(RateCommand("cartesian", RATE, sent=time.time(), seq=seq))
-                client.put(ArmKeys("arm0").cmd(kind), body)
-                time.sleep(0.05)
-
-        sender = threading.Thread(target=operator, daemon=True)
-        t_rate = time.time()  # the capture's stamps are wall-clock time too
-        sender.start()
-        try:
+        with operator_rate_stream(station.socket, RATE) as t_rate:
             time.sleep(2.0)
             cycles = station.status()["loop"]["cycles"]
             t_flood = last_capture_stamp(station.capture)
             result = flood(station)
             check_alive(station, cycles)
-        finally:
-            stop.set()
-            sender.join(timeout=5)
-            client.close()
         mode_after = station.status().get("mode")
         cmds = commands(station.capture)
         worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)

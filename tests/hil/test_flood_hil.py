@@ -44,6 +44,7 @@ from tests.flood_common import (
     flood_result,
     largest_change_from_hold,
     largest_step_changes,
+    operator_rate_stream,
     report_line,
     settle,
 )
@@ -210,35 +211,13 @@ def test_flood_while_holding_never_moves_a_setpoint(tmp_path: Path, lockstep: bo
 
 @pytest.mark.parametrize("lockstep", TIMING, ids=TIMING_IDS)
 def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tmp_path: Path, lockstep: bool) -> None:
-    from titan_driver.apps.telemetry import ArmKeys, RateCommand
-    from titan_driver.wire.commands import command_payload
-    from titan_driver.wire.endpoints import open_control_client
-
     with flood_station(tmp_path, lockstep=lockstep, start_mode="cartesian") as station:
-        client = open_control_client(station.socket)
-        stop = threading.Event()
-
-        def operator() -> None:  # the console's rate stream: 20 Hz while the stick is held
-            seq = 0
-            while not stop.is_set():
-                seq += 1
-                kind, body = command_payload(RateCommand("cartesian", RATE, sent=time.time(), seq=seq))
-                client.put(ArmKeys("arm0").cmd(kind), body)
-                time.sleep(0.05)
-
-        sender = threading.Thread(target=operator, daemon=True)
-        t_rate = time.time()  # the capture's stamps are wall-clock time too
-        sender.start()
-        try:
+        with operator_rate_stream(station.socket, RATE) as t_rate:
             time.sleep(2.0)
             cycles = station.status()["loop"]["cycles"]
             start_line = capture_lines(station.capture)
             result = flood(station)
             _check_alive(station, cycles)
-        finally:
-            stop.set()
-            sender.join(timeout=5)
-            client.close()
         cmds = commands(station.capture)
         t_flood = flood_start(station.capture, start_line)
         worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)
