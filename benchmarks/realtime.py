@@ -203,9 +203,11 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
     return {
         "cycles": timing["cycles"],
         "missed_periods": timing["missed_periods"],
+        "miss_causes": timing.get("miss_causes", {}),
         "deadline_misses": timing["deadline_misses"],
         "worst_cycle_s": timing["worst_cycle_s"],
         "lateness": timing["wakeup_lateness_s"],
+        "feedback_wait": timing.get("feedback_wait_s", {}),
         "work_median_s": r["loop"]["work_median_s"],
         "work_p99_s": r["loop"]["work_p99_s"],
         "mode": r["mode"],
@@ -304,6 +306,9 @@ def _print_station(load: str, rate: float, who: str, s: dict[str, Any], ratio: f
         f"{ratio:.2f} |",
         flush=True,
     )
+    causes = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in s.get("miss_causes", {}).items() if v)
+    if causes:
+        print(f"|  |  | misses by cause: {causes} |", flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:

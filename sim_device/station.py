@@ -185,9 +185,10 @@ class SimulatedStation:
         effort = self.plant.actuator_torque
         at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
         ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
-        for node in self.nodes:
-            node.on_sync(ql, wl, el, at_limit)
-        self.jr3.on_sync()
+        with self.network.batch():  # the replies to one SYNC leave together (one hub message)
+            for node in self.nodes:
+                node.on_sync(ql, wl, el, at_limit)
+            self.jr3.on_sync()
         self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()
@@ -251,16 +252,17 @@ class SimulatedStation:
         return self.stats
 
 
-REALTIME_CHUNK = 0.005
+REALTIME_CHUNK = 0.001
 """s of physics a real-time simulator advances at most between two looks at the bus."""
 
 
 def realtime_chunk(inner_dt: float, control_period: float) -> float:
-    """Physics advanced in one go in real time: at most 5 ms and half a control period, whole inner steps.
+    """Physics advanced in one go in real time: at most 1 ms and half a control period, whole inner steps.
 
     A SYNC that arrives while a chunk is computed waits for it; a real servo processor answers within
-    microseconds. With 5 ms chunks at 1 kHz the answer could come several periods late, so the driver
-    overran waiting for it: half a period keeps the wait within the driver's reply window (0.6 period).
+    microseconds. One millisecond of physics costs about 0.1 ms of CPU here, so that is the longest a SYNC
+    waits. (With 5 ms chunks at 50 Hz the SYNC -> feedback time had a median of 1.5 ms: the telemetry of a
+    cycle, stamped at its SYNC, was late by as much.)
     """
     longest = min(REALTIME_CHUNK, control_period / 2)
     return max(1, int(longest / inner_dt + 1e-9)) * inner_dt

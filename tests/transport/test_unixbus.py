@@ -6,6 +6,7 @@ Real processes: the hub runs as ``python -m titan_driver.transport.hub``; the cl
 from __future__ import annotations
 
 import json
+import socket
 import subprocess
 import sys
 import time
@@ -139,3 +140,58 @@ def test_lockstep_across_processes_on_the_hub(tmp_path: Path) -> None:
     assert status["mode"] == "hold", f"the lockstep station came up: {status['mode']} {status['fault']}"
     assert status["bus_spec"].startswith(("unix:", "socketcan:"))
     assert status["loop_timing"]["missed_replies"] == 0
+
+
+def test_a_batch_of_frames_is_one_hub_message_and_surfaces_frame_by_frame_in_order() -> None:
+    """The replies to one SYNC leave the simulator as one message: one relay by the hub, one wake-up of the
+    driver. A receiver still reads them one by one, in order, with its filters applied; a sender without
+    ``send_many`` (any other python-can bus) sends them one by one."""
+    from titan_driver.transport.unixbus import FRAME, UnixBus
+
+    proc, where = spawn_hub("unix")
+    path = where.split(":", 1)[1]
+    sender, receiver = UnixBus(path), UnixBus(path)
+    raw = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    raw.connect(path)
+    try:
+        time.sleep(0.1)
+        net = BusNetwork(sender)
+        with net.batch():
+            for node in (1, 2, 3):
+                net.send(0x180 + node, bytes([node] * 7))
+            with net.batch():  # nested: joins the outer batch
+                net.send(0x080)
+            assert net.frames_sent == 0, "nothing leaves before the batch ends"
+        assert net.frames_sent == 4
+        message = raw.recv(4096)
+        assert len(message) == 4 * FRAME.size, "one message of four frames"
+        receiver.set_filters([{"can_id": 0x180, "can_mask": 0x7F0, "extended": False}])
+        got = [receiver.recv(1.0) for _ in range(3)]
+        assert [m.arbitration_id for m in got] == [0x181, 0x182, 0x183]
+        assert [bytes(m.data) for m in got] == [bytes([n] * 7) for n in (1, 2, 3)]
+        assert receiver.recv(0.1) is None, "the filtered-out SYNC never surfaces"
+        raw.send(b"\x00" * 5)  # not whole frames: counted and dropped, the bus goes on
+        net.send(0x181, b"\x01")
+        assert receiver.recv(1.0).arbitration_id == 0x181
+        assert receiver.malformed == 1
+    finally:
+        raw.close()
+        sender.shutdown()
+        receiver.shutdown()
+        proc.kill()
+        proc.wait()
+
+
+def test_a_batch_on_a_bus_without_send_many_goes_out_frame_by_frame() -> None:
+    a = can.Bus(interface="virtual", channel="titan-batch-test")
+    b = can.Bus(interface="virtual", channel="titan-batch-test")
+    try:
+        net = BusNetwork(a)
+        with net.batch():
+            net.send(0x181, b"\x01")
+            net.send(0x182, b"\x02")
+        assert [b.recv(1.0).arbitration_id for _ in range(2)] == [0x181, 0x182]
+        assert net.frames_sent == 2 and net.bits_sent > 0
+    finally:
+        a.shutdown()
+        b.shutdown()

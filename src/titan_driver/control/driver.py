@@ -900,10 +900,11 @@ class ArmDriver:
             self.q_command = target.copy()
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
-        for node in self.nodes:
-            # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
-            if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                node.send_positions([float(target[i]) for i in node.joint_indices], enable)
+        with self.network.batch():  # the cycle's commands leave together (one hub message)
+            for node in self.nodes:
+                # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
+                if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
+                    node.send_positions([float(target[i]) for i in node.joint_indices], enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
         """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted)."""
@@ -918,9 +919,10 @@ class ArmDriver:
             self.torque_limited += 1
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
-        for node in self.nodes:
-            if node.state == NodeState.OPERATIONAL:
-                node.send_torques([float(clipped[i]) for i in node.joint_indices], enable)
+        with self.network.batch():
+            for node in self.nodes:
+                if node.state == NodeState.OPERATIONAL:
+                    node.send_torques([float(clipped[i]) for i in node.joint_indices], enable)
 
     # running ---------------------------------------------------------------------------------
     def run(

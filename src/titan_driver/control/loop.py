@@ -9,17 +9,76 @@ from __future__ import annotations
 
 import gc
 import logging
+import math
 import os
+import struct
 import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from typing import Any
 
 log = logging.getLogger(__name__)
 
-LATENESS_SAMPLES = 1 << 16
-"""Wake-up lateness kept (a ring, preallocated: nothing is allocated per cycle for it)."""
+
+
+class DurationHistogram:
+    """Durations (s) in log-spaced bins of about 3 %: percentiles in constant time and memory.
+
+    A sorted ring of the last 65 536 samples cost 3 ms to sort at 1 kHz, inside the cycle that asked
+    for a report; the bins cost one ``frexp`` per sample, and a percentile is a walk of 800 counts.
+    Resolution: 32 bins per octave from 1 us up to 2^20 us (about 1 s); below 1 us is one bin.
+    """
+
+    BINS_PER_OCTAVE = 32
+    OCTAVES = 21
+
+    def __init__(self) -> None:
+        self.counts = [0] * (self.BINS_PER_OCTAVE * self.OCTAVES + 1)
+        self.n = 0
+        self.max = 0.0
+
+    def clear(self) -> None:
+        for i in range(len(self.counts)):
+            self.counts[i] = 0
+        self.n = 0
+        self.max = 0.0
+
+    def add(self, seconds: float) -> None:
+        us = seconds * 1e6
+        if us < 1.0:
+            index = 0
+        else:
+            mantissa, exponent = math.frexp(us)  # us = mantissa * 2**exponent, 0.5 <= mantissa < 1
+            index = min(
+                (exponent - 1) * self.BINS_PER_OCTAVE + int((mantissa - 0.5) * 2 * self.BINS_PER_OCTAVE) + 1,
+                len(self.counts) - 1,
+            )
+        self.counts[index] += 1
+        self.n += 1
+        if seconds > self.max:
+            self.max = seconds
+
+    def _upper_edge(self, index: int) -> float:
+        if index == 0:
+            return 1e-6
+        octave, sub = divmod(index - 1, self.BINS_PER_OCTAVE)
+        return (2.0**octave) * (1.0 + (sub + 1) / self.BINS_PER_OCTAVE) * 1e-6
+
+    def percentile(self, q: float) -> float:
+        """The upper edge of the bin holding the ``q`` quantile (s), at most the largest sample."""
+        if self.n == 0:
+            return 0.0
+        rank = min(self.n - 1, int(self.n * q))
+        seen = 0
+        for index, count in enumerate(self.counts):
+            seen += count
+            if seen > rank:
+                last = index == len(self.counts) - 1  # the overflow bin: no upper edge but the maximum
+                return self.max if last else min(self._upper_edge(index), self.max)
+        return self.max
+
 
 
 @dataclass
@@ -30,12 +89,22 @@ class LoopStats:
     deadline_misses: int = 0
     worst_work: float = 0.0
     worst_cycle: float = 0.0
-    recent_work: deque[float] = field(default_factory=lambda: deque(maxlen=1000))
+    work: DurationHistogram = field(default_factory=DurationHistogram)
+    """Each cycle's own work (s), since the start or the last :meth:`reset`."""
     _last_start: float | None = None
     _rate_window: deque[float] = field(default_factory=lambda: deque(maxlen=100))
-    lateness: list[float] = field(default_factory=lambda: [0.0] * LATENESS_SAMPLES)
-    """Ring of wake-up lateness (s): when a paced cycle began after its due time; see :attr:`wakeups`."""
-    wakeups: int = 0
+    lateness: DurationHistogram = field(default_factory=DurationHistogram)
+    """Wake-up lateness (s): how long after its due time a paced cycle began."""
+    feedback_wait: DurationHistogram = field(default_factory=DurationHistogram)
+    """From the SYNC out to the last feedback of the cycle in (s): the nodes' round trip."""
+    last_work: float = 0.0
+    """The last cycle's own work (s): after its feedback was in, until its commands were sent."""
+    last_end: float = 0.0
+    """Monotonic time at which the last cycle's commands were sent."""
+
+    @property
+    def wakeups(self) -> int:
+        return self.lateness.n
 
     @property
     def last_start(self) -> float:
@@ -44,31 +113,29 @@ class LoopStats:
 
     def reset(self) -> None:
         """Forget what was counted (e.g. after start-up, to measure the steady state)."""
-        self.cycles = self.deadline_misses = self.wakeups = 0
+        self.cycles = self.deadline_misses = 0
+        self.lateness.clear()
+        self.feedback_wait.clear()
         self.worst_work = self.worst_cycle = 0.0
-        self.recent_work.clear()
+        self.work.clear()
         self._rate_window.clear()
         self._last_start = None
 
     def record_wakeup(self, late: float) -> None:
-        self.lateness[self.wakeups % LATENESS_SAMPLES] = late
-        self.wakeups += 1
+        self.lateness.add(late)
 
     def lateness_percentiles(self) -> dict[str, float]:
-        """p50 / p99 / p99.9 / max of the wake-up lateness kept (s)."""
-        data = sorted(self.lateness[: min(self.wakeups, LATENESS_SAMPLES)])
-        if not data:
-            return {"p50": 0.0, "p99": 0.0, "p999": 0.0, "max": 0.0}
-
-        def pct(q: float) -> float:
-            return data[min(len(data) - 1, int(len(data) * q))]
-
-        return {"p50": pct(0.5), "p99": pct(0.99), "p999": pct(0.999), "max": data[-1]}
+        """p50 / p99 / p99.9 / max of the wake-up lateness (s), to the histogram's 3 %."""
+        h = self.lateness
+        return {"p50": h.percentile(0.5), "p99": h.percentile(0.99), "p999": h.percentile(0.999), "max": h.max}
 
     def record(self, start: float, work: float, end: float, *, lockstep: bool) -> None:
         """One cycle: it began at ``start`` (wall), its own work took ``work`` s, it ended at ``end``."""
         self.cycles += 1
-        self.recent_work.append(work)
+        self.last_work = work
+        self.last_end = end
+        self.work.add(work)
+        self.feedback_wait.add(end - start - work)
         self.worst_work = max(self.worst_work, work)
         if self._last_start is not None:
             interval = start - self._last_start
@@ -88,11 +155,14 @@ class LoopStats:
         mean = sum(self._rate_window) / len(self._rate_window)
         return 1.0 / mean if mean > 0 else 0.0
 
+    def feedback_wait_percentiles(self) -> dict[str, float]:
+        """p50 / p99 / p99.9 / max of the SYNC -> feedback time (s), to the histogram's 3 %."""
+        h = self.feedback_wait
+        return {"p50": h.percentile(0.5), "p99": h.percentile(0.99), "p999": h.percentile(0.999), "max": h.max}
+
     def work_percentiles(self) -> dict[str, float]:
-        data = sorted(self.recent_work)
-        if not data:
-            return {"median": 0.0, "p99": 0.0}
-        return {"median": data[len(data) // 2], "p99": data[min(len(data) - 1, int(len(data) * 0.99))]}
+        """Median and p99 of the cycles' own work (s), to the histogram's 3 %."""
+        return {"median": self.work.percentile(0.5), "p99": self.work.percentile(0.99)}
 
 
 SPIN = 0.0002
@@ -128,10 +198,45 @@ class RealtimeSettings:
     spin: float = 0.0
     """s before each deadline spent yielding instead of sleeping. 0 with SCHED_FIFO and a 1 us timer slack
     (the kernel's timer wakes the loop on time); a spin of 0.2 ms cost 20 % of a core at 1 kHz here."""
+    cpu_dma_latency: int | None = 0
+    """us of wake-up latency the loop's process asks the kernel's PM QoS for, through /dev/cpu_dma_latency,
+    while it runs (as cyclictest does); None: leave the idle states alone. With 0 an idle CPU polls instead of
+    halting: on this virtual machine a halted vCPU took a few hundred us to wake for the nodes' replies, and
+    at 1 kHz 10 % of the cycles missed; with the request held, 0.7 %."""
 
     @classmethod
     def off(cls) -> RealtimeSettings:
-        return cls(fifo_priority=None, pin=False, gc_freeze=False, gc_in_cycles=True, switch_interval=0.0, spin=SPIN)
+        return cls(
+            fifo_priority=None,
+            pin=False,
+            gc_freeze=False,
+            gc_in_cycles=True,
+            switch_interval=0.0,
+            spin=SPIN,
+            cpu_dma_latency=None,
+        )
+
+
+_LATENCY_REQUEST: list[Any] = []
+"""The open /dev/cpu_dma_latency: the request holds while the file is open (for the process's life)."""
+
+
+def request_wakeup_latency(microseconds: int, device: str = "/dev/cpu_dma_latency") -> str:
+    """Ask the kernel's PM QoS for at most ``microseconds`` of CPU wake-up latency; says what it got."""
+    if _LATENCY_REQUEST:
+        return f"wake-up latency: {microseconds} us already requested"
+    try:
+        # held open on purpose: closing it ends the request (and never created: it is a device)
+        f = os.fdopen(os.open(device, os.O_WRONLY), "wb", buffering=0)
+    except OSError as exc:
+        return f"wake-up latency: {device} not available ({exc.strerror}): CPUs may halt when idle"
+    try:
+        f.write(struct.pack("i", microseconds))
+    except OSError as exc:
+        f.close()
+        return f"wake-up latency: request of {microseconds} us refused ({exc.strerror})"
+    _LATENCY_REQUEST.append(f)
+    return f"wake-up latency: at most {microseconds} us requested ({device}; idle CPUs poll instead of halting)"
 
 
 def apply_realtime(settings: RealtimeSettings) -> list[str]:
@@ -160,6 +265,8 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
             f"timers: {'1 us slack' if ok else 'default slack'}; "
             + (f"spin {settings.spin * 1e6:.0f} us before each deadline" if settings.spin else "no spin")
         )
+    if settings.cpu_dma_latency is not None and sys.platform.startswith("linux"):
+        lines.append(request_wakeup_latency(settings.cpu_dma_latency))
     if settings.pin and hasattr(os, "sched_setaffinity"):
         allowed = sorted(os.sched_getaffinity(0))
         cpu = settings.cpu if settings.cpu is not None else allowed[-1]
@@ -209,6 +316,11 @@ def fifo(priority: int | None) -> str:
     return f"SCHED_FIFO priority {priority}"
 
 
+MISS_CAUSES = ("late_wakeup", "waiting_for_feedback", "own_work", "after_cycle")
+"""What a missed period is blamed on: its largest part (woke up late, the SYNC's feedback, the driver's
+work, or what ran after the cycle before the next wait)."""
+
+
 class Pacer:
     """Paces a loop on wall time: the next start one period after the last, never a burst to catch up.
 
@@ -225,6 +337,10 @@ class Pacer:
         self.missed_periods = 0
         """Cycles that ended more than (1 + slack) periods after they were due: the same test for the
         driver and for an empty loop (the floor), so the two can be compared."""
+        self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
+        """Each missed period, by the largest part of it: see :data:`MISS_CAUSES`."""
+        self.recent_misses: deque[tuple[float, ...]] = deque(maxlen=20)
+        """The parts (s) of the last 20 missed periods, in the order of :data:`MISS_CAUSES`."""
         self._limit = period * (1.0 + stats.slack)
 
     def wait(self) -> None:
@@ -232,6 +348,7 @@ class Pacer:
         now = time.monotonic()
         if now - self.next_start > self._limit:
             self.missed_periods += 1
+            self._blame(now)
         self.next_start += period
         if now > self.next_start + period:
             self.next_start = now  # overran badly: do not try to catch up in a burst
@@ -242,5 +359,21 @@ class Pacer:
         sleep_until(self.next_start, s.spin)
         self.stats.record_wakeup(time.monotonic() - self.next_start)
 
+    def _blame(self, now: float) -> None:
+        """Count a missed period against the largest of its parts (the cycle's stats are the last recorded)."""
+        stats = self.stats
+        start = stats.last_start
+        work = stats.last_work
+        parts = (
+            start - self.next_start,  # woke up late
+            max(0.0, stats.last_end - start - work),  # SYNC out, waiting for the nodes' feedback
+            work,  # the driver's own work
+            now - stats.last_end,  # after the cycle: the hook (telemetry snapshot, commands, report)
+        )
+        self.miss_causes[MISS_CAUSES[parts.index(max(parts))]] += 1
+        self.recent_misses.append(parts)
+
     def reset(self) -> None:
         self.missed_periods = self.collections = 0
+        self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
+        self.recent_misses.clear()

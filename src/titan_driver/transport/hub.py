@@ -33,6 +33,7 @@ import threading
 import time
 
 from titan_driver.errors import BusError
+from titan_driver.transport.unixbus import MAX_MESSAGE
 
 HOST = "127.0.0.1"
 
@@ -64,7 +65,8 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
 
 
 def serve_unix(path: str, stop: threading.Event | None = None) -> dict[str, int]:
-    """Relay frames between the clients of a SOCK_SEQPACKET socket at ``path`` until ``stop`` is set."""
+    """Relay messages (one or more frames each) between the clients of a SOCK_SEQPACKET socket at ``path``
+    until ``stop`` is set; ``relayed`` and ``dropped`` count messages per receiving client."""
     import selectors
 
     with contextlib.suppress(FileNotFoundError):
@@ -88,7 +90,7 @@ def serve_unix(path: str, stop: threading.Event | None = None) -> dict[str, int]
                     sel.register(conn, selectors.EVENT_READ)
                     continue
                 try:
-                    data = sock.recv(64)  # type: ignore[union-attr]
+                    data = sock.recv(MAX_MESSAGE)  # type: ignore[union-attr]
                 except OSError:
                     data = b""
                 if not data:

@@ -46,6 +46,7 @@ class BusNetwork:
         self.frames_sent = 0
         self.bits_received = 0
         self.bits_sent = 0
+        self._batch: list[can.Message] | None = None
         self.dead: str | None = None
         """Why the bus is gone (its hub died, the interface was removed); None while it works.
 
@@ -76,6 +77,9 @@ class BusNetwork:
         msg = can.Message(arbitration_id=can_id, data=data, is_extended_id=False)
         if self.dead is not None:
             return
+        if self._batch is not None:
+            self._batch.append(msg)
+            return
         try:
             self.bus.send(msg)
         except can.CanOperationError as exc:  # e.g. the transmit buffer is full: the frame is lost
@@ -86,6 +90,34 @@ class BusNetwork:
             return
         self.frames_sent += 1
         self.bits_sent += frame_bits_worst(len(data))
+
+    def batch(self) -> _Batch:
+        """``with network.batch():`` the frames sent inside go out together when it ends, in order.
+
+        For the frames of one instant (a cycle's commands, a SYNC's replies). On a bus with ``send_many``
+        (the unix hub) they are one message: one system call, one wake-up of each receiver. On any other
+        bus they go out one by one, as without the batch.
+        """
+        return _Batch(self)
+
+    def _flush(self, frames: list[can.Message]) -> None:
+        if not frames or self.dead is not None:
+            return
+        send_many = getattr(self.bus, "send_many", None)
+        try:
+            if send_many is not None:
+                send_many(frames)
+            else:
+                for msg in frames:
+                    self.bus.send(msg)
+        except can.CanOperationError as exc:
+            log.warning("%d frames from 0x%03X not sent: %s", len(frames), frames[0].arbitration_id, exc)
+            return
+        except Exception as exc:
+            self._died(exc)
+            return
+        self.frames_sent += len(frames)
+        self.bits_sent += sum(frame_bits_worst(len(m.data)) for m in frames)
 
     # receiving ------------------------------------------------------------------------------
     def dispatch(self, msg: can.Message) -> None:
@@ -160,3 +192,25 @@ class BusNetwork:
             self.bus.shutdown()
         except Exception as exc:  # a dead hub's socket cannot be closed cleanly
             log.debug("bus shutdown: %s", exc)
+
+
+class _Batch:
+    """The context of :meth:`BusNetwork.batch` (nested batches join the outer one)."""
+
+    __slots__ = ("_network", "_outer")
+
+    def __init__(self, network: BusNetwork) -> None:
+        self._network = network
+        self._outer = False
+
+    def __enter__(self) -> None:
+        net = self._network
+        self._outer = net._batch is None
+        if self._outer:
+            net._batch = []
+
+    def __exit__(self, *exc: object) -> None:
+        if self._outer:
+            net = self._network
+            frames, net._batch = net._batch or [], None
+            net._flush(frames)

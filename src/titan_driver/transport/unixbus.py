@@ -2,9 +2,13 @@
 
 ``can.Bus(interface="unix", channel="/path/hub.sock")`` (``--bus unix:/path/hub.sock``) joins the hub
 (:mod:`titan_driver.transport.hub`) that listens on that path; the hub relays each frame to every other
-client. The socket is ``SOCK_SEQPACKET``: one frame per message, in order, reliable, and a peer's death
-is seen at once (end of file). Nothing touches a network interface. Frames travel as Linux's
-``struct can_frame`` (16 bytes: 32-bit ID with the EFF/RTR/ERR flags, DLC, 3 pad bytes, 8 data bytes).
+client. The socket is ``SOCK_SEQPACKET``: messages in order, reliable, and a peer's death is seen at
+once (end of file). Nothing touches a network interface. Frames travel as Linux's ``struct can_frame``
+(16 bytes: 32-bit ID with the EFF/RTR/ERR flags, DLC, 3 pad bytes, 8 data bytes), one to
+:data:`MAX_FRAMES` of them per message: :meth:`UnixBus.send_many` puts the frames a node sends at one
+instant (a SYNC's replies, a cycle's commands) into one message, so the hub relays them with one system
+call and the receiver wakes once for all of them instead of once per frame. They still surface one by one,
+in order, from ``recv``.
 
 Dead hub: ``recv`` and ``send`` raise :class:`can.CanOperationError` (end of file) or an ``OSError``;
 the driver's :class:`~titan_driver.transport.network.BusNetwork` then treats the bus as gone, so its
@@ -16,6 +20,8 @@ from __future__ import annotations
 
 import os
 import select
+from collections import deque
+from collections.abc import Iterable
 import socket
 import struct
 import time
@@ -28,6 +34,9 @@ CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
 CAN_ERR_FLAG = 0x20000000
 CAN_EFF_MASK = 0x1FFFFFFF
+MAX_FRAMES = 64
+"""Frames in one hub message at most (1 KiB)."""
+MAX_MESSAGE = MAX_FRAMES * FRAME.size
 
 
 def pack(msg: can.Message) -> bytes:
@@ -41,10 +50,10 @@ def pack(msg: can.Message) -> bytes:
     return FRAME.pack(can_id, msg.dlc, bytes(msg.data))
 
 
-def unpack(data: bytes, channel: str) -> can.Message:
+def unpack(data: bytes, channel: str, timestamp: float | None = None) -> can.Message:
     can_id, dlc, payload = FRAME.unpack(data)
     return can.Message(
-        timestamp=time.time(),
+        timestamp=time.time() if timestamp is None else timestamp,
         arbitration_id=can_id & CAN_EFF_MASK,
         is_extended_id=bool(can_id & CAN_EFF_FLAG),
         is_remote_frame=bool(can_id & CAN_RTR_FLAG),
@@ -67,6 +76,10 @@ class UnixBus(can.BusABC):
             self._sock.close()
             raise can.CanInitializationError(f"no CAN hub listens on {path}: {exc}") from exc
         self._fd = self._sock.fileno()
+        self._pending: deque[can.Message] = deque()
+        """Frames of a message received, not yet returned by ``recv``."""
+        self.malformed = 0
+        """Messages from the hub that were not whole frames: counted and dropped."""
         self.channel = path
         self.channel_info = f"unix-socket CAN hub {path}"
         super().__init__(channel=path, **kwargs)
@@ -81,11 +94,16 @@ class UnixBus(can.BusABC):
         call with None, so a driver polling with 0 would read one unwanted frame per cycle while the queue
         fills and the hub drops its real feedback (found by the real-time flood, tests/apps/test_flood_realtime.py).
         """
+        pending = self._pending
+        while pending:
+            msg = pending.popleft()
+            if self._matches_filters(msg):
+                return msg, True
         sock = self._sock
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
             try:
-                data = sock.recv(64, socket.MSG_DONTWAIT)
+                data = sock.recv(MAX_MESSAGE, socket.MSG_DONTWAIT)
             except BlockingIOError:
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
@@ -95,17 +113,36 @@ class UnixBus(can.BusABC):
                 continue
             if not data:
                 raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
-            if len(data) != FRAME.size:
-                raise can.CanOperationError(f"a {len(data)}-byte message from the CAN hub (a frame is {FRAME.size})")
-            msg = unpack(data, self.channel)
+            size = FRAME.size
+            if len(data) % size:
+                self.malformed += 1  # not whole frames (not from a UnixBus): dropped, never half-read
+                continue
+            now = time.time()
+            channel = self.channel
+            for offset in range(size, len(data), size):
+                pending.append(unpack(data[offset : offset + size], channel, now))
+            msg = unpack(data[:size], channel, now)
             if self._matches_filters(msg):
                 return msg, True
+            while pending:
+                msg = pending.popleft()
+                if self._matches_filters(msg):
+                    return msg, True
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:
             self._sock.send(pack(msg), socket.MSG_DONTWAIT)
         except BlockingIOError as exc:
             raise can.CanOperationError("the CAN hub is not keeping up: frame dropped") from exc
+
+    def send_many(self, msgs: Iterable[can.Message]) -> None:
+        """Send frames of one instant as one hub message (:data:`MAX_FRAMES` per message), in order."""
+        packed = [pack(m) for m in msgs]
+        for start in range(0, len(packed), MAX_FRAMES):
+            try:
+                self._sock.send(b"".join(packed[start : start + MAX_FRAMES]), socket.MSG_DONTWAIT)
+            except BlockingIOError as exc:
+                raise can.CanOperationError("the CAN hub is not keeping up: frames dropped") from exc
 
     def shutdown(self) -> None:
         super().shutdown()

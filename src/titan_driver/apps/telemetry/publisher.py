@@ -62,6 +62,7 @@ class TelemetryPublisher:
                 s.declare_publisher(
                     keys.topic(topic),
                     encoding=zenoh.Encoding.APPLICATION_JSON,
+                    express=True,
                     congestion_control=zenoh.CongestionControl.DROP
                     if topic not in ("events", "commands")
                     else zenoh.CongestionControl.BLOCK,
@@ -106,11 +107,16 @@ class TelemetryPublisher:
         for pub in self._publishers[topic]:
             pub.put(data)
 
-    def publish_fast(self, snapshot: StationSnapshot) -> None:
-        """joints, wrench, pose, fma."""
+    def publish_topic(self, topic: str, snapshot: StationSnapshot) -> None:
+        """One of the fast topics (joints, wrench, pose, fma) of ``snapshot``."""
+        self._put(topic, payloads.encode(payloads.FAST_BUILDERS[topic](snapshot)))
+
+    def publish_fast(self, snapshot: StationSnapshot, skip: tuple[str, ...] = ()) -> None:
+        """joints, wrench, pose, fma (those not in ``skip``: already published with :meth:`publish_topic`)."""
         t0 = time.perf_counter()
         for topic, build in payloads.FAST_BUILDERS.items():
-            self._put(topic, payloads.encode(build(snapshot)))
+            if topic not in skip:
+                self._put(topic, payloads.encode(build(snapshot)))
         cost = time.perf_counter() - t0
         st = self.stats
         st.fast_cycles += 1

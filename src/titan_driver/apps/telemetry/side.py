@@ -92,9 +92,14 @@ class TelemetrySide:
         if pub is None:
             return
         if kind == link.SNAPSHOT:
-            snap = self.snapshot(link.CYCLE.unpack(body))
+            values = link.CYCLE.unpack(body)
+            # The joints go out first, before the kinematics of the rest: the topic whose stamp -> receipt
+            # the issue measures, and the one a console draws from.
+            joints = self.joint_state(values)
+            pub.publish_topic("joints", joints)
+            snap = self.snapshot(values, joints)
             self.latest = snap
-            pub.publish_fast(snap)
+            pub.publish_fast(snap, skip=("joints",))
             self._received += 1
             if self._received % self._status_every == 1 or self._status_every == 1:
                 pub.publish_status(snap)
@@ -117,29 +122,36 @@ class TelemetrySide:
             self.service.event(event_kind, stamp=stamp, **fields)
         pub.flush_events()
 
-    def snapshot(self, v: tuple[Any, ...]) -> StationSnapshot:
+    def joint_state(self, v: tuple[Any, ...]) -> StationSnapshot:
+        """The cycle's stamp and joint state only (a snapshot with nothing else filled in): cheap, sent first."""
         stamp = v[0]
         q = list(v[2:8])
-        qd = list(v[8:14])
-        effort = list(v[14:20])
-        force, torque = list(v[26:29]), list(v[29:32])
-        threshold, value, tripped = list(v[32:38]), list(v[38:44]), v[44]
-        rate, misses, worst, load, have_wrench = v[45], v[46], v[47], v[48], v[49]
-        mode, frozen, nodes, jr3_state, faults, actions, measured_qd, rejected, valves_held = self._text
+        measured_qd = self._text[6]
         if measured_qd:
-            velocity = qd
+            velocity = list(v[8:14])
         elif self._last_q is not None and stamp > self._last_stamp:
             dt = stamp - self._last_stamp
             velocity = [(a - b) / dt for a, b in zip(q, self._last_q, strict=True)]
         else:
             velocity = [0.0] * 6
         self._last_q, self._last_stamp = q, stamp
+        return StationSnapshot(stamp=stamp, joint_position=q, joint_velocity=velocity, joint_effort=list(v[14:20]))
+
+    def snapshot(self, v: tuple[Any, ...], joints: StationSnapshot | None = None) -> StationSnapshot:
+        """The whole snapshot of a cycle; ``joints``: its :meth:`joint_state`, if already made."""
+        if joints is None:
+            joints = self.joint_state(v)
+        q = joints.joint_position
+        force, torque = list(v[26:29]), list(v[29:32])
+        threshold, value, tripped = list(v[32:38]), list(v[38:44]), v[44]
+        rate, misses, worst, load, have_wrench = v[45], v[46], v[47], v[48], v[49]
+        mode, frozen, nodes, jr3_state, faults, actions, _, rejected, valves_held = self._text
         pose = self.kinematics.forward(q)
         return StationSnapshot(
-            stamp=stamp,
+            stamp=joints.stamp,
             joint_position=q,
-            joint_velocity=velocity,
-            joint_effort=effort,
+            joint_velocity=joints.joint_velocity,
+            joint_effort=joints.joint_effort,
             joint_lower=self.lower,
             joint_upper=self.upper,
             position=[float(c) for c in pose.position],

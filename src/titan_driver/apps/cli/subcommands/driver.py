@@ -20,7 +20,7 @@ from titan_driver.apps.cli.common import (
     config_from_args,
 )
 from titan_driver.arm import JOINT_NAMES
-from titan_driver.control.loop import RealtimeSettings, apply_realtime
+from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime
 from titan_driver.errors import CommandRejected, TitanError
 from titan_driver.transport.bus import BusSpec
 
@@ -55,6 +55,11 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     rt.add_argument("--cpu", type=int, metavar="N", help="pin the loop to CPU N (default: the last allowed CPU)")
     rt.add_argument("--no-pin", action="store_true", help="do not pin the loop to a CPU")
     rt.add_argument("--gc-in-cycles", action="store_true", help="leave the garbage collector automatic")
+    rt.add_argument(
+        "--cpu-dma-latency", type=int, default=0, metavar="US",
+        help="hold a PM QoS wake-up latency request of US microseconds (/dev/cpu_dma_latency) while the loop "
+        "runs (default 0: idle CPUs poll; -1: leave the idle states alone)",
+    )  # fmt: skip
     rt.add_argument("--no-realtime", action="store_true", help="none of the above: a plain Python process")
     parser.add_argument("--lockstep", action="store_true", help="the simulator advances one period per SYNC")
     parser.add_argument("--rate", type=float, metavar="HZ", help="control rate (default: configured, 50 Hz)")
@@ -235,12 +240,19 @@ def _run(args: argparse.Namespace) -> int:
             **({"recent_wrench": list(recent_wrench)} if with_wrench else {}),
             "loop_timing": {
                 "missed_periods": getattr(getattr(driver, "pacer", None), "missed_periods", 0),
+                "miss_causes": getattr(getattr(driver, "pacer", None), "miss_causes", {}),
+                "recent_misses_s": [
+                    dict(zip(MISS_CAUSES, (round(v, 6) for v in parts), strict=True))
+                    for parts in getattr(getattr(driver, "pacer", None), "recent_misses", ())
+                ],
                 "gc_passes_between_cycles": getattr(getattr(driver, "pacer", None), "collections", 0),
                 "cycles": driver.stats.cycles,
                 "missed_replies": driver.missed_replies,
                 "deadline_misses": driver.stats.deadline_misses,
                 "worst_cycle_s": driver.stats.worst_cycle,
                 "wakeup_lateness_s": driver.stats.lateness_percentiles(),
+                "feedback_wait_s": driver.stats.feedback_wait_percentiles(),
+                "work_s": driver.stats.work_percentiles(),
             },
             "telemetry_side": service.status() if service is not None else None,
             "realtime": rt_lines,
@@ -278,7 +290,11 @@ def _realtime_settings(args: argparse.Namespace) -> RealtimeSettings:
     if args.no_realtime:
         return RealtimeSettings.off()
     return RealtimeSettings(
-        fifo_priority=args.fifo_priority or None, cpu=args.cpu, pin=not args.no_pin, gc_in_cycles=args.gc_in_cycles
+        fifo_priority=args.fifo_priority or None,
+        cpu=args.cpu,
+        pin=not args.no_pin,
+        gc_in_cycles=args.gc_in_cycles,
+        cpu_dma_latency=None if args.cpu_dma_latency < 0 else args.cpu_dma_latency,
     )
 
 

@@ -1,0 +1,76 @@
+"""The loop's bookkeeping: percentiles in constant memory, misses blamed on their largest part, PM QoS request."""
+
+from __future__ import annotations
+
+import random
+import struct
+
+import pytest
+
+from titan_driver.control import loop
+from titan_driver.control.loop import MISS_CAUSES, DurationHistogram, LoopStats, Pacer, request_wakeup_latency
+
+
+def test_histogram_percentiles_are_within_its_resolution_of_the_exact_ones() -> None:
+    rng = random.Random(7)
+    samples = [rng.lognormvariate(-9.0, 1.2) for _ in range(20_000)]  # around 100 us, up to tens of ms
+    h = DurationHistogram()
+    for s in samples:
+        h.add(s)
+    ordered = sorted(samples)
+    for q in (0.5, 0.99, 0.999):
+        exact = ordered[int(len(ordered) * q)]
+        assert exact <= h.percentile(q) <= exact * 1.04, q  # the upper edge of a bin 1/32 of an octave wide
+    assert h.max == max(samples) and h.n == len(samples)
+    h.clear()
+    assert h.n == 0 and h.percentile(0.5) == 0.0
+
+
+def test_histogram_keeps_what_is_outside_its_range() -> None:
+    h = DurationHistogram()
+    h.add(0.0)
+    h.add(5.0)  # beyond 2^20 us: the last bin, and the exact maximum
+    assert h.percentile(0.0) == pytest.approx(1e-6)
+    assert h.percentile(0.99) == 5.0 and h.max == 5.0
+
+
+def test_a_missed_period_is_blamed_on_its_largest_part(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Due at 1.000 s, period 2 ms: woke at 1.0001, SYNC replies took 2.0 ms, work 0.1 ms, hook 0.1 ms."""
+    now = [1.0]
+    monkeypatch.setattr(loop.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(loop, "sleep_until", lambda deadline, spin=0.0: now.__setitem__(0, max(now[0], deadline)))
+    stats = LoopStats(period=0.002)
+    pacer = Pacer(0.002, stats)
+    pacer.next_start = 1.0
+    start, work = 1.0001, 0.0001
+    stats.record(start, work, start + 0.0020 + work, lockstep=False)
+    now[0] = start + 0.0020 + work + 0.0001
+    pacer.wait()
+    assert pacer.missed_periods == 1
+    assert pacer.miss_causes == {**dict.fromkeys(MISS_CAUSES, 0), "waiting_for_feedback": 1}
+    late, feedback, own, after = pacer.recent_misses[-1]
+    assert late == pytest.approx(1e-4) and feedback == pytest.approx(2e-3) and own == pytest.approx(1e-4)
+    assert after == pytest.approx(1e-4)
+    assert stats.feedback_wait_percentiles()["p50"] == pytest.approx(2e-3, rel=0.04)
+    # the next cycle on time: no miss
+    start = now[0]
+    stats.record(start, work, start + 0.0003, lockstep=False)
+    now[0] = start + 0.0004
+    pacer.wait()
+    assert pacer.missed_periods == 1
+    pacer.reset()
+    assert pacer.missed_periods == 0 and not pacer.recent_misses and sum(pacer.miss_causes.values()) == 0
+
+
+def test_the_wakeup_latency_request_writes_the_microseconds_and_says_where_it_cannot(tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    line = request_wakeup_latency(0, str(device))
+    assert "at most 0 us requested" in line
+    assert struct.unpack("i", device.read_bytes()) == (0,)
+    assert "already requested" in request_wakeup_latency(0, str(device))
+    loop._LATENCY_REQUEST[0].close()
+    monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
+    line = request_wakeup_latency(0, str(tmp_path / "missing"))
+    assert "not available" in line and "may halt" in line
