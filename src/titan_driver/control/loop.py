@@ -22,7 +22,6 @@ from typing import Any
 log = logging.getLogger(__name__)
 
 
-
 class DurationHistogram:
     """Durations (s) in log-spaced bins of about 3 %: percentiles in constant time and memory.
 
@@ -78,7 +77,6 @@ class DurationHistogram:
                 last = index == len(self.counts) - 1  # the overflow bin: no upper edge but the maximum
                 return self.max if last else min(self._upper_edge(index), self.max)
         return self.max
-
 
 
 @dataclass

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import os
 import select
-from collections import deque
-from collections.abc import Iterable
 import socket
 import struct
 import time
+from collections import deque
+from collections.abc import Iterable
 from typing import Any
 
 import can
