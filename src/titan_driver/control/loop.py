@@ -109,6 +109,10 @@ class LoopStats:
         """Monotonic time at which the last recorded cycle began (its SYNC went out right after)."""
         return self._last_start if self._last_start is not None else time.monotonic()
 
+    def time_left(self) -> float:
+        """s until the next cycle is due (negative: it is late): what a hook may still spend in this one."""
+        return self.last_start + self.period - time.monotonic()
+
     def reset(self) -> None:
         """Forget what was counted (e.g. after start-up, to measure the steady state)."""
         self.cycles = self.deadline_misses = 0

@@ -28,6 +28,8 @@ if TYPE_CHECKING:
     from titan_driver.apps.recorder.spawn import RecorderChild
 
 START_MODE_DELAY = 0.6  # s in hold before --start-mode
+REPORT_SLACK = 0.6
+"""Fraction of a period that must be left in a cycle for the ``--report`` to be built in it."""
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -222,7 +224,11 @@ def _run(args: argparse.Namespace) -> int:
             entry = {"stamp": round(w.stamp, 6), "counter": w.counter, "force": list(w.force), "torque": list(w.torque)}
             recent_wrench.append(entry)
             new_wrench.append(entry)
-        if time.monotonic() - last_report[0] > 0.25:
+        # Every 0.25 s, in a cycle with most of its period left: the status dictionary and its pickle cost
+        # a few hundred us, which at 1 kHz made one missed period per report.
+        if time.monotonic() - last_report[0] > 0.25 and (
+            driver.lockstep or driver.stats.time_left() > REPORT_SLACK * driver.period
+        ):
             last_report[0] = time.monotonic()
             service = station.service
             # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
