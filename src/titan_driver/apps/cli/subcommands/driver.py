@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import signal
 import sys
 import threading
@@ -20,7 +21,7 @@ from titan_driver.apps.cli.common import (
     config_from_args,
 )
 from titan_driver.arm import JOINT_NAMES
-from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime
+from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime, place_helpers
 from titan_driver.errors import CommandRejected, TitanError
 from titan_driver.transport.bus import BusSpec
 
@@ -276,7 +277,13 @@ def _run(args: argparse.Namespace) -> int:
         flush=True,
     )
     realtime = _realtime_settings(args)
+    allowed = set(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else set()
     rt_lines = apply_realtime(realtime)
+    if realtime.pin and hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) == 1:
+        pids = station.pids
+        away = {"sim": pids["sim"], "telemetry side": pids["telemetry"]}
+        away.update({f"recorder {i + 1}": child.process.pid for i, child in enumerate(recorder)})
+        rt_lines.append(place_helpers(next(iter(os.sched_getaffinity(0))), allowed, {"hub": pids["hub"]}, away))
     for line in rt_lines:
         print(f"titan driver: real time: {line}", file=sys.stderr, flush=True)
     try:
