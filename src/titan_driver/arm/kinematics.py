@@ -57,6 +57,7 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 """For joint i, the row of ``joint_origins`` that lies on its axis."""
 
 _TWO_PI = 2.0 * math.pi
+_READY: list[float] = READY_Q.tolist()
 
 
 def _wrap(angle: float) -> float:
@@ -269,10 +270,25 @@ class TitanKinematics:
         reach, needs a joint beyond its limit, or is within ``singularity_threshold`` (the
         dimensionless measures of ``singularity_measures``) of a singularity.
         """
-        seed = (READY_Q if q_seed is None else as_joint_vector(q_seed)).tolist()
+        seed = _READY if q_seed is None else self._angles(q_seed)
         valid = self._solutions(pose, singularity_threshold)
-        # Pure Python on lists (the per-cycle call): numpy costs more than it saves on 6 numbers.
-        best = min(valid, key=lambda q: sum((a - b) * (a - b) for a, b in zip(q, seed, strict=True)))
+        # Pure Python on lists (the per-cycle call): numpy costs more than it saves on 6 numbers. The first
+        # nearest wins, as with min(); the squared distance is summed left to right, as sum() does.
+        s0, s1, s2, s3, s4, s5 = seed
+        best, best_d = None, 0.0
+        for q in valid:
+            a0, a1, a2, a3, a4, a5 = q
+            d = (
+                0
+                + (a0 - s0) * (a0 - s0)
+                + (a1 - s1) * (a1 - s1)
+                + (a2 - s2) * (a2 - s2)
+                + (a3 - s3) * (a3 - s3)
+                + (a4 - s4) * (a4 - s4)
+                + (a5 - s5) * (a5 - s5)
+            )
+            if best is None or d < best_d:
+                best, best_d = q, d
         return np.array(best)
 
     def inverse_solutions(self, pose: Pose, *, singularity_threshold: float = 1e-3) -> list[np.ndarray]:
@@ -284,11 +300,7 @@ class TitanKinematics:
 
     def _solutions(self, pose: Pose, singularity_threshold: float) -> list[list[float]]:
         """``inverse_solutions`` as lists of floats, clipped into the limits."""
-        pose.validate()
-        R = np.asarray(pose.rotation, dtype=float)
-        px, py, pz = (float(v) for v in pose.position)
-        ax, ay, az = float(R[0, 2]), float(R[1, 2]), float(R[2, 2])
-        xx, xy, xz = float(R[0, 0]), float(R[1, 0]), float(R[2, 0])
+        (px, py, pz), ((xx, _, ax), (xy, _, ay), (xz, _, az)) = pose.validated()
         h, l0, l1, l2, l3, l4 = self._h, self._l0, self._l1, self._l2, self._l3, self._l4
 
         cx, cy, cz = px - l4 * ax, py - l4 * ay, pz - l4 * az  # wrist-yaw centre

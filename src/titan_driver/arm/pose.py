@@ -50,22 +50,36 @@ class Pose:
 
     def validate(self, tol: float = 1e-6) -> None:
         """Raise KinematicsError unless position is 3 finite numbers and rotation a proper rotation."""
+        self.validated(tol)
+
+    def validated(self, tol: float = 1e-6) -> tuple[list[float], list[list[float]]]:
+        """:meth:`validate`, returning the position and the rotation's rows as floats (for the callers that
+        compute on floats: the inverse kinematics, every cycle; numpy costs more than it saves on a 3x3)."""
         p = np.asarray(self.position, dtype=float)
         R = np.asarray(self.rotation, dtype=float)
-        if p.shape != (3,) or not all(map(math.isfinite, p.tolist())):
+        if p.shape != (3,) or not all(map(math.isfinite, pv := p.tolist())):
             raise KinematicsError(f"pose position must be 3 finite numbers (m), got {self.position!r}")
         if R.shape != (3, 3) or not all(map(math.isfinite, R.ravel().tolist())):
             raise KinematicsError(f"pose rotation must be a finite 3x3 matrix, got {self.rotation!r}")
-        err = float(np.abs(R.T @ R - _EYE3).max())
-        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        rows = R.tolist()
+        (a, b, c), (d, e, f), (g, h, i) = rows
+        # |R^T R - I| element by element (columns' dot products), the largest magnitude
+        err = max(
+            abs(a * a + d * d + g * g - 1.0),
+            abs(b * b + e * e + h * h - 1.0),
+            abs(c * c + f * f + i * i - 1.0),
+            abs(a * b + d * e + g * h),
+            abs(a * c + d * f + g * i),
+            abs(b * c + e * f + h * i),
+        )
         det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-        if err > tol or det < 0.0:
+        if not (err <= tol) or det < 0.0:
             raise KinematicsError(
                 f"pose rotation is not a proper rotation matrix (|R^T R - I| = {err:.2e}, det = {det:.3f})"
             )
+        return pv, rows
 
 
-_EYE3 = np.eye(3)
 
 
 def rpy_to_rotation(rpy: object) -> np.ndarray:

@@ -99,6 +99,7 @@ class CartesianController:
         self.approach: Approach = approach or cfg.approach
         self.period = float(driver.period)
         self.kinematics = driver.kinematics
+        self._max_step: list[float] = driver.max_joint_step.tolist()  # rad per cycle, as floats
         self.dynamics = TitanDynamics(self.kinematics, payload_mass=driver.config.arm.tool.mass)  # the tool's mass
         section = (
             cfg.impedance if self.approach == "position" or cfg.torque_impedance is None else (cfg.torque_impedance)
@@ -336,23 +337,27 @@ class CartesianController:
                 position=[round(float(v), 6) for v in x_c[:3]],
             )
             return
+        # Each joint's step within its max_velocity x period, on floats (the per-cycle call).
+        for a, b, t in zip(q_c.tolist(), self._q_last.tolist(), self._max_step, strict=True):
+            if not abs(a - b) / t <= 1.0 + 1e-9:  # NaN counts as over
+                break
+        else:
+            self._q_last = q_c
+            driver.q_command = q_c
+            driver.send_positions(q_c)
+            return
         step = np.abs(q_c - self._q_last)
         over = step / driver.max_joint_step
-        if not (over <= 1.0 + 1e-9).all():  # NaN counts as over
-            j = int(np.argmax(np.nan_to_num(over, nan=np.inf)))
-            name = JOINT_NAMES[j]
-            self._freeze(
-                driver,
-                "kinematics_error",
-                f"cartesian command needs joint {name} to move {math.degrees(float(step[j])):.2f} deg in one cycle "
-                f"(limit {math.degrees(float(driver.max_joint_step[j])):.2f} deg: its max_velocity x period)",
-                position=[round(float(v), 6) for v in x_c[:3]],
-                joint=name,
-            )
-            return
-        self._q_last = q_c
-        driver.q_command = q_c
-        driver.send_positions(q_c)
+        j = int(np.argmax(np.nan_to_num(over, nan=np.inf)))
+        name = JOINT_NAMES[j]
+        self._freeze(
+            driver,
+            "kinematics_error",
+            f"cartesian command needs joint {name} to move {math.degrees(float(step[j])):.2f} deg in one cycle "
+            f"(limit {math.degrees(float(driver.max_joint_step[j])):.2f} deg: its max_velocity x period)",
+            position=[round(float(v), 6) for v in x_c[:3]],
+            joint=name,
+        )
 
     def _torque_cycle(self, driver: Any, q: np.ndarray, jac: np.ndarray, traj: Any, wrench: np.ndarray) -> None:
         assert self.torque is not None

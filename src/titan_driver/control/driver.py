@@ -172,6 +172,7 @@ class ArmDriver:
         """Largest setpoint change per cycle (rad): each joint's max_velocity x period."""
         self.max_torque = np.array([j.max_torque for j in config.arm.joints])
         self._step = self.max_joint_step.tolist()  # the guard's per-cycle bound, as floats
+        self._torque_top = self.max_torque.tolist()
         self.operator_limits = config.control.limits
         self.nodes = [
             ServoProcessorClient(
@@ -236,6 +237,7 @@ class ArmDriver:
         self.tool = ToolLoad.from_config(config.arm.tool)
         self.tool_offset: np.ndarray | None = None
         self._rest_q: np.ndarray | None = None
+        self._rest_list: list[float] | None = None  # _rest_q as floats
         self._rest_since = 0.0
         # The stability guard: refuse to start with an impedance outside the boundary (with margin).
         self.stability_guard = self._guard(config.control.approach)
@@ -713,15 +715,23 @@ class ArmDriver:
         return self._replies_ok
 
     def _read_state(self) -> None:
+        # Python lists, written into the arrays once each (18 numpy item assignments cost more).
+        q, qd, effort = [0.0] * 6, [0.0] * 6, [0.0] * 6
         for node in self.nodes:
             fb = node.feedback
             for k, i in enumerate(node.joint_indices):
-                self.q[i] = fb.positions[k]
-                self.qd[i] = fb.velocities[k]
-                self.effort[i] = fb.efforts[k]
+                q[i] = fb.positions[k]
+                qd[i] = fb.velocities[k]
+                effort[i] = fb.efforts[k]
+        self.q[:] = q
+        self.qd[:] = qd
+        self.effort[:] = effort
+        q = self.q.tolist()  # as float64 (the feedback is already floats: the same numbers)
         now = self.clock.now()
-        if self._rest_q is None or float(np.max(np.abs(self.q - self._rest_q))) > REST_MOTION:
+        rest = self._rest_list
+        if rest is None or max([abs(a - b) for a, b in zip(q, rest, strict=True)]) > REST_MOTION:
             self._rest_q = self.q.copy()
+            self._rest_list = q
             self._rest_since = now
         w = self.jr3.wrench
         if w is not None and w.counter != self._wrench_counter and self.mode != Mode.CARTESIAN:
@@ -846,12 +856,16 @@ class ArmDriver:
         self.send_positions(self.q_command, enable)
 
     def _guard_setpoint(self, q: Any) -> np.ndarray:
-        """The final guard of every position setpoint: finite, within limits, bounded step per cycle.
+        """The final guard of every position setpoint: finite, within limits, bounded step per cycle."""
+        return np.array(self._guarded(q))
+
+    def _guarded(self, q: Any) -> list[float]:
+        """:meth:`_guard_setpoint` as a list of floats (the per-cycle call: the frames take floats).
 
         On Python floats (six of them: a dozen numpy calls on 6-vectors would cost more than the checks).
         """
         try:
-            values = [float(v) for v in q]
+            values = q.tolist() if type(q) is np.ndarray and q.dtype == np.float64 else [float(v) for v in q]
         except (TypeError, ValueError) as exc:
             raise SetpointError(f"joint setpoint {q!r} is not 6 numbers") from exc
         if len(values) != 6 or not all(map(math.isfinite, values)):
@@ -878,7 +892,7 @@ class ArmDriver:
                     limit=round(top[worst], 6),
                 )
             self.setpoint_limited += 1
-        return np.array(values)
+        return values
 
     def track_measured(self) -> None:
         """Torque mode: the hold position follows the measured one, at most max_velocity x period per cycle,
@@ -894,33 +908,45 @@ class ArmDriver:
 
     def send_positions(self, q: np.ndarray, enable: bool = True) -> None:
         """Send a position setpoint (rad) through the final guard; what is sent becomes ``q_command``."""
-        target = self._guard_setpoint(q) if self._have_feedback else self.q_command
         if self._have_feedback:
-            self._last_sent = target
-            self.q_command = target.copy()
+            target = self._guarded(q)
+            self._last_sent = np.array(target)
+            self.q_command = np.array(target)
+        else:
+            target = self.q_command.tolist()
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
         for node in self.nodes:
             # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
             if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                node.send_positions([float(target[i]) for i in node.joint_indices], enable)
+                node.send_positions([target[i] for i in node.joint_indices], enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
-        """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted)."""
-        try:
-            torque = np.array(tau, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise SetpointError(f"joint torques {tau!r} are not 6 numbers") from exc
-        if torque.shape != (6,) or not np.isfinite(torque).all():
-            raise SetpointError(f"joint torques {torque!r} refused: not 6 finite values")
-        clipped = np.clip(torque, -self.max_torque, self.max_torque)
-        if (clipped != torque).any():
+        """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
+
+        On Python floats (the per-cycle call): the same clip as ``np.clip``, without its overhead.
+        """
+        if type(tau) is np.ndarray and tau.shape == (6,) and tau.dtype == np.float64:
+            values = tau.tolist()
+        else:
+            try:
+                torque = np.array(tau, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise SetpointError(f"joint torques {tau!r} are not 6 numbers") from exc
+            if torque.shape != (6,):
+                raise SetpointError(f"joint torques {torque!r} refused: not 6 finite values")
+            values = torque.tolist()
+        if not all(map(math.isfinite, values)):
+            raise SetpointError(f"joint torques {np.array(values)!r} refused: not 6 finite values")
+        top = self._torque_top
+        clipped = [min(max(v, -m), m) for v, m in zip(values, top, strict=True)]
+        if clipped != values:
             self.torque_limited += 1
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
         for node in self.nodes:
             if node.state == NodeState.OPERATIONAL:
-                node.send_torques([float(clipped[i]) for i in node.joint_indices], enable)
+                node.send_torques([clipped[i] for i in node.joint_indices], enable)
 
     # running ---------------------------------------------------------------------------------
     def run(

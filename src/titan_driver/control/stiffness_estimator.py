@@ -32,6 +32,8 @@ import numpy as np
 from titan_driver.control.impedance import positive_finite
 from titan_driver.errors import ConfigError
 
+_sum = np.add.reduce
+
 
 class EstimatorState(StrEnum):
     NOT_IN_CONTACT = "not_in_contact"
@@ -93,6 +95,7 @@ class StiffnessEstimator:
         self._tc = (np.arange(n) - (n - 1) / 2.0) * self.period
         self._stt = float(np.dot(self._tc, self._tc))
         self._order = np.zeros(n)
+        self._dev = np.zeros(n)
         self.reset()
 
     def reset(self) -> None:
@@ -143,8 +146,13 @@ class StiffnessEstimator:
         h = self._head
         o[: n - h] = self._buf[h:]
         o[n - h :] = self._buf[:h]
-        mean = float(o.mean())
-        std = float(o.std())
+        # o.mean() and o.std() written out as the ufunc reductions numpy runs for them (the same sums in the same
+        # order, so bit-identical results) without their Python wrappers: this runs every cycle in contact.
+        mean = float(_sum(o)) / n
+        dev = self._dev
+        np.subtract(o, mean, out=dev)
+        np.multiply(dev, dev, out=dev)
+        std = math.sqrt(float(_sum(dev)) / n)
         slope = float(np.dot(self._tc, o)) / self._stt
         if std > self.max_std or abs(slope) > self.max_slope:
             self._report = StiffnessEstimate(EstimatorState.SETTLING, self._k_e, self._alpha(), mean, std, False)
