@@ -14,7 +14,14 @@
    estimate, impedance control (position based + inverse kinematics, or torque based TIRT tracking),
    frame encoding and send. Nothing of the driver is stubbed; only the peer is missing.
 
-Run: ``python -m benchmarks cycle_cost``. The target of issue 3 section 2 is 200 us per cycle.
+3. Floor: the same replay through the same python-can bus with a trivially cheap cycle (:func:`floor_cycle`):
+   the SYNC and the driver's command frames built as ``can.Message`` and sent, every recorded frame of the
+   cycle received through ``BusABC.recv``, nothing decoded or computed. It is what python-can itself costs
+   for this traffic, measured in the same run and the same way, so that each approach is also printed as a
+   ratio to it (the machine's speed and load change both alike).
+
+Run: ``python -m benchmarks cycle_cost``. Targets (issue 10 section 4): at most 200 us median and 400 us
+p99 per cycle, both approaches.
 """
 
 from __future__ import annotations
@@ -127,6 +134,71 @@ def _restamped(d: Any, cycles: list[list[can.Message]], total: int) -> list[list
     return out
 
 
+def floor_cycle(bus: ReplayBus, commands: list[tuple[int, bytes]]) -> int:
+    """One trivially cheap cycle on ``bus``: SYNC and ``commands`` sent, the cycle's frames received."""
+    bus.send(can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False))
+    for can_id, data in commands:
+        bus.send(can.Message(arbitration_id=can_id, data=data, is_extended_id=False))
+    n = 0
+    while bus.recv(0.0) is not None:
+        n += 1
+    return n
+
+
+def _timed(step: Any, cycles: int, before: Any = None) -> tuple[np.ndarray, np.ndarray]:
+    """``cycles`` calls of ``step()`` after WARMUP untimed ones: (thread CPU ns, wall ns) of each, with the
+    collector frozen and off inside them as in the loop's process; ``before()`` runs untimed before each."""
+    wall = np.empty(cycles)
+    cpu = np.empty(cycles)
+    # as in the loop's process (control.loop.apply_realtime): garbage collection frozen after start-up and
+    # off inside cycles (the pacer runs young-generation passes between cycles, where there is slack)
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    try:
+        for i in range(WARMUP + cycles):
+            if before is not None:
+                before()
+            c0 = time.thread_time_ns()
+            t0 = time.perf_counter_ns()
+            step()
+            t1 = time.perf_counter_ns()
+            c1 = time.thread_time_ns()
+            if i >= WARMUP:
+                wall[i - WARMUP] = t1 - t0
+                cpu[i - WARMUP] = c1 - c0
+            if i % 10 == 9:
+                gc.collect(0)  # between cycles, untimed
+    finally:
+        gc.enable()
+        gc.unfreeze()
+    return cpu, wall
+
+
+def _summary(cpu: np.ndarray, wall: np.ndarray) -> dict[str, float]:
+    return {
+        "cpu_median_us": float(np.median(cpu)) / 1e3,
+        "cpu_p99_us": float(np.percentile(cpu, 99)) / 1e3,
+        "wall_median_us": float(np.median(wall)) / 1e3,
+        "wall_p99_us": float(np.percentile(wall, 99)) / 1e3,
+    }
+
+
+def measure_floor(d: Any, cycles: list[list[can.Message]], commands_per_cycle: int) -> dict[str, Any]:
+    """:func:`floor_cycle` on the recorded frames: python-can's own cost of one cycle's traffic."""
+    bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
+    commands = [(0x201 + k, bytes(8)) for k in range(commands_per_cycle)]
+    received = 0
+
+    def step() -> None:
+        nonlocal received
+        received += floor_cycle(bus, commands)
+
+    cpu, wall = _timed(step, CYCLES)
+    bus.shutdown()
+    return {**_summary(cpu, wall), "frames_in_per_cycle": received / (WARMUP + CYCLES)}
+
+
 def measure(approach: str) -> dict[str, Any]:
     """Median and p99 (us) of ``ArmDriver.cycle()`` replaying recorded frames, and a few checks.
 
@@ -134,32 +206,14 @@ def measure(approach: str) -> dict[str, Any]:
     counts the time other processes hold the core); ``wall_*``: ``perf_counter``.
     """
     d, cycles, rates = _record(approach)
+    floor = measure_floor(d, cycles, len(d.nodes))  # the same frames, a trivially cheap cycle
     bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
     d.network.bus = bus
     d.lockstep = True
     received0 = d.network.frames_received
     drops0 = sum(d.network.drops.as_dict().values())
-    wall = np.empty(CYCLES)
-    cpu = np.empty(CYCLES)
-    # as in the loop's process (control.loop.apply_realtime): garbage collection frozen after start-up and
-    # off inside cycles (the pacer runs young-generation passes between cycles, where there is slack)
-    gc.collect()
-    gc.freeze()
-    gc.disable()
-    for i in range(WARMUP + CYCLES):
-        d.set_cartesian_rate(rates)
-        c0 = time.thread_time_ns()
-        t0 = time.perf_counter_ns()
-        d.cycle()
-        t1 = time.perf_counter_ns()
-        c1 = time.thread_time_ns()
-        if i >= WARMUP:
-            wall[i - WARMUP] = t1 - t0
-            cpu[i - WARMUP] = c1 - c0
-        if i % 10 == 9:
-            gc.collect(0)  # between cycles, untimed
-    gc.enable()
-    gc.unfreeze()
+    # the operator's rate arrives between cycles (untimed), each cycle is timed
+    cpu, wall = _timed(d.cycle, CYCLES, before=lambda: d.set_cartesian_rate(rates))
     if d.mode.value != "cartesian":
         raise RuntimeError(f"the {approach} replay left cartesian mode: {d.status()['mode']}")
     bus.shutdown()
@@ -169,26 +223,32 @@ def measure(approach: str) -> dict[str, Any]:
         "drops": sum(d.network.drops.as_dict().values()) - drops0,
         "missed_replies": d.missed_replies,
     }
-    return {
-        "cpu_median_us": float(np.median(cpu)) / 1e3,
-        "cpu_p99_us": float(np.percentile(cpu, 99)) / 1e3,
-        "wall_median_us": float(np.median(wall)) / 1e3,
-        "wall_p99_us": float(np.percentile(wall, 99)) / 1e3,
-        **checks,
-    }
+    r = {**_summary(cpu, wall), **checks, "floor": floor}
+    r["ratio_median"] = r["cpu_median_us"] / floor["cpu_median_us"]
+    r["ratio_p99"] = r["cpu_p99_us"] / floor["cpu_p99_us"]
+    return r
 
 
 def main() -> None:
     print(f"cycle_cost: ArmDriver.cycle() in cartesian mode, 6 DOF, replaying recorded frames ({CYCLES} cycles)")
     print("  (cpu: the thread's CPU time per cycle; wall: perf_counter, includes preemption by other processes;")
     print("   gc frozen after start-up and off inside cycles, as in the loop's process)")
+    print("  (floor: the same recorded frames through the same python-can bus, SYNC and commands sent, nothing")
+    print("   decoded or computed; ratio = approach / floor of the same run, cpu)")
     for approach in ("position", "torque"):
         r = measure(approach)
+        f = r["floor"]
         print(
             f"  {approach:8} based: cpu median {r['cpu_median_us']:6.1f} us, p99 {r['cpu_p99_us']:6.1f} us; "
-            f"wall median {r['wall_median_us']:6.1f} us, p99 {r['wall_p99_us']:7.1f} us (target <= 200 us); "
+            f"wall median {r['wall_median_us']:6.1f} us, p99 {r['wall_p99_us']:7.1f} us "
+            f"(target <= 200 us median, <= 400 us p99); "
             f"frames in/out per cycle {r['frames_in_per_cycle']:.2f}/{r['frames_out_per_cycle']:.2f}, "
             f"drops {r['drops']}, missed replies {r['missed_replies']}"
+        )
+        print(
+            f"  {'':8} floor: cpu median {f['cpu_median_us']:6.1f} us, p99 {f['cpu_p99_us']:6.1f} us "
+            f"({f['frames_in_per_cycle']:.2f} frames in per cycle); "
+            f"ratio to the floor: median {r['ratio_median']:.1f}x, p99 {r['ratio_p99']:.1f}x"
         )
 
 

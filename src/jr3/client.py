@@ -59,6 +59,7 @@ SATURATION_FRACTION = 0.95
 """Counts at or beyond this fraction of full scale count as saturated: the board subtracts its zero offset (a
 few % of full scale at power-on) from the transducer's clipped counts, so a saturated axis reads full scale
 minus the offset, and never full scale itself."""
+_SATURATED = SATURATION_FRACTION * FULL_SCALE_COUNTS
 _PAYLOAD = struct.Struct("<6h")
 JUMP_FRACTION = 0.02
 """A change of more than 2 % of an axis' full scale (356 N on Z, 89 N on X and Y, 9 N m) between two
@@ -369,7 +370,10 @@ class Jr3Client:
                 return True
             self.spikes += 1
             self._reject(can_id, DropReason.IMPLAUSIBLE, f"a lone spike (frame {p_counter}) dropped")
-        axes = tuple(i for i, (p, c) in enumerate(zip(last, counts, strict=True)) if abs(c - p) > jump)
+        axes: tuple[int, ...] = ()
+        for i in range(6):  # a plain loop: a generator costs more than the six tests
+            if abs(counts[i] - last[i]) > jump:
+                axes = (*axes, i)
         if axes:
             self._pending = (counter, counts, now, axes)  # used once the next pair confirms it
             return False
@@ -379,14 +383,23 @@ class Jr3Client:
 
     def _use(self, f: tuple[int, int, int], m: tuple[int, int, int], counter: int) -> None:
         assert self.force_full_scales is not None and self.moment_full_scales is not None
-        limit = SATURATION_FRACTION * FULL_SCALE_COUNTS
-        saturated = tuple(abs(c) >= limit for c in (*f, *m))
+        limit = _SATURATED
+        f0, f1, f2 = f
+        m0, m1, m2 = m
+        saturated = (
+            abs(f0) >= limit,
+            abs(f1) >= limit,
+            abs(f2) >= limit,
+            abs(m0) >= limit,
+            abs(m1) >= limit,
+            abs(m2) >= limit,
+        )
         self.wrench = Wrench(
             counts_to_forces(f, self.force_full_scales),
             counts_to_moments(m, self.moment_full_scales),
             counter,
             self.clock.now(),
-            saturated,  # type: ignore[arg-type]
+            saturated,
         )
         if any(saturated):
             self._on_event("jr3_saturated", {"axes": [i for i, s in enumerate(saturated) if s]})

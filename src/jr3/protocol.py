@@ -120,9 +120,12 @@ def _state(value: int) -> Jr3State:
 
 
 def counts_to_forces(counts: tuple[int, int, int], full_scales: tuple[int, int, int]) -> tuple[float, float, float]:
-    return tuple(c * fs / FULL_SCALE_COUNTS for c, fs in zip(counts, full_scales, strict=True))  # type: ignore[return-value]
+    (a, b, c), (fa, fb, fc) = counts, full_scales  # written out: the per-frame call (a generator costs more)
+    k = FULL_SCALE_COUNTS
+    return (a * fa / k, b * fb / k, c * fc / k)
 
 
 def counts_to_moments(counts: tuple[int, int, int], full_scales: tuple[int, int, int]) -> tuple[float, float, float]:
+    (a, b, c), (fa, fb, fc) = counts, full_scales
     k = FULL_SCALE_COUNTS * MOMENT_SCALE_DIVISOR
-    return tuple(c * fs / k for c, fs in zip(counts, full_scales, strict=True))  # type: ignore[return-value]
+    return (a * fa / k, b * fb / k, c * fc / k)

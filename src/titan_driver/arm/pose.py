@@ -80,8 +80,6 @@ class Pose:
         return pv, rows
 
 
-
-
 def rpy_to_rotation(rpy: object) -> np.ndarray:
     """``Rz(yaw) @ Ry(pitch) @ Rx(roll)`` for ``rpy = [roll, pitch, yaw]`` (rad)."""
     r, p, y = (float(a) for a in rpy)  # type: ignore[union-attr]

@@ -62,6 +62,8 @@ class RateCommand:
         self.period = float(period)
         self.expiry = float(expiry)
         self.max_accel = None if max_accel is None else as_dof_vector(max_accel, "maximum acceleration")
+        # the velocity change allowed per period, as floats (max_accel * period, as the array form computes it)
+        self._accel_step = None if self.max_accel is None else (self.max_accel * self.period).tolist()
         for i in range(N_DOF):
             if self.max_accel is not None and self.max_accel[i] == 0.0:
                 raise ConfigError(f"maximum acceleration of DOF {CARTESIAN_DOFS[i]} must be > 0")
@@ -71,9 +73,6 @@ class RateCommand:
         self.lower = np.full(N_DOF, -math.inf)
         self.upper = np.full(N_DOF, math.inf)
         self._traj = VirtualTrajectory(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
-        self._want = np.zeros(N_DOF)
-        self._prev = np.zeros(N_DOF)
-        self._tmp = np.zeros(N_DOF)
         self.expired = True
         self.reset(initial_position)
 
@@ -136,37 +135,43 @@ class RateCommand:
 
     def step(self, t: float) -> VirtualTrajectory:
         """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
-        if self.max_accel is None:
+        if self._accel_step is None:
             return self._step_unlimited(t)
-        want, tr = self._want, self._traj
-        self.expired = (t - self._t_cmd) > self.expiry
-        if self.expired:
-            want[:] = 0.0
-        else:
-            want[:] = self._rate
-        want[self.frozen] = 0.0
-        self._prev[:] = tr.position
-        if self.max_accel is not None:
-            dv = np.subtract(want, tr.velocity, out=self._tmp)
-            step = self.max_accel * self.period
-            np.clip(dv, -step, step, out=dv)
-            want[:] = tr.velocity
-            want += dv
-            want[self.frozen] = 0.0
-        # trapezoidal position update with the velocity at both ends of the period
-        np.add(tr.velocity, want, out=self._tmp)
-        self._tmp *= 0.5 * self.period
-        tr.position += self._tmp
-        np.clip(tr.position, self.lower, self.upper, out=tr.position)
-        np.subtract(tr.position, self._prev, out=self._tmp)
-        # velocity: as commanded, unless a bound stopped the motion
-        np.subtract(want, tr.velocity, out=tr.acceleration)
-        tr.velocity[:] = want
-        clipped = (tr.position == self.lower) | (tr.position == self.upper)
-        if clipped.any():
-            tr.velocity[clipped] = 0.0
-            tr.acceleration[clipped] = 0.0
-        tr.acceleration /= self.period
+        return self._step_slewed(t, self._accel_step)
+
+    def _step_slewed(self, t: float, accel_step: list[float]) -> VirtualTrajectory:
+        """:meth:`step` with the acceleration limit, on Python floats (the per-cycle call of the torque-based
+        approach); the same operations in the same order, clips written as numpy's (``x if x > lo else lo``)."""
+        tr = self._traj
+        self.expired = expired = (t - self._t_cmd) > self.expiry
+        rate = self._rate.tolist()
+        frozen = self.frozen.tolist()
+        pos, vel = tr.position.tolist(), tr.velocity.tolist()
+        lower, upper = self.lower.tolist(), self.upper.tolist()
+        half, period = 0.5 * self.period, self.period
+        acc = [0.0] * N_DOF
+        for i in range(N_DOF):
+            v = vel[i]
+            w = 0.0 if expired or frozen[i] else rate[i]
+            top = accel_step[i]
+            dv = w - v
+            dv = dv if dv > -top else -top
+            dv = dv if dv < top else top
+            w = 0.0 if frozen[i] else v + dv
+            # trapezoidal position update with the velocity at both ends of the period
+            p = pos[i] + (v + w) * half
+            p = p if p > lower[i] else lower[i]
+            p = p if p < upper[i] else upper[i]
+            pos[i] = p
+            if p == lower[i] or p == upper[i]:  # a bound stopped the motion
+                vel[i] = 0.0
+                acc[i] = 0.0 / period
+            else:
+                vel[i] = w
+                acc[i] = (w - v) / period
+        tr.position[:] = pos
+        tr.velocity[:] = vel
+        tr.acceleration[:] = acc
         return tr
 
     def _step_unlimited(self, t: float) -> VirtualTrajectory:

@@ -74,10 +74,6 @@ class ContactDetector:
         self._hold_steps = round(exit_hold / period)
         self.in_contact = np.zeros(N_DOF, dtype=bool)
         self._quiet = np.zeros(N_DOF, dtype=np.int64)
-        self._abs = np.zeros(N_DOF)
-        self._above = np.zeros(N_DOF, dtype=bool)
-        self._below = np.zeros(N_DOF, dtype=bool)
-        self._tmp = np.zeros(N_DOF, dtype=bool)
 
     @property
     def any_contact(self) -> bool:
@@ -88,19 +84,22 @@ class ContactDetector:
         self._quiet[:] = 0
 
     def update(self, wrench: FloatArray) -> FloatArray:
-        """Update and return the per-DOF contact flags (the internal bool array)."""
-        np.abs(wrench, out=self._abs)
-        np.greater(self._abs, self.enter, out=self._above)
-        np.less(self._abs, self.exit, out=self._below)
-        ic, quiet, tmp = self.in_contact, self._quiet, self._tmp
-        # count consecutive quiet samples while in contact; a non-quiet sample restarts the count
-        np.logical_and(self._below, ic, out=tmp)
-        quiet += 1
-        quiet *= tmp
-        ic |= self._above
-        ic &= np.less_equal(quiet, self._hold_steps, out=tmp)
-        quiet *= ic
-        return ic
+        """Update and return the per-DOF contact flags (the internal bool array).
+
+        On Python floats and ints (the per-cycle call: a dozen numpy calls on 6-vectors cost more)."""
+        enter, exit_, hold = self.enter.tolist(), self.exit.tolist(), self._hold_steps
+        contact, quiet = self.in_contact.tolist(), self._quiet.tolist()
+        for i, w in enumerate(wrench.tolist()):
+            mag = abs(w)
+            c = contact[i]
+            # count consecutive quiet samples while in contact; a non-quiet sample restarts the count
+            n = quiet[i] + 1 if mag < exit_[i] and c else 0
+            c = (c or mag > enter[i]) and n <= hold
+            contact[i] = c
+            quiet[i] = n if c else 0
+        self.in_contact[:] = contact
+        self._quiet[:] = quiet
+        return self.in_contact
 
 
 @dataclass

@@ -234,46 +234,57 @@ class TorqueImpedanceController:
     def _tracking(
         self, x: FloatArray, xdot: FloatArray, x_v: FloatArray, v_v: FloatArray, a_v: FloatArray, wrench: FloatArray
     ) -> None:
-        a, tmp, err = self._a, self._tmp, self._err
+        """a* (and f_c) of the tracking law, on Python floats (the per-cycle call: some thirty numpy calls on
+        6-vectors cost more than the arithmetic); the same operations in the same order as array code."""
         r = self._tirt.step(x_v, v_v, a_v, wrench)
         self._cmd.reference = r
         g = self.gains
-        np.subtract(r.position, x, out=err)
-        np.multiply(err, g.kp, out=a)
-        np.subtract(r.velocity, xdot, out=tmp)
-        tmp *= g.kd
-        a += tmp
-        a += r.acceleration
         T = self._period
+        kp, kd, ki = g.kp.tolist(), g.kd.tolist(), g.ki.tolist()
+        rp, rv, ra = r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist()
+        xs, xds = x.tolist(), xdot.tolist()
+        flags = r.in_contact.tolist()
+        integral = self._int.tolist()
         held = any(self._sat.tolist())  # anti-windup: no integration while a joint torque is clipped
-        flags = r.in_contact
+        err = [0.0] * N_DOF
+        a = [0.0] * N_DOF
+        for i in range(N_DOF):
+            e = rp[i] - xs[i]
+            err[i] = e
+            if not held:
+                # the tracking integral runs on the free DOFs and holds its value on those in contact
+                integral[i] += e * T * (0.0 if flags[i] else 1.0)
+            a[i] = e * kp[i] + (rv[i] - xds[i]) * kd[i] + ra[i] + integral[i] * ki[i]
+        self._err[:] = err
+        self._a[:] = a
         if not held:
-            # the tracking integral runs on the free DOFs and holds its value on those in contact
-            np.multiply(err, T, out=tmp)
-            tmp *= ~flags
-            self._int += tmp
-        np.multiply(self._int, g.ki, out=tmp)
-        a += tmp
+            self._int[:] = integral
         if not self._contact_on:
             return
-        cw, ci, fc = self._cw, self._cint, self._fc
-        np.subtract(flags, cw, out=tmp)
-        np.maximum(tmp, -self._cw_down, out=tmp)  # np.clip(tmp, -down, up) without its overhead
-        np.minimum(tmp, self._cw_up, out=tmp)
-        cw += tmp
-        if not any(cw.tolist()):
+        up, down = self._cw_up, self._cw_down
+        cw = self._cw.tolist()
+        for i in range(N_DOF):
+            d = (1.0 if flags[i] else 0.0) - cw[i]
+            d = d if d >= -down else -down  # np.maximum, then np.minimum: np.clip(d, -down, up) without its overhead
+            d = d if d <= up else up
+            cw[i] += d
+        self._cw[:] = cw
+        if not any(cw):
             return
-        if not held:
-            np.multiply(err, T, out=tmp)
-            tmp *= flags
-            ci += tmp
-        ci *= np.where(flags, 1.0, 1.0 - self._cw_down)
         c = self.contact
-        np.multiply(ci, c.ki, out=fc)
-        np.multiply(err, c.kp, out=tmp)
-        fc += tmp
-        fc *= self._tirt.params.stiffness
-        fc *= cw
+        kpc, kic = c.kp.tolist(), c.ki.tolist()
+        stiffness = self._tirt.params.stiffness.tolist()
+        ci = self._cint.tolist()
+        fc = [0.0] * N_DOF
+        for i in range(N_DOF):
+            v = ci[i]
+            if not held:
+                v += err[i] * T * (1.0 if flags[i] else 0.0)
+            v *= 1.0 if flags[i] else 1.0 - down
+            ci[i] = v
+            fc[i] = (v * kic[i] + err[i] * kpc[i]) * stiffness[i] * cw[i]
+        self._cint[:] = ci
+        self._fc[:] = fc
 
     def step(
         self,
