@@ -39,6 +39,7 @@ KinematicsError naming the joint, its needed angle and its limit. Callers that w
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -58,6 +59,7 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 
 _TWO_PI = 2.0 * math.pi
 _READY: list[float] = READY_Q.tolist()
+_PACK6 = struct.Struct("<6d").pack
 
 
 def _wrap(angle: float) -> float:
@@ -82,6 +84,7 @@ class TitanKinematics:
         self._l3 = g.wrist_link
         self._l4 = g.tool_length
         self._reach = g.reach
+        self._last_chain: tuple[bytes, tuple[float, ...]] | None = None
 
     # -- joint vector handling ------------------------------------------------------------------
 
@@ -99,6 +102,12 @@ class TitanKinematics:
         return self._chain_of(self._angles(q))
 
     def _chain_of(self, angles: list[float]) -> tuple[float, ...]:
+        # The cycle evaluates the chain of the same q twice (kinematics, then the dynamics model): the last one
+        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ).
+        key = _PACK6(*angles)
+        last = self._last_chain
+        if last is not None and last[0] == key:
+            return last[1]
         q1, q2, q3, q4, q5, q6 = angles
         c1, s1 = math.cos(q1), math.sin(q1)
         p23 = q2 + q3
@@ -115,7 +124,9 @@ class TitanKinematics:
         r5, z5 = r4 + self._l3 * c234, z4 + self._l3 * s234
         l4c5 = self._l4 * c5
         r6, y6, z6 = r5 + l4c5 * c234, self._l4 * s5, z5 + l4c5 * s234
-        return (c1, s1, c234, s234, c5, s5, c6, s6, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6)
+        chain = (c1, s1, c234, s234, c5, s5, c6, s6, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6)
+        self._last_chain = (key, chain)
+        return chain
 
     # -- forward --------------------------------------------------------------------------------
 
@@ -210,28 +221,28 @@ class TitanKinematics:
         # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
         return np.array(
             [
-                [
+                *(
                     -c1 * y6 - s1 * r6,
                     -c1 * (z6 - z2),
                     -c1 * (z6 - z3),
                     -c1 * (z6 - z4),
                     c1 * v5r - s1 * v5y,
                     0.0,
-                ],
-                [
+                ),
+                *(
                     -s1 * y6 + c1 * r6,
                     -s1 * (z6 - z2),
                     -s1 * (z6 - z3),
                     -s1 * (z6 - z4),
                     s1 * v5r + c1 * v5y,
                     0.0,
-                ],
-                [0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0],
-                [0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay],
-                [0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay],
-                [1.0, 0.0, 0.0, 0.0, nz, az],
+                ),
+                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
+                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
+                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
+                *(1.0, 0.0, 0.0, 0.0, nz, az),
             ]
-        )
+        ).reshape(6, 6)
 
     # -- singularities --------------------------------------------------------------------------
 
