@@ -149,11 +149,11 @@ class TitanKinematics:
         zr, zy, zz = c5 * c234, s5, c5 * s234
         return np.array(
             [
-                [c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy],
-                [s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy],
-                [xz, yz, zz],
+                *(c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy),
+                *(s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy),
+                *(xz, yz, zz),
             ]
-        )
+        ).reshape(3, 3)
 
     def joint_origins(self, q: object) -> np.ndarray:
         """(7, 3) points in the base frame, for drawing and for link mid-points.

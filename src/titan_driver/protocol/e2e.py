@@ -35,6 +35,7 @@ def _table() -> tuple[int, ...]:
 
 
 CRC_TABLE = _table()
+_CRC_BYTES = tuple(bytes((b,)) for b in range(256))
 
 
 def crc8_j1850(data: bytes | bytearray, init: int = CRC_INIT, xorout: int = CRC_XOROUT) -> int:
@@ -72,15 +73,18 @@ class E2EProtector:
         i = self.crc_index
         for b in payload[:i]:
             crc = table[crc ^ b]
-        for b in payload[i + 1 :]:
-            crc = table[crc ^ b]
+        if i + 1 < len(payload):  # the CRC byte is usually the last: no empty slice then
+            for b in payload[i + 1 :]:
+                crc = table[crc ^ b]
         return crc ^ CRC_XOROUT
 
     def protect(self, payload: bytes) -> bytes:
         """``payload`` with its CRC byte filled in."""
-        out = bytearray(payload)
-        out[self.crc_index] = self.crc(out)
-        return bytes(out)
+        i = self.crc_index
+        crc = _CRC_BYTES[self.crc(payload)]
+        if i + 1 == len(payload):
+            return bytes(payload[:i]) + crc
+        return bytes(payload[:i]) + crc + bytes(payload[i + 1 :])
 
     def valid(self, payload: bytes | bytearray) -> bool:
         return len(payload) == self.length and payload[self.crc_index] == self.crc(payload)

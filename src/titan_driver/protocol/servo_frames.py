@@ -94,14 +94,18 @@ class ServoFrames:
         self.heartbeat_id = Function.HEARTBEAT + node_id
         # One protector per CAN ID: the data ID is folded into its initial CRC state once.
         self.e2e = {layout.frame_id(node_id): layout.protector(node_id) for layout in layouts.values()}
+        self._cmd_protector = self.e2e[self.command_id]
+        self._torque_protector = self.e2e[self.torque_id]
         self._counter_byte = {
             layout.frame_id(node_id): layout.codec.signals[layout.counter_index].start // 8
             for layout in layouts.values()
         }
 
-    def _pad(self, values: Sequence[float]) -> list[float]:
+    def _pad(self, values: Sequence[float]) -> Sequence[float]:
         if len(values) != self.n_joints:
             raise ValueError(f"node {self.node_id} drives {self.n_joints} joints, got {len(values)} values")
+        if self.n_joints == MAX_JOINTS_PER_NODE:
+            return values
         return [*values, *([0.0] * (MAX_JOINTS_PER_NODE - self.n_joints))]
 
     def crc_ok(self, can_id: int, data: bytes | bytearray) -> bool:
@@ -123,13 +127,17 @@ class ServoFrames:
         return can_id, self.e2e[can_id].protect(payload)
 
     # driver -> servo -----------------------------------------------------------------------
+    # The per-cycle builders call the codec's generated encoder directly: the tuple has its six values by
+    # construction (MessageCodec.encode only adds that length check); every value is still range-checked.
     def position_command(self, setpoints: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
-        sp = self._pad(setpoints)
-        return self._protect(self.command_id, self._cmd.encode((sp[0], sp[1], int(enable), 0, counter, 0)))
+        s0, s1 = self._pad(setpoints)
+        return self.command_id, self._cmd_protector.protect(self._cmd._encode((s0, s1, int(enable), 0, counter, 0)))
 
     def torque_command(self, torques: Sequence[float], counter: int, enable: bool = True) -> tuple[int, bytes]:
-        t = self._pad(torques)
-        return self._protect(self.torque_id, self._torque.encode((t[0], t[1], int(enable), 0, counter, 0)))
+        t0, t1 = self._pad(torques)
+        return self.torque_id, self._torque_protector.protect(
+            self._torque._encode((t0, t1, int(enable), 0, counter, 0))
+        )
 
     def parse_position_command(self, data: bytes) -> tuple[tuple[float, ...], bool, int]:
         s0, s1, enable, _reserved, counter, _crc = self._cmd.decode(data)

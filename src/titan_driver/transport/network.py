@@ -34,6 +34,10 @@ def frame_bits_worst(dlc: int) -> int:
     return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
 
 
+_BITS = tuple(frame_bits_worst(n) for n in range(9))
+"""frame_bits_worst of 0..8 data bytes (the per-frame lookup)."""
+
+
 class BusNetwork:
     """The driver's (or the simulator's) view of one bus: send, and dispatch what arrives."""
 
@@ -85,7 +89,8 @@ class BusNetwork:
             self._died(exc)
             return
         self.frames_sent += 1
-        self.bits_sent += frame_bits_worst(len(data))
+        n = len(data)
+        self.bits_sent += _BITS[n] if n <= 8 else frame_bits_worst(n)
 
     # receiving ------------------------------------------------------------------------------
     def dispatch(self, msg: can.Message) -> None:
@@ -94,7 +99,8 @@ class BusNetwork:
             self.health.on_error_frame(msg)
             return
         self.frames_received += 1
-        self.bits_received += frame_bits_worst(msg.dlc)
+        dlc = msg.dlc
+        self.bits_received += _BITS[dlc] if 0 <= dlc <= 8 else frame_bits_worst(dlc)
         if msg.is_extended_id:
             self.drops.drop(msg.arbitration_id, DropReason.EXTENDED_ID)
             return
