@@ -309,8 +309,16 @@ class TitanKinematics:
         """
         return [np.array(q) for q in self._solutions(pose, singularity_threshold)]
 
-    def _solutions(self, pose: Pose, singularity_threshold: float) -> list[list[float]]:
-        """``inverse_solutions`` as lists of floats, clipped into the limits."""
+    def _solutions(self, pose: Pose, singularity_threshold: float, prune: bool = True) -> list[list[float]]:
+        """``inverse_solutions`` as lists of floats, clipped into the limits.
+
+        ``prune``: skip a waist branch whose waist angle is beyond its limit (none of its solutions can be
+        valid: half the work of the per-cycle call when the other branch faces away). The valid solutions are
+        the same; only when there is none is the search repeated unpruned, for the full error message.
+        """
+        lim = self.limits
+        lo, hi = lim.lower.tolist(), lim.upper.tolist()
+        tol = 1e-9
         (px, py, pz), ((xx, _, ax), (xy, _, ay), (xz, _, az)) = pose.validated()
         h, l0, l1, l2, l3, l4 = self._h, self._l0, self._l1, self._l2, self._l3, self._l4
 
@@ -334,6 +342,8 @@ class TitanKinematics:
         solutions: list[list[float]] = []
         reach_error: str | None = None
         for k, q1 in enumerate((base, _wrap(base + math.pi))):
+            if prune and not lo[0] - tol <= q1 <= hi[0] + tol:
+                continue
             c1, s1 = math.cos(q1), math.sin(q1)
             a_r, a_y = c1 * ax + s1 * ay, -s1 * ax + c1 * ay  # approach in arm-plane coordinates
             q5 = math.atan2(a_y, math.hypot(a_r, az))
@@ -378,9 +388,6 @@ class TitanKinematics:
                 q4 = _wrap(p234 - q2 - q3)
                 solutions.append([q1, q2, q3, q4, q5, q6])
 
-        lim = self.limits
-        lo, hi = lim.lower.tolist(), lim.upper.tolist()
-        tol = 1e-9
         valid = []
         for q in solutions:  # a plain loop: a generator per solution costs more than the test
             for v, lo_i, hi_i in zip(q, lo, hi, strict=True):
@@ -390,6 +397,8 @@ class TitanKinematics:
                 valid.append([min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)])
         if valid:
             return valid
+        if prune:
+            return self._solutions(pose, singularity_threshold, prune=False)
         if reach_error is not None or not solutions:
             raise KinematicsError(reach_error or "pose out of reach on both waist branches")
 

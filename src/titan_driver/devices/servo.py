@@ -63,6 +63,7 @@ SUSPICIOUS_EVENT_INTERVAL = 1.0
 """s: at most one "suspicious_frame" event per node per second (the count is exact)."""
 
 _CYCLIC_KINDS = ("position", "velocity", "status")
+_NEXT = Verdict.NEXT
 
 
 @dataclass
@@ -124,6 +125,7 @@ class ServoProcessorClient:
                 window=GATE_WINDOW, arm_frames=ARM_FRAMES, loss_after=LOSS_PERIODS * STATUS_DIVISOR * period
             ),
         }
+        self._e2e = f.e2e
         self._on_event = on_event or (lambda kind, info: None)
         self.cycles_fresh = 0
         """Position frames of this node that passed CRC and counter (accepted, or arming the gate): paces the loop."""
@@ -273,8 +275,8 @@ class ServoProcessorClient:
         self._arming = False
         gate = self._gates[can_id]
         verdict = gate.classify(counter, data, now)
-        if verdict is Verdict.NEXT:
-            frames = gate.elapsed_frames(counter)
+        if verdict is _NEXT:
+            frames = (counter - (gate.last_counter or 0)) % gate.modulo  # gate.elapsed_frames(counter), inline
             if not consistent(gate.last_values, values, frames, now - gate.last_stamp):
                 self._reject(can_id, DropReason.IMPLAUSIBLE, f"0x{can_id:03X} changed faster than the joints can")
                 return False
@@ -305,7 +307,8 @@ class ServoProcessorClient:
 
     def _checked(self, msg: can.Message) -> bytes | None:
         data = bytes(msg.data)
-        if not self.frames.crc_ok(msg.arbitration_id, data):
+        protector = self._e2e.get(msg.arbitration_id)  # frames.crc_ok, inline (the per-frame call)
+        if protector is None or not protector.valid(data):
             self._reject(msg.arbitration_id, DropReason.CRC, f"0x{msg.arbitration_id:03X} length or CRC wrong")
             return None
         return data
