@@ -167,7 +167,6 @@ class TorqueImpedanceController:
             if v <= 0.0:
                 raise ConfigError(f"joint torque limit of {JOINT_NAMES[i]} must be > 0 N m, got {v}")
         self.torque_limits = lim
-        self._neg_limits = -lim
         self.gains = gains if gains is not None else TrackingGains.from_bandwidth()
         self.contact = contact if contact is not None else ContactGains.uniform()
         if wrench_feedforward is None:
@@ -265,8 +264,8 @@ class TorqueImpedanceController:
         cw = self._cw.tolist()
         for i in range(N_DOF):
             d = (1.0 if flags[i] else 0.0) - cw[i]
-            d = d if d >= -down else -down  # np.maximum, then np.minimum: np.clip(d, -down, up) without its overhead
-            d = d if d <= up else up
+            d = d if d > -down else -down  # np.maximum, then np.minimum (ties give the second, as numpy's)
+            d = d if d < up else up
             cw[i] += d
         self._cw[:] = cw
         if not any(cw):
@@ -327,18 +326,20 @@ class TorqueImpedanceController:
         else:
             h = dyn.mass_matrix(q)
             g = dyn.gravity_torque(q)
-        tau = self._tau
-        np.dot(h, qdd, out=tau)
-        tau += g
+        # The products in numpy, the element-wise rest on Python floats (the same operations in the same order).
+        hq = np.dot(h, qdd, out=self._tau).tolist()
+        ff = self.wrench_feedforward
         # -J^T (beta wrench - f_c): the wrench feedforward (law-dependent beta) and the in-contact force loop
-        np.multiply(wrench, self.wrench_feedforward, out=tmp)
-        tmp -= self._fc
-        tau -= np.dot(jacobian.T, tmp, out=self._err)
-        if not all(map(math.isfinite, tau.tolist())):
+        tmp[:] = [w * ff - f for w, f in zip(wrench.tolist(), self._fc.tolist(), strict=True)]
+        jt = np.dot(jacobian.T, tmp, out=self._err).tolist()
+        tau = [(a + b) - c for a, b, c in zip(hq, g.tolist(), jt, strict=True)]
+        if not all(map(math.isfinite, tau)):
             raise KinematicsError("torque impedance: non-finite joint torque (singular Jacobian or bad input)")
-        lim = self.torque_limits
-        np.greater(np.abs(tau, out=tmp), lim, out=self._sat)
-        # np.clip(tau, -lim, lim) without its Python-level overhead (tau is finite here)
-        np.maximum(tau, self._neg_limits, out=tau)
-        np.minimum(tau, lim, out=tau)
+        lims = self.torque_limits.tolist()
+        self._sat[:] = [abs(v) > m for v, m in zip(tau, lims, strict=True)]
+        for i, m in enumerate(lims):  # np.maximum(tau, -lim), then np.minimum(tau, lim) (tau is finite here)
+            v = tau[i]
+            v = v if v > -m else -m
+            tau[i] = v if v < m else m
+        self._tau[:] = tau
         return self._cmd
