@@ -149,11 +149,11 @@ class TitanKinematics:
         zr, zy, zz = c5 * c234, s5, c5 * s234
         return np.array(
             [
-                *(c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy),
-                *(s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy),
-                *(xz, yz, zz),
+                [c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy],
+                [s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy],
+                [xz, yz, zz],
             ]
-        ).reshape(3, 3)
+        )
 
     def joint_origins(self, q: object) -> np.ndarray:
         """(7, 3) points in the base frame, for drawing and for link mid-points.
@@ -221,28 +221,28 @@ class TitanKinematics:
         # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
         return np.array(
             [
-                *(
+                [
                     -c1 * y6 - s1 * r6,
                     -c1 * (z6 - z2),
                     -c1 * (z6 - z3),
                     -c1 * (z6 - z4),
                     c1 * v5r - s1 * v5y,
                     0.0,
-                ),
-                *(
+                ],
+                [
                     -s1 * y6 + c1 * r6,
                     -s1 * (z6 - z2),
                     -s1 * (z6 - z3),
                     -s1 * (z6 - z4),
                     s1 * v5r + c1 * v5y,
                     0.0,
-                ),
-                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
-                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
-                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
-                *(1.0, 0.0, 0.0, 0.0, nz, az),
+                ],
+                [0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0],
+                [0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay],
+                [0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay],
+                [1.0, 0.0, 0.0, 0.0, nz, az],
             ]
-        ).reshape(6, 6)
+        )
 
     # -- singularities --------------------------------------------------------------------------
 

@@ -258,7 +258,12 @@ class CartesianController:
         """Joint velocities: the nodes' own in torque mode, else a backward difference of q."""
         q = driver.q
         since = driver.clock.now() - 1e-9  # read once: every stamp was set before this cycle's computation
-        fresh = all(n.feedback.velocity_stamp is not None and n.feedback.velocity_stamp >= since for n in driver.nodes)
+        fresh = True
+        for n in driver.nodes:  # a plain loop: all() over a generator costs more than the three tests
+            stamp = n.feedback.velocity_stamp
+            if stamp is None or stamp < since:
+                fresh = False
+                break
         if fresh:
             qd = np.array(driver.qd, dtype=float)
         elif self._q_prev is None:

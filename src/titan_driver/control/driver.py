@@ -656,15 +656,17 @@ class ArmDriver:
             reason = getattr(node, "fault_reason", None)
             if reason:
                 self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
-            self._check_rejected(f"servo node {node.node_id}", getattr(node, "rejected_in_a_row", 0))
-        self._check_rejected("JR3", getattr(self.jr3, "rejected_in_a_row", 0))
+            self._check_rejected(node, getattr(node, "rejected_in_a_row", 0))
+        self._check_rejected(None, getattr(self.jr3, "rejected_in_a_row", 0))
         jr3_fault = getattr(self.jr3, "fault_reason", None)
         if jr3_fault and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
             self.freeze(f"JR3: {jr3_fault}")
 
-    def _check_rejected(self, who: str, in_a_row: int) -> None:
+    def _check_rejected(self, node: ServoProcessorClient | None, in_a_row: int) -> None:
+        """FROZEN when a servo node (``None``: the JR3) had more cyclic frames rejected in a row than allowed."""
         limit = self.config.control.rejected_frames_freeze
         if in_a_row > limit and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
+            who = "JR3" if node is None else f"servo node {node.node_id}"  # named only when it is needed
             self.emit("rejected_frames", source=who, in_a_row=in_a_row, limit=limit)
             self.freeze(f"{who}: {in_a_row} cyclic frames rejected in a row (limit {limit})")
 
@@ -678,7 +680,8 @@ class ArmDriver:
     def _collect_feedback(self, fresh_before: list[int]) -> bool:
         """Wait until every operational node sent its positions for this cycle (or the timeout)."""
 
-        pairs = list(zip(self.nodes, fresh_before, strict=True))
+        # Checked last node first: the nodes answer in order, so while one is still awaited the first test fails.
+        pairs = list(zip(self.nodes, fresh_before, strict=True))[::-1]
         operational = NodeState.OPERATIONAL
         # In lockstep the JR3's reading of this SYNC is awaited too: it follows the servo frames, and
         # whether the final poll caught it was a race between threads, so the same feedback could give
