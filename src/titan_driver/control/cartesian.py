@@ -243,9 +243,8 @@ class CartesianController:
             self._freeze(driver, "jr3_saturated", f"JR3 saturated on {', '.join(axes)}", axes=axes)
             return False
         tw = self._tool_wrench
-        tw[:3] = w.force
-        tw[3:] = w.torque
-        tw -= self.tare
+        # reading minus tare on floats, written once (three numpy calls on 6-vectors cost more)
+        tw[:] = [a - b for a, b in zip((*w.force, *w.torque), self.tare.tolist(), strict=True)]
         r = self.pose.rotation  # type: ignore[union-attr]
         tool = getattr(driver, "tool", None)  # the tool's weight in this orientation (control.tool_load)
         if tool is not None and tool.mass:

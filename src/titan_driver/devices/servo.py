@@ -363,14 +363,16 @@ class ServoProcessorClient:
         if data is None:
             return
         velocities, counter = self.frames.parse_velocity_feedback(data)
-        if self._vmax is not None:
-            for i, (v, vmax) in enumerate(zip(velocities, self._vmax, strict=True)):
-                if abs(v) > VELOCITY_MARGIN * vmax:
+        vmax = self._vmax
+        if vmax is not None:
+            for i, v in enumerate(velocities):  # one entry per joint in both
+                if abs(v) > VELOCITY_MARGIN * vmax[i]:
                     self._reject(msg.arbitration_id, DropReason.IMPLAUSIBLE, f"joint {i} at {v:.3f} rad/s")
                     return
-        if self._gate(msg.arbitration_id, data, counter, velocities, self._always, self.clock.now()):
+        now = self.clock.now()
+        if self._gate(msg.arbitration_id, data, counter, velocities, self._always, now):
             self.feedback.velocities[:] = velocities
-            self.feedback.velocity_stamp = self.clock.now()
+            self.feedback.velocity_stamp = now
 
     def _on_status(self, msg: can.Message) -> None:
         data = self._checked(msg)
