@@ -31,6 +31,9 @@ class ServoMode(IntEnum):
     TORQUE = 2
 
 
+_SERVO_MODES = tuple(ServoMode)  # by value 0, 1, 2: a tuple lookup instead of the enum call per frame
+
+
 class EmcyCode(IntEnum):
     """EMCY error codes (CiA 301 ranges where one fits)."""
 
@@ -179,7 +182,7 @@ class ServoFrames:
         if mode not in (0, 1, 2):
             raise ProtocolError(f"status of node {self.node_id}: mode {int(mode)} does not exist")
         return ServoStatus(
-            (e0, e1)[: self.n_joints], ServoMode(int(mode)), bool(fault), bool(hold), int(at_limit), int(counter)
+            (e0, e1)[: self.n_joints], _SERVO_MODES[mode], bool(fault), bool(hold), int(at_limit), int(counter)
         )
 
     def emergency(self, code: int, register: int, joint: int, value: float) -> tuple[int, bytes]:
