@@ -696,7 +696,11 @@ class ArmDriver:
                     return False
             return wrench_before is False or jr3.wrench is not wrench_before
 
-        waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
+        waiting = False
+        for n in self.nodes:  # any() over a generator costs more than three tests
+            if n.state == operational:
+                waiting = True
+                break
         if not waiting:
             if not self.lockstep:
                 self.network.poll(0.0)  # nobody owes us feedback: serve what is there
