@@ -872,7 +872,8 @@ class ArmDriver:
         On Python floats (six of them: a dozen numpy calls on 6-vectors would cost more than the checks).
         """
         try:
-            values = q.tolist() if type(q) is np.ndarray and q.dtype == np.float64 else [float(v) for v in q]
+            fast = type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64
+            values = q.tolist() if fast else [float(v) for v in q]
         except (TypeError, ValueError) as exc:
             raise SetpointError(f"joint setpoint {q!r} is not 6 numbers") from exc
         if len(values) != 6 or not all(map(math.isfinite, values)):
