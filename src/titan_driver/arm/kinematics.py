@@ -147,13 +147,13 @@ class TitanKinematics:
         xr, xy, xz = -c6 * s234 + s6s5 * c234, -s6 * c5, c6 * c234 + s6s5 * s234
         yr, yy, yz = s6 * s234 + c6s5 * c234, -c6 * c5, -s6 * c234 + c6s5 * s234
         zr, zy, zz = c5 * c234, s5, c5 * s234
-        return np.array(
+        return np.array(  # from a flat list, reshaped: cheaper than from nested lists (the per-cycle call)
             [
-                [c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy],
-                [s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy],
-                [xz, yz, zz],
+                *(c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy),
+                *(s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy),
+                *(xz, yz, zz),
             ]
-        )
+        ).reshape(3, 3)
 
     def joint_origins(self, q: object) -> np.ndarray:
         """(7, 3) points in the base frame, for drawing and for link mid-points.
@@ -219,30 +219,30 @@ class TitanKinematics:
         nr, nz = -s234, c234
         ar, ay, az = c5 * c234, s5, c5 * s234
         # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
-        return np.array(
+        return np.array(  # flat, reshaped (see _rotation)
             [
-                [
+                *(
                     -c1 * y6 - s1 * r6,
                     -c1 * (z6 - z2),
                     -c1 * (z6 - z3),
                     -c1 * (z6 - z4),
                     c1 * v5r - s1 * v5y,
                     0.0,
-                ],
-                [
+                ),
+                *(
                     -s1 * y6 + c1 * r6,
                     -s1 * (z6 - z2),
                     -s1 * (z6 - z3),
                     -s1 * (z6 - z4),
                     s1 * v5r + c1 * v5y,
                     0.0,
-                ],
-                [0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0],
-                [0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay],
-                [0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay],
-                [1.0, 0.0, 0.0, 0.0, nz, az],
+                ),
+                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
+                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
+                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
+                *(1.0, 0.0, 0.0, 0.0, nz, az),
             ]
-        )
+        ).reshape(6, 6)
 
     # -- singularities --------------------------------------------------------------------------
 
