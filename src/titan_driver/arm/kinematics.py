@@ -39,6 +39,7 @@ KinematicsError naming the joint, its needed angle and its limit. Callers that w
 from __future__ import annotations
 
 import math
+import struct
 
 import numpy as np
 
@@ -57,6 +58,8 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 """For joint i, the row of ``joint_origins`` that lies on its axis."""
 
 _TWO_PI = 2.0 * math.pi
+_READY: list[float] = READY_Q.tolist()
+_PACK6 = struct.Struct("<6d").pack
 
 
 def _wrap(angle: float) -> float:
@@ -81,6 +84,7 @@ class TitanKinematics:
         self._l3 = g.wrist_link
         self._l4 = g.tool_length
         self._reach = g.reach
+        self._last_chain: tuple[bytes, tuple[float, ...]] | None = None
 
     # -- joint vector handling ------------------------------------------------------------------
 
@@ -98,6 +102,12 @@ class TitanKinematics:
         return self._chain_of(self._angles(q))
 
     def _chain_of(self, angles: list[float]) -> tuple[float, ...]:
+        # The cycle evaluates the chain of the same q twice (kinematics, then the dynamics model): the last one
+        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ).
+        key = _PACK6(*angles)
+        last = self._last_chain
+        if last is not None and last[0] == key:
+            return last[1]
         q1, q2, q3, q4, q5, q6 = angles
         c1, s1 = math.cos(q1), math.sin(q1)
         p23 = q2 + q3
@@ -114,7 +124,9 @@ class TitanKinematics:
         r5, z5 = r4 + self._l3 * c234, z4 + self._l3 * s234
         l4c5 = self._l4 * c5
         r6, y6, z6 = r5 + l4c5 * c234, self._l4 * s5, z5 + l4c5 * s234
-        return (c1, s1, c234, s234, c5, s5, c6, s6, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6)
+        chain = (c1, s1, c234, s234, c5, s5, c6, s6, r2, z2, r3, z3, r4, z4, r5, z5, r6, y6, z6)
+        self._last_chain = (key, chain)
+        return chain
 
     # -- forward --------------------------------------------------------------------------------
 
@@ -135,13 +147,13 @@ class TitanKinematics:
         xr, xy, xz = -c6 * s234 + s6s5 * c234, -s6 * c5, c6 * c234 + s6s5 * s234
         yr, yy, yz = s6 * s234 + c6s5 * c234, -c6 * c5, -s6 * c234 + c6s5 * s234
         zr, zy, zz = c5 * c234, s5, c5 * s234
-        return np.array(
+        return np.array(  # from a flat list, reshaped: cheaper than from nested lists (the per-cycle call)
             [
-                [c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy],
-                [s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy],
-                [xz, yz, zz],
+                *(c1 * xr - s1 * xy, c1 * yr - s1 * yy, c1 * zr - s1 * zy),
+                *(s1 * xr + c1 * xy, s1 * yr + c1 * yy, s1 * zr + c1 * zy),
+                *(xz, yz, zz),
             ]
-        )
+        ).reshape(3, 3)
 
     def joint_origins(self, q: object) -> np.ndarray:
         """(7, 3) points in the base frame, for drawing and for link mid-points.
@@ -207,30 +219,30 @@ class TitanKinematics:
         nr, nz = -s234, c234
         ar, ay, az = c5 * c234, s5, c5 * s234
         # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
-        return np.array(
+        return np.array(  # flat, reshaped (see _rotation)
             [
-                [
+                *(
                     -c1 * y6 - s1 * r6,
                     -c1 * (z6 - z2),
                     -c1 * (z6 - z3),
                     -c1 * (z6 - z4),
                     c1 * v5r - s1 * v5y,
                     0.0,
-                ],
-                [
+                ),
+                *(
                     -s1 * y6 + c1 * r6,
                     -s1 * (z6 - z2),
                     -s1 * (z6 - z3),
                     -s1 * (z6 - z4),
                     s1 * v5r + c1 * v5y,
                     0.0,
-                ],
-                [0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0],
-                [0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay],
-                [0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay],
-                [1.0, 0.0, 0.0, 0.0, nz, az],
+                ),
+                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
+                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
+                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
+                *(1.0, 0.0, 0.0, 0.0, nz, az),
             ]
-        )
+        ).reshape(6, 6)
 
     # -- singularities --------------------------------------------------------------------------
 
@@ -269,10 +281,25 @@ class TitanKinematics:
         reach, needs a joint beyond its limit, or is within ``singularity_threshold`` (the
         dimensionless measures of ``singularity_measures``) of a singularity.
         """
-        seed = (READY_Q if q_seed is None else as_joint_vector(q_seed)).tolist()
+        seed = _READY if q_seed is None else self._angles(q_seed)
         valid = self._solutions(pose, singularity_threshold)
-        # Pure Python on lists (the per-cycle call): numpy costs more than it saves on 6 numbers.
-        best = min(valid, key=lambda q: sum((a - b) * (a - b) for a, b in zip(q, seed, strict=True)))
+        # Pure Python on lists (the per-cycle call): numpy costs more than it saves on 6 numbers. The first
+        # nearest wins, as with min(); the squared distance is summed left to right, as sum() does.
+        s0, s1, s2, s3, s4, s5 = seed
+        best, best_d = None, 0.0
+        for q in valid:
+            a0, a1, a2, a3, a4, a5 = q
+            d = (
+                0
+                + (a0 - s0) * (a0 - s0)
+                + (a1 - s1) * (a1 - s1)
+                + (a2 - s2) * (a2 - s2)
+                + (a3 - s3) * (a3 - s3)
+                + (a4 - s4) * (a4 - s4)
+                + (a5 - s5) * (a5 - s5)
+            )
+            if best is None or d < best_d:
+                best, best_d = q, d
         return np.array(best)
 
     def inverse_solutions(self, pose: Pose, *, singularity_threshold: float = 1e-3) -> list[np.ndarray]:
@@ -282,13 +309,17 @@ class TitanKinematics:
         """
         return [np.array(q) for q in self._solutions(pose, singularity_threshold)]
 
-    def _solutions(self, pose: Pose, singularity_threshold: float) -> list[list[float]]:
-        """``inverse_solutions`` as lists of floats, clipped into the limits."""
-        pose.validate()
-        R = np.asarray(pose.rotation, dtype=float)
-        px, py, pz = (float(v) for v in pose.position)
-        ax, ay, az = float(R[0, 2]), float(R[1, 2]), float(R[2, 2])
-        xx, xy, xz = float(R[0, 0]), float(R[1, 0]), float(R[2, 0])
+    def _solutions(self, pose: Pose, singularity_threshold: float, prune: bool = True) -> list[list[float]]:
+        """``inverse_solutions`` as lists of floats, clipped into the limits.
+
+        ``prune``: skip a waist branch whose waist angle is beyond its limit (none of its solutions can be
+        valid: half the work of the per-cycle call when the other branch faces away). The valid solutions are
+        the same; only when there is none is the search repeated unpruned, for the full error message.
+        """
+        lim = self.limits
+        lo, hi = lim.lower.tolist(), lim.upper.tolist()
+        tol = 1e-9
+        (px, py, pz), ((xx, _, ax), (xy, _, ay), (xz, _, az)) = pose.validated()
         h, l0, l1, l2, l3, l4 = self._h, self._l0, self._l1, self._l2, self._l3, self._l4
 
         cx, cy, cz = px - l4 * ax, py - l4 * ay, pz - l4 * az  # wrist-yaw centre
@@ -311,6 +342,8 @@ class TitanKinematics:
         solutions: list[list[float]] = []
         reach_error: str | None = None
         for k, q1 in enumerate((base, _wrap(base + math.pi))):
+            if prune and not lo[0] - tol <= q1 <= hi[0] + tol:
+                continue
             c1, s1 = math.cos(q1), math.sin(q1)
             a_r, a_y = c1 * ax + s1 * ay, -s1 * ax + c1 * ay  # approach in arm-plane coordinates
             q5 = math.atan2(a_y, math.hypot(a_r, az))
@@ -355,9 +388,6 @@ class TitanKinematics:
                 q4 = _wrap(p234 - q2 - q3)
                 solutions.append([q1, q2, q3, q4, q5, q6])
 
-        lim = self.limits
-        lo, hi = lim.lower.tolist(), lim.upper.tolist()
-        tol = 1e-9
         valid = []
         for q in solutions:  # a plain loop: a generator per solution costs more than the test
             for v, lo_i, hi_i in zip(q, lo, hi, strict=True):
@@ -367,6 +397,8 @@ class TitanKinematics:
                 valid.append([min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)])
         if valid:
             return valid
+        if prune:
+            return self._solutions(pose, singularity_threshold, prune=False)
         if reach_error is not None or not solutions:
             raise KinematicsError(reach_error or "pose out of reach on both waist branches")
 

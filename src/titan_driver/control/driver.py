@@ -172,6 +172,7 @@ class ArmDriver:
         """Largest setpoint change per cycle (rad): each joint's max_velocity x period."""
         self.max_torque = np.array([j.max_torque for j in config.arm.joints])
         self._step = self.max_joint_step.tolist()  # the guard's per-cycle bound, as floats
+        self._torque_top = self.max_torque.tolist()
         self.operator_limits = config.control.limits
         self.nodes = [
             ServoProcessorClient(
@@ -236,6 +237,7 @@ class ArmDriver:
         self.tool = ToolLoad.from_config(config.arm.tool)
         self.tool_offset: np.ndarray | None = None
         self._rest_q: np.ndarray | None = None
+        self._rest_list: list[float] | None = None  # _rest_q as floats
         self._rest_since = 0.0
         # The stability guard: refuse to start with an impedance outside the boundary (with margin).
         self.stability_guard = self._guard(config.control.approach)
@@ -654,15 +656,17 @@ class ArmDriver:
             reason = getattr(node, "fault_reason", None)
             if reason:
                 self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
-            self._check_rejected(f"servo node {node.node_id}", getattr(node, "rejected_in_a_row", 0))
-        self._check_rejected("JR3", getattr(self.jr3, "rejected_in_a_row", 0))
+            self._check_rejected(node, getattr(node, "rejected_in_a_row", 0))
+        self._check_rejected(None, getattr(self.jr3, "rejected_in_a_row", 0))
         jr3_fault = getattr(self.jr3, "fault_reason", None)
         if jr3_fault and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
             self.freeze(f"JR3: {jr3_fault}")
 
-    def _check_rejected(self, who: str, in_a_row: int) -> None:
+    def _check_rejected(self, node: ServoProcessorClient | None, in_a_row: int) -> None:
+        """FROZEN when a servo node (``None``: the JR3) had more cyclic frames rejected in a row than allowed."""
         limit = self.config.control.rejected_frames_freeze
         if in_a_row > limit and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
+            who = "JR3" if node is None else f"servo node {node.node_id}"  # named only when it is needed
             self.emit("rejected_frames", source=who, in_a_row=in_a_row, limit=limit)
             self.freeze(f"{who}: {in_a_row} cyclic frames rejected in a row (limit {limit})")
 
@@ -676,7 +680,8 @@ class ArmDriver:
     def _collect_feedback(self, fresh_before: list[int]) -> bool:
         """Wait until every operational node sent its positions for this cycle (or the timeout)."""
 
-        pairs = list(zip(self.nodes, fresh_before, strict=True))
+        # Checked last node first: the nodes answer in order, so while one is still awaited the first test fails.
+        pairs = list(zip(self.nodes, fresh_before, strict=True))[::-1]
         operational = NodeState.OPERATIONAL
         # In lockstep the JR3's reading of this SYNC is awaited too: it follows the servo frames, and
         # whether the final poll caught it was a race between threads, so the same feedback could give
@@ -691,7 +696,11 @@ class ArmDriver:
                     return False
             return wrench_before is False or jr3.wrench is not wrench_before
 
-        waiting = any(n.state == NodeState.OPERATIONAL for n in self.nodes)
+        waiting = False
+        for n in self.nodes:  # any() over a generator costs more than three tests
+            if n.state == operational:
+                waiting = True
+                break
         if not waiting:
             if not self.lockstep:
                 self.network.poll(0.0)  # nobody owes us feedback: serve what is there
@@ -713,15 +722,23 @@ class ArmDriver:
         return self._replies_ok
 
     def _read_state(self) -> None:
+        # Python lists, written into the arrays once each (18 numpy item assignments cost more).
+        q, qd, effort = [0.0] * 6, [0.0] * 6, [0.0] * 6
         for node in self.nodes:
             fb = node.feedback
             for k, i in enumerate(node.joint_indices):
-                self.q[i] = fb.positions[k]
-                self.qd[i] = fb.velocities[k]
-                self.effort[i] = fb.efforts[k]
+                q[i] = fb.positions[k]
+                qd[i] = fb.velocities[k]
+                effort[i] = fb.efforts[k]
+        self.q[:] = q
+        self.qd[:] = qd
+        self.effort[:] = effort
+        q = self.q.tolist()  # as float64 (the feedback is already floats: the same numbers)
         now = self.clock.now()
-        if self._rest_q is None or float(np.max(np.abs(self.q - self._rest_q))) > REST_MOTION:
+        rest = self._rest_list
+        if rest is None or max([abs(a - b) for a, b in zip(q, rest, strict=True)]) > REST_MOTION:
             self._rest_q = self.q.copy()
+            self._rest_list = q
             self._rest_since = now
         w = self.jr3.wrench
         if w is not None and w.counter != self._wrench_counter and self.mode != Mode.CARTESIAN:
@@ -846,12 +863,17 @@ class ArmDriver:
         self.send_positions(self.q_command, enable)
 
     def _guard_setpoint(self, q: Any) -> np.ndarray:
-        """The final guard of every position setpoint: finite, within limits, bounded step per cycle.
+        """The final guard of every position setpoint: finite, within limits, bounded step per cycle."""
+        return np.array(self._guarded(q))
+
+    def _guarded(self, q: Any) -> list[float]:
+        """:meth:`_guard_setpoint` as a list of floats (the per-cycle call: the frames take floats).
 
         On Python floats (six of them: a dozen numpy calls on 6-vectors would cost more than the checks).
         """
         try:
-            values = [float(v) for v in q]
+            fast = type(q) is np.ndarray and q.ndim == 1 and q.dtype == np.float64
+            values = q.tolist() if fast else [float(v) for v in q]
         except (TypeError, ValueError) as exc:
             raise SetpointError(f"joint setpoint {q!r} is not 6 numbers") from exc
         if len(values) != 6 or not all(map(math.isfinite, values)):
@@ -878,7 +900,7 @@ class ArmDriver:
                     limit=round(top[worst], 6),
                 )
             self.setpoint_limited += 1
-        return np.array(values)
+        return values
 
     def track_measured(self) -> None:
         """Torque mode: the hold position follows the measured one, at most max_velocity x period per cycle,
@@ -894,35 +916,47 @@ class ArmDriver:
 
     def send_positions(self, q: np.ndarray, enable: bool = True) -> None:
         """Send a position setpoint (rad) through the final guard; what is sent becomes ``q_command``."""
-        target = self._guard_setpoint(q) if self._have_feedback else self.q_command
         if self._have_feedback:
-            self._last_sent = target
-            self.q_command = target.copy()
+            target = self._guarded(q)
+            self._last_sent = np.array(target)
+            self.q_command = np.array(target)
+        else:
+            target = self.q_command.tolist()
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
         with self.network.batch():  # the cycle's commands leave together (one hub message)
             for node in self.nodes:
                 # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
                 if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                    node.send_positions([float(target[i]) for i in node.joint_indices], enable)
+                    node.send_positions([target[i] for i in node.joint_indices], enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
-        """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted)."""
-        try:
-            torque = np.array(tau, dtype=float)
-        except (TypeError, ValueError) as exc:
-            raise SetpointError(f"joint torques {tau!r} are not 6 numbers") from exc
-        if torque.shape != (6,) or not np.isfinite(torque).all():
-            raise SetpointError(f"joint torques {torque!r} refused: not 6 finite values")
-        clipped = np.clip(torque, -self.max_torque, self.max_torque)
-        if (clipped != torque).any():
+        """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
+
+        On Python floats (the per-cycle call): the same clip as ``np.clip``, without its overhead.
+        """
+        if type(tau) is np.ndarray and tau.shape == (6,) and tau.dtype == np.float64:
+            values = tau.tolist()
+        else:
+            try:
+                torque = np.array(tau, dtype=float)
+            except (TypeError, ValueError) as exc:
+                raise SetpointError(f"joint torques {tau!r} are not 6 numbers") from exc
+            if torque.shape != (6,):
+                raise SetpointError(f"joint torques {torque!r} refused: not 6 finite values")
+            values = torque.tolist()
+        if not all(map(math.isfinite, values)):
+            raise SetpointError(f"joint torques {np.array(values)!r} refused: not 6 finite values")
+        top = self._torque_top
+        clipped = [min(max(v, -m), m) for v, m in zip(values, top, strict=True)]
+        if clipped != values:
             self.torque_limited += 1
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
         with self.network.batch():
             for node in self.nodes:
                 if node.state == NodeState.OPERATIONAL:
-                    node.send_torques([float(clipped[i]) for i in node.joint_indices], enable)
+                    node.send_torques([clipped[i] for i in node.joint_indices], enable)
 
     # running ---------------------------------------------------------------------------------
     def run(
