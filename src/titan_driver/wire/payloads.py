@@ -51,12 +51,20 @@ def xyz(v: list[float]) -> dict[str, float | None]:
 
 def joints_payload(s: StationSnapshot) -> dict[str, Any]:
     """sensor_msgs/JointState."""
+    return joint_state_payload(s.stamp, s.joint_position, s.joint_velocity, s.joint_effort)
+
+
+def joint_state_payload(
+    stamp: float, position: list[float], velocity: list[float], effort: list[float]
+) -> dict[str, Any]:
+    """sensor_msgs/JointState from the numbers themselves: the telemetry side sends it before it builds the
+    rest of the snapshot (the joints' stamp -> receipt is what an operator feels)."""
     return {
-        "header": header(s.stamp, "base"),
+        "header": header(stamp, "base"),
         "name": _JOINT_NAMES,
-        "position": _clean(s.joint_position),
-        "velocity": _clean(s.joint_velocity),
-        "effort": _clean(s.joint_effort),
+        "position": _clean(position),
+        "velocity": _clean(velocity),
+        "effort": _clean(effort),
     }
 
 

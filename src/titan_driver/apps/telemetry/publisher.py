@@ -107,9 +107,9 @@ class TelemetryPublisher:
         for pub in self._publishers[topic]:
             pub.put(data)
 
-    def publish_topic(self, topic: str, snapshot: StationSnapshot) -> None:
-        """One of the fast topics (joints, wrench, pose, fma) of ``snapshot``."""
-        self._put(topic, payloads.encode(payloads.FAST_BUILDERS[topic](snapshot)))
+    def put_encoded(self, topic: str, data: bytes) -> None:
+        """One topic's payload, already encoded, on every session (the joints, sent ahead of the snapshot)."""
+        self._put(topic, data)
 
     def publish_fast(self, snapshot: StationSnapshot, skip: tuple[str, ...] = ()) -> None:
         """joints, wrench, pose, fma (those not in ``skip``: already published with :meth:`publish_topic`)."""

@@ -29,6 +29,7 @@ from titan_driver.apps.telemetry.service import TelemetryService
 from titan_driver.arm import TitanKinematics, from_arm_config
 from titan_driver.arm.pose import rotation_to_rpy
 from titan_driver.transport.hub import die_with_parent
+from titan_driver.wire import payloads
 from titan_driver.wire.snapshot import StationSnapshot
 
 log = logging.getLogger(__name__)
@@ -96,7 +97,7 @@ class TelemetrySide:
             # The joints go out first, before the kinematics of the rest: the topic whose stamp -> receipt
             # the issue measures, and the one a console draws from.
             joints = self.joint_state(values)
-            pub.publish_topic("joints", joints)
+            pub.put_encoded("joints", payloads.encode(payloads.joint_state_payload(*joints)))
             snap = self.snapshot(values, joints)
             self.latest = snap
             pub.publish_fast(snap, skip=("joints",))
@@ -122,8 +123,8 @@ class TelemetrySide:
             self.service.event(event_kind, stamp=stamp, **fields)
         pub.flush_events()
 
-    def joint_state(self, v: tuple[Any, ...]) -> StationSnapshot:
-        """The cycle's stamp and joint state only (a snapshot with nothing else filled in): cheap, sent first."""
+    def joint_state(self, v: tuple[Any, ...]) -> tuple[float, list[float], list[float], list[float]]:
+        """The cycle's stamp, joint positions, velocities and efforts: cheap, sent first."""
         stamp = v[0]
         q = list(v[2:8])
         measured_qd = self._text[6]
@@ -135,23 +136,23 @@ class TelemetrySide:
         else:
             velocity = [0.0] * 6
         self._last_q, self._last_stamp = q, stamp
-        return StationSnapshot(stamp=stamp, joint_position=q, joint_velocity=velocity, joint_effort=list(v[14:20]))
+        return stamp, q, velocity, list(v[14:20])
 
-    def snapshot(self, v: tuple[Any, ...], joints: StationSnapshot | None = None) -> StationSnapshot:
+    def snapshot(
+        self, v: tuple[Any, ...], joints: tuple[float, list[float], list[float], list[float]] | None = None
+    ) -> StationSnapshot:
         """The whole snapshot of a cycle; ``joints``: its :meth:`joint_state`, if already made."""
-        if joints is None:
-            joints = self.joint_state(v)
-        q = joints.joint_position
+        stamp, q, velocity, effort = self.joint_state(v) if joints is None else joints
         force, torque = list(v[26:29]), list(v[29:32])
         threshold, value, tripped = list(v[32:38]), list(v[38:44]), v[44]
         rate, misses, worst, load, have_wrench = v[45], v[46], v[47], v[48], v[49]
         mode, frozen, nodes, jr3_state, faults, actions, _, rejected, valves_held = self._text
         pose = self.kinematics.forward(q)
         return StationSnapshot(
-            stamp=joints.stamp,
+            stamp=stamp,
             joint_position=q,
-            joint_velocity=joints.joint_velocity,
-            joint_effort=joints.joint_effort,
+            joint_velocity=velocity,
+            joint_effort=effort,
             joint_lower=self.lower,
             joint_upper=self.upper,
             position=[float(c) for c in pose.position],

@@ -1,0 +1,42 @@
+"""The telemetry side's joints-first path: the same JointState as the whole snapshot's, built without it."""
+
+from __future__ import annotations
+
+from titan_driver.apps.telemetry import link
+from titan_driver.apps.telemetry.service import ServiceSettings
+from titan_driver.apps.telemetry.side import TelemetrySide
+from titan_driver.config import load_config, resolved_dict
+from titan_driver.wire import payloads
+
+
+def cycle_values(stamp: float, q: list[float]) -> tuple:
+    """One cycle message as the loop packs it: stamp, cycle, q, qd (unmeasured), effort, q_command, wrench..."""
+    values = [stamp, 7, *q, *([0.0] * 6), 10.0, 20.0, 30.0, 1.0, 2.0, 3.0, *q]
+    values += [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]  # force (N), torque (N m)
+    values += [50.0] * 6 + [0.5] * 6 + [0, 500.0, 0, 0.002, 0.5, True] + [1.0, 2.0, 3.0, 0.1, 0.2, 0.3]
+    return link.CYCLE.unpack(link.CYCLE.pack(*values))
+
+
+def test_joints_sent_first_are_the_joints_of_the_whole_snapshot_with_differenced_velocity() -> None:
+    config = load_config()
+    start = {
+        "config": config,
+        "settings": ServiceSettings.from_config(config),
+        "resolved": resolved_dict(config),
+        "modes": ["joint", "cartesian"],
+        "limits": {},
+    }
+    side = TelemetrySide(start, out_fd=-1)
+    q0 = [0.0, 1.0, -0.5, 0.2, 0.0, 0.1]
+    q1 = [v + 0.002 for v in q0]
+    side.joint_state(cycle_values(100.0, q0))
+    values = cycle_values(100.02, q1)
+    joints = side.joint_state(values)
+    first = payloads.encode(payloads.joint_state_payload(*joints))
+    side._last_q, side._last_stamp = q0, 100.0  # as before the second cycle: the snapshot differences again
+    whole = payloads.encode(payloads.joints_payload(side.snapshot(values)))
+    assert first == whole
+    decoded = payloads.decode(first)
+    assert max(abs(v - 0.1) for v in decoded["velocity"]) < 1e-9  # 2 mrad in 20 ms: 0.1 rad/s
+    assert abs(payloads.stamp_seconds(decoded["header"]) - 100.02) < 1e-6
+    assert decoded["effort"] == [10.0, 20.0, 30.0, 1.0, 2.0, 3.0]
