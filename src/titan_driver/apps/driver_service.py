@@ -218,8 +218,8 @@ class DriverService:
 
     def _send_cycle(self, d: ArmDriver) -> None:
         stats = d.stats
-        # the cycle's SYNC went out at stats.last_start (monotonic): the same instant on the wall clock
-        stamp = time.time() - (time.monotonic() - stats.last_start)
+        # the cycle's SYNC went out at d.sync_sent (monotonic): the same instant on the wall clock
+        stamp = time.time() - (time.monotonic() - d.sync_sent)
         w = d.jr3.wrench
         fma = d.fma_state
         tripped = 0

@@ -160,6 +160,8 @@ class ArmDriver:
         self.period = 1.0 / self.rate
         self.clock: Clock = LockstepClock(self.period) if lockstep else WallClock()
         # How long a cycle waits for its feedback: in lockstep the simulator may be slow (a VM).
+        self.sync_sent = time.monotonic()
+        """Monotonic time at which the last cycle's SYNC left (its ``send`` returned): the cycle's stamp."""
         self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
         self.stats = LoopStats(self.period, config.control.deadline_slack)
         self.events: list[Event] = []
@@ -813,6 +815,7 @@ class ArmDriver:
         fresh_before = [n.cycles_fresh for n in self.nodes]
         bits0 = self.network.bits_sent + self.network.bits_received
         self.network.send(SYNC_ID)
+        self.sync_sent = time.monotonic()
         if isinstance(self.clock, LockstepClock):
             self.clock.tick()
         self._collect_feedback(fresh_before)
