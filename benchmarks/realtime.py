@@ -204,6 +204,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "cycles": timing["cycles"],
         "missed_periods": timing["missed_periods"],
         "miss_causes": timing.get("miss_causes", {}),
+        "recent_misses": timing.get("recent_misses_s", []),
         "deadline_misses": timing["deadline_misses"],
         "worst_cycle_s": timing["worst_cycle_s"],
         "lateness": timing["wakeup_lateness_s"],

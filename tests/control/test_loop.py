@@ -74,3 +74,35 @@ def test_the_wakeup_latency_request_writes_the_microseconds_and_says_where_it_ca
     monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
     line = request_wakeup_latency(0, str(tmp_path / "missing"))
     assert "not available" in line and "may halt" in line
+
+
+def test_helpers_are_placed_beside_and_away_from_the_loop_every_thread_of_them() -> None:
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from titan_driver.control.loop import place_helpers
+
+    allowed = set(os.sched_getaffinity(0))
+    threaded = "import threading, time; threading.Thread(target=time.sleep, args=(30,)).start(); time.sleep(30)"
+    hub = subprocess.Popen([sys.executable, "-c", threaded])
+    sim = subprocess.Popen([sys.executable, "-c", threaded])
+    try:
+        time.sleep(0.5)  # the threads exist
+        loop_cpu = max(allowed)
+        line = place_helpers(loop_cpu, allowed, {"hub": hub.pid}, {"sim": sim.pid, "gone": None})
+        if len(allowed) == 1:
+            assert "one CPU only" in line
+            return
+        others = allowed - {loop_cpu}
+        for pid, expected in ((hub.pid, {loop_cpu}), (sim.pid, others)):
+            tasks = os.listdir(f"/proc/{pid}/task")
+            assert len(tasks) == 2
+            assert all(os.sched_getaffinity(int(t)) == expected for t in tasks), pid
+        assert f"hub on CPU {loop_cpu} with the loop" in line and f"sim on CPUs {sorted(others)}" in line
+        assert "not pinned" in place_helpers(None, allowed, {"hub": hub.pid}, {})
+    finally:
+        for p in (hub, sim):
+            p.kill()
+            p.wait()

@@ -157,7 +157,9 @@ class TelemetryService:
             self.control = open_control_listener(
                 s.control_path, mode=s.control_socket_mode, group=s.control_socket_group
             )
-            sessions = (self.public, self.control)
+            # The operator's console (the control session) gets each sample first: its put comes before the
+            # public one (about 0.1 ms each here).
+            sessions = (self.control, self.public)
             self.publisher = TelemetryPublisher(sessions, self.keys, s.telemetry_rate_hz, s.status_rate_hz)
             for session in sessions:
                 self._declared.append(session.liveliness().declare_token(self.keys.alive))

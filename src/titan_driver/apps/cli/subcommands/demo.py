@@ -2,7 +2,7 @@
 
 Every role is its own process: ``titan sim``, ``titan driver`` (which starts its telemetry side), and
 the console in this one. They meet on ``--bus`` if given, else on ``socketcan:vcan0`` where it exists,
-else on a CAN hub on 127.0.0.1 (python-can's ``remote`` interface) that the demo starts; it prints which.
+else on a unix-socket CAN hub (this package's ``unix`` interface) that the demo starts; it prints which.
 The console connects to the driver's local control socket; quitting it stops the station. A closed
 terminal (SIGHUP), SIGTERM or Ctrl+C stop every process of the station within 3 s.
 """
