@@ -205,6 +205,8 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "missed_periods": timing["missed_periods"],
         "miss_causes": timing.get("miss_causes", {}),
         "recent_misses": timing.get("recent_misses_s", []),
+        "gc_passes": timing.get("gc_passes_between_cycles", 0),
+        "worst_gc_pass_s": timing.get("worst_gc_pass_s", 0.0),
         "deadline_misses": timing["deadline_misses"],
         "worst_cycle_s": timing["worst_cycle_s"],
         "lateness": timing["wakeup_lateness_s"],

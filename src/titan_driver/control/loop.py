@@ -376,6 +376,8 @@ class Pacer:
         self.settings = settings or RealtimeSettings.off()
         self.next_start = time.monotonic()
         self.collections = 0
+        self.worst_collection = 0.0
+        """The longest young-generation pass between cycles (s)."""
         self.missed_periods = 0
         """Cycles that ended more than (1 + slack) periods after they were due: the same test for the
         driver and for an empty loop (the floor), so the two can be compared."""
@@ -396,8 +398,10 @@ class Pacer:
             self.next_start = now  # overran badly: do not try to catch up in a burst
         s = self.settings
         if not s.gc_in_cycles and self.next_start - now > s.gc_slack * period and gc.get_count()[0] > 200:
+            t0 = time.monotonic()
             gc.collect(0)
             self.collections += 1
+            self.worst_collection = max(self.worst_collection, time.monotonic() - t0)
         sleep_until(self.next_start, s.spin)
         self.stats.record_wakeup(time.monotonic() - self.next_start)
 
@@ -417,5 +421,6 @@ class Pacer:
 
     def reset(self) -> None:
         self.missed_periods = self.collections = 0
+        self.worst_collection = 0.0
         self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
         self.recent_misses.clear()

@@ -253,6 +253,7 @@ def _run(args: argparse.Namespace) -> int:
                     for parts in getattr(getattr(driver, "pacer", None), "recent_misses", ())
                 ],
                 "gc_passes_between_cycles": getattr(getattr(driver, "pacer", None), "collections", 0),
+                "worst_gc_pass_s": getattr(getattr(driver, "pacer", None), "worst_collection", 0.0),
                 "cycles": driver.stats.cycles,
                 "missed_replies": driver.missed_replies,
                 "deadline_misses": driver.stats.deadline_misses,
