@@ -137,7 +137,11 @@ def test_closing_the_demo_stops_every_station_process_within_3_s(tmp_path, how) 
             os.kill(pids["demo"], signal.SIGTERM)
         else:
             tmux("send-keys", "-t", SESSION, "C-c")
-        wait_for(lambda: not any(alive(p) for p in pids.values()), timeout=3.0, what=f"every process gone ({how})")
+        deadline = t0 + 3.0
+        while any(alive(p) for p in pids.values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = {name: p for name, p in pids.items() if alive(p)}
+        assert not left, f"still running 3 s after {how}: {left}"
         assert time.monotonic() - t0 <= 3.0
     finally:
         subprocess.run(["tmux", "kill-session", "-t", SESSION], capture_output=True)

@@ -62,10 +62,11 @@ s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
 s.connect(sys.argv[1])
 with open(sys.argv[2], "w", buffering=1) as out:
     print("up", flush=True)
-    while data := s.recv(64):
-        can_id, dlc, payload = frame.unpack(data)
-        if can_id & 0x7FC == 0x200:  # candump's filter 200:7FC: the position commands
-            out.write(f"({time.time():.6f}) hub {can_id:03X}#{payload[: min(dlc, 8)].hex().upper()}\\n")
+    while data := s.recv(1024):  # one hub message: one or more frames (a cycle's commands come together)
+        now = time.time()
+        for can_id, dlc, payload in frame.iter_unpack(data):
+            if can_id & 0x7FC == 0x200:  # candump's filter 200:7FC: the position commands
+                out.write(f"({now:.6f}) hub {can_id:03X}#{payload[: min(dlc, 8)].hex().upper()}\\n")
 """
 
 

@@ -31,6 +31,7 @@ from titan_driver.config import resolved_dict
 from titan_driver.config.models import TitanConfig
 from titan_driver.control.driver import ArmDriver
 from titan_driver.control.loop import RealtimeSettings
+from titan_driver.stop import StopFlag
 from titan_driver.transport.bus import BusSpec, open_bus, resolve_bus, vcan_available
 from titan_driver.transport.hub import spawn_hub
 from titan_driver.transport.network import BusNetwork
@@ -190,7 +191,7 @@ class Station:
     def run(
         self,
         duration: float | None,
-        stop: threading.Event,
+        stop: threading.Event | StopFlag,
         on_cycle: Callable[[ArmDriver], None] | None = None,
         realtime: RealtimeSettings | None = None,
     ) -> None:

@@ -33,6 +33,7 @@ import threading
 import time
 
 from titan_driver.errors import BusError
+from titan_driver.stop import StopFlag
 from titan_driver.transport.unixbus import MAX_MESSAGE
 
 HOST = "127.0.0.1"
@@ -64,7 +65,7 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
     return os.getppid() != 1
 
 
-def serve_unix(path: str, stop: threading.Event | None = None) -> dict[str, int]:
+def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dict[str, int]:
     """Relay messages (one or more frames each) between the clients of a SOCK_SEQPACKET socket at ``path``
     until ``stop`` is set; ``relayed`` and ``dropped`` count messages per receiving client."""
     import selectors
@@ -114,7 +115,7 @@ def serve_unix(path: str, stop: threading.Event | None = None) -> dict[str, int]
     return counts
 
 
-def serve(port: int, channel: str | None = None, stop: threading.Event | None = None) -> None:
+def serve(port: int, channel: str | None = None, stop: threading.Event | StopFlag | None = None) -> None:
     """Run the remote (websocket) hub until ``stop`` is set (or forever)."""
     from can_remote import RemoteServer
 
@@ -205,9 +206,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.fifo_priority:
         with contextlib.suppress(PermissionError, OSError):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo_priority))
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGINT, signal.SIGHUP))
     if args.unix:
         serve_unix(args.unix, stop=stop)
     else:

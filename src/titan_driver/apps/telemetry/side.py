@@ -28,6 +28,7 @@ from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import TelemetryService
 from titan_driver.arm import TitanKinematics, from_arm_config
 from titan_driver.arm.pose import rotation_to_rpy
+from titan_driver.stop import StopFlag
 from titan_driver.transport.hub import die_with_parent
 from titan_driver.wire import payloads
 from titan_driver.wire.snapshot import StationSnapshot
@@ -209,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     in_fd, out_fd = int(argv[0]), int(argv[1])
     logging.basicConfig(level=logging.WARNING, format="telemetry side: %(levelname)s %(name)s: %(message)s")
     die_with_parent()
-    stop = threading.Event()
+    stop = StopFlag()  # set from the signal handler below: it must not take a lock
     wake_r, wake_w = os.pipe()
 
     def on_signal(*_: object) -> None:

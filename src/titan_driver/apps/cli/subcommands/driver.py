@@ -7,7 +7,6 @@ import json
 import os
 import signal
 import sys
-import threading
 import time
 from collections import deque
 from pathlib import Path
@@ -23,6 +22,7 @@ from titan_driver.apps.cli.common import (
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime, place_helpers
 from titan_driver.errors import CommandRejected, TitanError
+from titan_driver.stop import StopFlag
 from titan_driver.transport.bus import BusSpec
 
 if TYPE_CHECKING:
@@ -174,9 +174,7 @@ def _run(args: argparse.Namespace) -> int:
     driver = station.driver
     if args.events:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP))  # a signal handler must not take a lock
     pending = list(moves)
     recent_wrench: deque[dict[str, object]] = deque(maxlen=200)
     next_move_at = [0.0]

@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 import time
 from pathlib import Path
 
 from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, config_from_args
+from titan_driver.stop import StopFlag
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -63,9 +63,9 @@ def _run(args: argparse.Namespace) -> int:
     directory = None if args.black_box_only else (args.dir or Path(config.record.directory))
     bus = None if args.no_can else resolve_bus(args.bus, config.bus)
     connect = args.connect or list(config.telemetry.listen)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag().on_signals(
+        (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    )  # a signal handler must not take a lock
     proc = RecorderProcess(config, directory=directory, bus=bus, connect=connect).start()
     if args.ready:
         args.ready.touch()

@@ -5,10 +5,10 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
 from pathlib import Path
 
 from titan_driver.apps.cli.common import add_config_argument
+from titan_driver.stop import StopFlag
 
 
 def _speed(text: str) -> float:
@@ -85,9 +85,9 @@ def _run(args: argparse.Namespace) -> int:
         listen = list(config.telemetry.listen)
     socket = Path(args.control_socket) if args.control_socket else control_socket_path(rec.arm)
     server = ReplayServer(rec, listen=listen, control_socket=socket, speed=args.speed, start=args.start, loop=args.loop)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag().on_signals(
+        (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+    )  # a signal handler must not take a lock
     server.start()
     print(
         f"titan replay: {rec.path.name} ({rec.duration:.1f} s, arm {rec.arm}) at {args.speed:g}x on "

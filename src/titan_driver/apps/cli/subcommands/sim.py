@@ -16,6 +16,7 @@ from titan_driver.apps.cli.common import (
     bus_spec_from_args,
     config_from_args,
 )
+from titan_driver.stop import StopFlag
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -63,9 +64,7 @@ def _run(args: argparse.Namespace) -> int:
     spec = bus_spec_from_args(args, config)
     bus = open_bus(spec)
     station = SimulatedStation(config, bus, lockstep=args.lockstep, rate=args.rate, seed=args.seed)
-    stop = threading.Event()
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, lambda *_: stop.set())
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP))  # a signal handler must not take a lock
     clock = "lockstep" if args.lockstep else "real time"
     print(
         f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
