@@ -269,6 +269,8 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
         )
     if settings.cpu_dma_latency is not None and sys.platform.startswith("linux"):
         lines.append(request_wakeup_latency(settings.cpu_dma_latency))
+    else:
+        lines.append("wake-up latency: idle states left alone")
     if settings.pin and hasattr(os, "sched_setaffinity"):
         allowed = sorted(os.sched_getaffinity(0))
         cpu = settings.cpu if settings.cpu is not None else allowed[-1]

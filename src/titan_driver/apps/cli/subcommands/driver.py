@@ -306,7 +306,9 @@ def _realtime_settings(args: argparse.Namespace) -> RealtimeSettings:
         cpu=args.cpu,
         pin=not args.no_pin,
         gc_in_cycles=args.gc_in_cycles,
-        cpu_dma_latency=None if args.cpu_dma_latency < 0 else args.cpu_dma_latency,
+        # in lockstep there is no wall-clock deadline: idle CPUs that poll would only slow the simulator
+        # (in the test VM's emulation, much)
+        cpu_dma_latency=None if args.cpu_dma_latency < 0 or args.lockstep else args.cpu_dma_latency,
     )
 
 
