@@ -38,6 +38,11 @@ _BITS = tuple(frame_bits_worst(n) for n in range(9))
 """frame_bits_worst of 0..8 data bytes (the per-frame lookup)."""
 
 
+def _frame_bits(n: int) -> int:
+    """:func:`frame_bits_worst` from the table for a classic frame, computed for anything else."""
+    return _BITS[n] if 0 <= n <= 8 else frame_bits_worst(n)
+
+
 class BusNetwork:
     """The driver's (or the simulator's) view of one bus: send, and dispatch what arrives."""
 
@@ -93,8 +98,7 @@ class BusNetwork:
             self._died(exc)
             return
         self.frames_sent += 1
-        n = len(data)
-        self.bits_sent += _BITS[n] if n <= 8 else frame_bits_worst(n)
+        self.bits_sent += _frame_bits(len(data))
 
     def batch(self) -> _Batch:
         """``with network.batch():`` the frames sent inside go out together when it ends, in order.
@@ -122,7 +126,7 @@ class BusNetwork:
             self._died(exc)
             return
         self.frames_sent += len(frames)
-        self.bits_sent += sum(frame_bits_worst(len(m.data)) for m in frames)
+        self.bits_sent += sum(_frame_bits(len(m.data)) for m in frames)
 
     # receiving ------------------------------------------------------------------------------
     def dispatch(self, msg: can.Message) -> None:
@@ -131,8 +135,7 @@ class BusNetwork:
             self.health.on_error_frame(msg)
             return
         self.frames_received += 1
-        dlc = msg.dlc
-        self.bits_received += _BITS[dlc] if 0 <= dlc <= 8 else frame_bits_worst(dlc)
+        self.bits_received += _frame_bits(msg.dlc)
         if msg.is_extended_id:
             self.drops.drop(msg.arbitration_id, DropReason.EXTENDED_ID)
             return

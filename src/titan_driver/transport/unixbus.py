@@ -94,14 +94,13 @@ class UnixBus(can.BusABC):
         call with None, so a driver polling with 0 would read one unwanted frame per cycle while the queue
         fills and the hub drops its real feedback (found by the real-time flood, tests/apps/test_flood_realtime.py).
         """
-        pending = self._pending
-        while pending:
-            msg = pending.popleft()
-            if self._matches_filters(msg):
-                return msg, True
-        sock = self._sock
+        pending, sock = self._pending, self._sock
         deadline = None if timeout is None else time.monotonic() + timeout
         while True:
+            while pending:  # the rest of the last message first: its frames surface one by one, in order
+                msg = pending.popleft()
+                if self._matches_filters(msg):
+                    return msg, True
             try:
                 data = sock.recv(MAX_MESSAGE, socket.MSG_DONTWAIT)
             except BlockingIOError:
@@ -118,16 +117,8 @@ class UnixBus(can.BusABC):
                 self.malformed += 1  # not whole frames (not from a UnixBus): dropped, never half-read
                 continue
             now = time.time()
-            channel = self.channel
-            for offset in range(size, len(data), size):
-                pending.append(unpack(data[offset : offset + size], channel, now))
-            msg = unpack(data[:size], channel, now)
-            if self._matches_filters(msg):
-                return msg, True
-            while pending:
-                msg = pending.popleft()
-                if self._matches_filters(msg):
-                    return msg, True
+            for offset in range(0, len(data), size):
+                pending.append(unpack(data[offset : offset + size], self.channel, now))
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         try:

@@ -112,7 +112,7 @@ class TelemetryPublisher:
         self._put(topic, data)
 
     def publish_fast(self, snapshot: StationSnapshot, skip: tuple[str, ...] = ()) -> None:
-        """joints, wrench, pose, fma (those not in ``skip``: already published with :meth:`publish_topic`)."""
+        """joints, wrench, pose, fma (those not in ``skip``: already put with :meth:`put_encoded`)."""
         t0 = time.perf_counter()
         for topic, build in payloads.FAST_BUILDERS.items():
             if topic not in skip:
