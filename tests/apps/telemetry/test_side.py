@@ -1,12 +1,19 @@
-"""The telemetry side's joints-first path: the same JointState as the whole snapshot's, built without it."""
+"""The telemetry side: its joints-first path (the same JointState as the whole snapshot's, built without it),
+and the ``--report`` file written where no cycle waits for it."""
 
 from __future__ import annotations
+
+import json
+import pickle
+import threading
+import time
 
 from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import ServiceSettings
 from titan_driver.apps.telemetry.side import TelemetrySide
 from titan_driver.config import load_config, resolved_dict
 from titan_driver.wire import payloads
+from titan_driver.wire.endpoints import open_session
 
 
 def cycle_values(stamp: float, q: list[float]) -> tuple:
@@ -40,3 +47,45 @@ def test_joints_sent_first_are_the_joints_of_the_whole_snapshot_with_differenced
     assert max(abs(v - 0.1) for v in decoded["velocity"]) < 1e-9  # 2 mrad in 20 ms: 0.1 rad/s
     assert abs(payloads.stamp_seconds(decoded["header"]) - 100.02) < 1e-6
     assert decoded["effort"] == [10.0, 20.0, 30.0, 1.0, 2.0, 3.0]
+
+
+def test_report_waits_for_the_next_cycle_to_be_published_and_is_then_written(tmp_path, settings) -> None:
+    """A report arriving from the loop is not written on arrival (a few ms in which no telemetry goes out)
+    but right after the next cycle's topics were put; a subscriber sees that cycle's joints."""
+    config = load_config()
+    report = tmp_path / "driver.json"
+    start = {
+        "config": config,
+        "settings": settings,
+        "resolved": resolved_dict(config),
+        "modes": ["joint", "cartesian"],
+        "limits": {},
+        "report": str(report),
+    }
+    side = TelemetrySide(start, out_fd=-1)
+    side.service.start()
+    got: list[float] = []
+    arrived = threading.Event()
+
+    def on_joints(sample) -> None:
+        got.append(payloads.stamp_seconds(payloads.decode(sample.payload.to_bytes())["header"]))
+        arrived.set()
+
+    session = open_session(connect=list(settings.listen))
+    try:
+        session.declare_subscriber("titan/arm0/joints", on_joints)
+        time.sleep(1.0)  # the subscription reaches the side's session
+        side.on_message(link.REPORT, pickle.dumps({"mode": "cartesian", "cycle": 41}))
+        assert not report.exists(), "the report was written on arrival, before any cycle went out"
+        stamp = time.time()
+        values = list(cycle_values(stamp, [0.0] * 6))
+        side.on_message(link.SNAPSHOT, link.CYCLE.pack(*values))
+        assert json.loads(report.read_text()) == {"mode": "cartesian", "cycle": 41, "recent_wrench": []}
+        assert arrived.wait(5.0), "the cycle's joints never reached the subscriber"
+        assert abs(got[0] - stamp) < 1e-6
+        report.unlink()
+        side.on_message(link.SNAPSHOT, link.CYCLE.pack(*values))
+        assert not report.exists(), "a report is written once, not again with each cycle"
+    finally:
+        session.close()
+        side.service.close()

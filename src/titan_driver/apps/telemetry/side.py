@@ -6,6 +6,10 @@ settings), opens the public and control sessions, declares liveliness and the co
 ``R``, then publishes each cycle the loop sends as soon as it arrives (joints, wrench, pose, fma; status at
 the status rate, counted in cycles received). Accepted commands go back to the loop on OUT_FD.
 
+The ``--report`` file (a few ms of JSON) is written right after a cycle has been published, when the next
+one is a telemetry period away, never while a cycle waits: written on arrival, it delayed one joints sample
+in twenty by up to 10 ms.
+
 It exits when the loop's pipe closes (the driver stopped or died) or on SIGTERM; it also asks the kernel
 for SIGTERM when its parent dies.
 """
@@ -79,6 +83,7 @@ class TelemetrySide:
         self.latest: StationSnapshot | None = None
         self.report_path: str | None = start.get("report")
         self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=200)
+        self._report: bytes | None = None
 
     def _forward(self, command: object) -> None:
         """A zenoh thread: an accepted command goes to the loop (applied at its next cycle boundary)."""
@@ -105,6 +110,7 @@ class TelemetrySide:
             self._received += 1
             if self._received % self._status_every == 1 or self._status_every == 1:
                 pub.publish_status(snap)
+            self.write_report()
         elif kind == link.REJECTED:
             command, reason = pickle.loads(body)
             self.service.reject(command, reason)
@@ -112,8 +118,7 @@ class TelemetrySide:
             self._wrench.extend(pickle.loads(body))
         elif kind == link.REPORT:
             if self.report_path:
-                status = pickle.loads(body)
-                write_json(self.report_path, {**status, "recent_wrench": list(self._wrench)})
+                self._report = body  # written after the next published cycle (write_report)
         elif kind == link.TEXT:
             self._text = pickle.loads(body)
         elif kind == link.EVENT:
@@ -123,6 +128,12 @@ class TelemetrySide:
                 fields["driver_time"] = driver_time
             self.service.event(event_kind, stamp=stamp, **fields)
         pub.flush_events()
+
+    def write_report(self) -> None:
+        """The latest status from the loop into the ``--report`` file, if one came since the last write."""
+        body, self._report = self._report, None
+        if body is not None and self.report_path:
+            write_json(self.report_path, {**pickle.loads(body), "recent_wrench": list(self._wrench)})
 
     def joint_state(self, v: tuple[Any, ...]) -> tuple[float, list[float], list[float], list[float]]:
         """The cycle's stamp, joint positions, velocities and efforts: cheap, sent first."""
@@ -185,10 +196,12 @@ class TelemetrySide:
 
 
 def write_json(path: str, data: dict[str, Any]) -> None:
-    """Atomically: a reader never sees half a file."""
+    """Atomically: a reader never sees half a file. One line, by json's C encoder (``json.dump`` and any
+    ``indent`` take the pure-Python one, several times slower)."""
     tmp = f"{path}.tmp"
+    text = json.dumps(data)
     with open(tmp, "w") as f:
-        json.dump(data, f, indent=1)
+        f.write(text)
     os.replace(tmp, path)
 
 
@@ -243,8 +256,9 @@ def main(argv: list[str] | None = None) -> int:
                         side.on_message(kind, body)
                     except Exception:  # one bad message must not end telemetry
                         log.exception("telemetry message %r failed", chr(kind))
-            elif side.service.publisher is not None:
+            elif side.service.publisher is not None:  # no cycle for 50 ms: the loop publishes none now
                 side.service.publisher.flush_events()
+                side.write_report()
     finally:
         side.service.close()
     return 0
