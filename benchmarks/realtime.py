@@ -9,6 +9,11 @@ For each rate (50, 500, 1000 Hz) and each condition (idle; two CPU-bound process
   20 Hz, telemetry in) and a remote monitor on the public endpoint, each its own process, for
   ``--duration`` s of steady state (the driver's statistics are reset once it is in cartesian mode).
 
+Both are measured in ``--rounds`` alternating parts of ``--duration / --rounds`` s each (floor, station,
+station, floor, ...) and added up: this machine's late wake-ups come in bursts of seconds to minutes, seen
+by the floor and the station alike, and measured one after the other a burst decided the ratio (0.2 to 21
+at 500 Hz in runs of the same code). Each part's missed periods are printed too.
+
 Figures: cycles, missed periods (a cycle that ends more than 1.1 periods after it was due; the same
 test for both), the driver's own deadline misses, worst cycle (start to start), wake-up lateness
 p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the console-like client and in
@@ -20,7 +25,8 @@ own process on the same hub and zenoh: every CAN frame into the candump log, tel
 next to those without, both as ratios to the same floor (issue 7: recording adds no misses beyond the noise),
 the recorder's CPU and the bytes it wrote per second.
 
-Run: ``python -m benchmarks realtime [--duration S] [--rates 50,500,1000] [--no-load] [--record] [--json]``.
+Run: ``python -m benchmarks realtime [--duration S] [--rounds N] [--rates 50,500,1000] [--no-load] [--record]
+[--json FILE]``.
 The machine may be shared: read the ratios, not the absolute figures.
 """
 
@@ -40,6 +46,7 @@ from typing import Any
 import numpy as np
 
 from benchmarks.bus_rtt import cpu_seconds
+from titan_driver.control.loop import DurationHistogram
 
 RATES = (50.0, 500.0, 1000.0)
 WARMUP = 3.0
@@ -60,8 +67,8 @@ while time.monotonic() < t_end:
     stats.record(start, 0.0, start, lockstep=False)
     pacer.wait()
 print(json.dumps({"cycles": stats.cycles, "missed_periods": pacer.missed_periods, "worst_cycle_s": stats.worst_cycle,
-                  "lateness": stats.lateness_percentiles(), "cpu": (time.process_time() - c0) / duration,
-                  "realtime": lines}))
+                  "lateness": stats.lateness_percentiles(), "lateness_bins": stats.lateness.bins(),
+                  "cpu": (time.process_time() - c0) / duration, "realtime": lines}))
 """
 
 CLIENT = """
@@ -210,28 +217,67 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "deadline_misses": timing["deadline_misses"],
         "worst_cycle_s": timing["worst_cycle_s"],
         "lateness": timing["wakeup_lateness_s"],
+        "lateness_bins": timing.get("wakeup_lateness_bins", []),
         "feedback_wait": timing.get("feedback_wait_s", {}),
         "work_median_s": r["loop"]["work_median_s"],
         "work_p99_s": r["loop"]["work_p99_s"],
         "mode": r["mode"],
         "fault": r["fault"],
         "telemetry_side": r["telemetry_side"],
-        "telemetry_console": {
-            "n": len(latencies["console"]),
-            "p50_s": _pct(latencies["console"], 50),
-            "p99_s": _pct(latencies["console"], 99),
-        },
-        "telemetry_monitor": {
-            "n": len(latencies["monitor"]),
-            "p50_s": _pct(latencies["monitor"], 50),
-            "p99_s": _pct(latencies["monitor"], 99),
-        },
+        **_telemetry(latencies),
         "cpu": cpu,
         "bus": r["bus_spec"],
         "realtime": r["realtime"],
         "record": record,
         "recorded_bytes_per_s": recorded if record else 0.0,
     }
+
+
+def _telemetry(latencies: dict[str, list[float]]) -> dict[str, Any]:
+    """Joints stamp -> receipt in each client: the samples (for merging parts) and their p50 / p99 (s)."""
+    return {
+        "latencies": latencies,
+        **{
+            f"telemetry_{name}": {"n": len(values), "p50_s": _pct(values, 50), "p99_s": _pct(values, 99)}
+            for name, values in latencies.items()
+        },
+    }
+
+
+def _lateness(parts: list[dict[str, Any]]) -> dict[str, float]:
+    """p50 / p99 / p99.9 / max wake-up lateness (s) of all the parts' cycles, from their histograms' bins."""
+    h = DurationHistogram()
+    for part in parts:
+        h.merge(part["lateness_bins"], part["lateness"]["max"])
+    return {"p50": h.percentile(0.5), "p99": h.percentile(0.99), "p999": h.percentile(0.999), "max": h.max}
+
+
+def combine(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    """The parts of one measurement (floor or station) as one: counts added, worst of the worsts, lateness
+    and telemetry percentiles of all samples, CPU the mean; ``parts_missed``: each part's missed periods."""
+    first = parts[0]
+    out: dict[str, Any] = {
+        **first,
+        "cycles": sum(p["cycles"] for p in parts),
+        "missed_periods": sum(p["missed_periods"] for p in parts),
+        "parts_missed": [p["missed_periods"] for p in parts],
+        "worst_cycle_s": max(p["worst_cycle_s"] for p in parts),
+        "lateness": _lateness(parts),
+    }
+    if isinstance(first["cpu"], dict):
+        out["cpu"] = {k: sum(p["cpu"].get(k, 0.0) for p in parts) / len(parts) for k in first["cpu"]}
+    else:
+        out["cpu"] = sum(p["cpu"] for p in parts) / len(parts)
+    if "deadline_misses" in first:  # a station
+        out["deadline_misses"] = sum(p["deadline_misses"] for p in parts)
+        out["miss_causes"] = {k: sum(p["miss_causes"].get(k, 0) for p in parts) for k in first["miss_causes"]}
+        out["recent_misses"] = [m for p in parts for m in p["recent_misses"]]
+        out["work_p99_s"] = max(p["work_p99_s"] for p in parts)
+        faulted = [p for p in parts if p["fault"] or p["mode"] != "cartesian"]
+        out["mode"], out["fault"] = (faulted[0]["mode"], faulted[0]["fault"]) if faulted else (first["mode"], None)
+        out["recorded_bytes_per_s"] = sum(p["recorded_bytes_per_s"] for p in parts) / len(parts)
+        out.update(_telemetry({k: [v for p in parts for v in p["latencies"][k]] for k in first["latencies"]}))
+    return out
 
 
 def _recorded_bytes(directory: Path) -> int:
@@ -243,23 +289,29 @@ def _load(n: int) -> list[subprocess.Popen[bytes]]:
 
 
 def run(
-    rates: tuple[float, ...], duration: float, loads: tuple[int, ...], record: bool = False
+    rates: tuple[float, ...], duration: float, loads: tuple[int, ...], record: bool = False, rounds: int = 3
 ) -> list[dict[str, Any]]:
     results = []
+    part = duration / rounds
     for load in loads:
         hogs = _load(load)
         try:
             for rate in rates:
-                f = floor(rate, duration)
-                s = station(rate, duration)
+                floors: list[dict[str, Any]] = []
+                stations: list[dict[str, Any]] = []
+                for k in range(rounds):  # floor, station; station, floor; ...: a burst falls on either alike
+                    order = (floors, stations) if k % 2 == 0 else (stations, floors)
+                    for parts in order:
+                        parts.append(floor(rate, part) if parts is floors else station(rate, part))
+                f, s = combine(floors), combine(stations)
                 floor_rate = max(f["missed_periods"], 1) / max(f["cycles"], 1)
                 station_rate = s["missed_periods"] / max(s["cycles"], 1)
                 results.append(
-                    {"rate_hz": rate, "load": load, "duration_s": duration, "floor": f, "station": s,
-                     "miss_ratio": station_rate / floor_rate}
+                    {"rate_hz": rate, "load": load, "duration_s": duration, "rounds": rounds, "floor": f,
+                     "station": s, "miss_ratio": station_rate / floor_rate}
                 )  # fmt: skip
                 if record:
-                    sr = station(rate, duration, record=True)
+                    sr = combine([station(rate, part, record=True) for _ in range(rounds)])
                     results[-1]["station_record"] = sr
                     results[-1]["record_miss_ratio"] = sr["missed_periods"] / max(sr["cycles"], 1) / floor_rate
                 _print_row(results[-1])
@@ -291,6 +343,11 @@ def _print_row(row: dict[str, Any]) -> None:
         flush=True,
     )
     _print_station(load, row["rate_hz"], "station", s, row["miss_ratio"])
+    print(
+        f"|  |  | missed by part ({row['rounds']} x {row['duration_s'] / row['rounds']:g} s, alternating): floor "
+        f"{'/'.join(map(str, f['parts_missed']))}, station {'/'.join(map(str, s['parts_missed']))} |",
+        flush=True,
+    )
     if "station_record" in row:
         sr = row["station_record"]
         who = f"station + record ({sr['recorded_bytes_per_s'] / 1e3:.0f} kB/s)"
@@ -312,11 +369,16 @@ def _print_station(load: str, rate: float, who: str, s: dict[str, Any], ratio: f
     causes = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in s.get("miss_causes", {}).items() if v)
     if causes:
         print(f"|  |  | misses by cause: {causes} |", flush=True)
+    if s.get("mode") != "cartesian" or s.get("fault"):
+        print(f"|  |  | LEFT CARTESIAN MODE: mode {s.get('mode')}, fault {s.get('fault')} |", flush=True)
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks realtime", description=__doc__.split("\n\n")[0])
     parser.add_argument("--duration", type=float, default=60.0, help="s per measurement (default 60)")
+    parser.add_argument(
+        "--rounds", type=int, default=3, help="alternating parts each measurement is made of (default 3)"
+    )
     parser.add_argument("--rates", default="50,500,1000", help="loop rates, Hz (default 50,500,1000)")
     parser.add_argument("--no-load", action="store_true", help="skip the runs with two CPU-bound processes")
     parser.add_argument("--load-only", action="store_true", help="only the runs with two CPU-bound processes")
@@ -328,12 +390,15 @@ def main(argv: list[str] | None = None) -> None:
     rates = tuple(float(r) for r in args.rates.split(","))
     loads = (2,) if args.load_only else ((0,) if args.no_load else (0, 2))
     print(
-        f"realtime: floor vs station, {args.duration:g} s each, rates {', '.join(f'{r:g}' for r in rates)} Hz; "
+        f"realtime: floor vs station, {args.duration:g} s each in {args.rounds} alternating parts, "
+        f"rates {', '.join(f'{r:g}' for r in rates)} Hz; "
         f"load average at start {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (a shared machine: read ratios)"
     )
     print(HEADER)
     print("|---" * (HEADER.count("|") - 1) + "|")
-    results = run(rates, args.duration, loads, record=args.record)
+    if args.rounds < 1:
+        parser.error("--rounds must be at least 1")
+    results = run(rates, args.duration, loads, record=args.record, rounds=args.rounds)
     if results:
         print(
             f"  realtime settings: {'; '.join(results[0]['station']['realtime'])}; bus {results[0]['station']['bus']}"

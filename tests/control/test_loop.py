@@ -34,6 +34,24 @@ def test_histogram_keeps_what_is_outside_its_range() -> None:
     assert h.percentile(0.99) == 5.0 and h.max == 5.0
 
 
+def test_histograms_of_runs_measured_apart_merge_into_the_histogram_of_all_their_samples() -> None:
+    """The benchmark's rounds: floor and station alternate, their lateness merged from the reports' bins."""
+    rng = random.Random(3)
+    runs = [[rng.lognormvariate(-10.0 + k, 1.0) for _ in range(3_000)] for k in range(3)]
+    together = DurationHistogram()
+    merged = DurationHistogram()
+    for run in runs:
+        part = DurationHistogram()
+        for s in run:
+            part.add(s)
+            together.add(s)
+        merged.merge(part.bins(), part.max)
+    assert merged.counts == together.counts and merged.n == 9_000 and merged.max == together.max
+    for q in (0.5, 0.99, 0.999):
+        assert merged.percentile(q) == together.percentile(q)
+    assert all(count > 0 for _, count in merged.bins())  # sparse: only the bins that hold samples
+
+
 def test_a_missed_period_is_blamed_on_its_largest_part(monkeypatch: pytest.MonkeyPatch) -> None:
     """Due at 1.000 s, period 2 ms: woke at 1.0001, SYNC replies took 2.0 ms, work 0.1 ms, hook 0.1 ms."""
     now = [1.0]

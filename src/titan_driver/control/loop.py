@@ -59,6 +59,17 @@ class DurationHistogram:
         if seconds > self.max:
             self.max = seconds
 
+    def bins(self) -> list[list[int]]:
+        """The non-empty bins as ``[index, count]`` pairs: what :meth:`merge` takes (e.g. from a ``--report``)."""
+        return [[i, c] for i, c in enumerate(self.counts) if c]
+
+    def merge(self, bins: list[list[int]], maximum: float) -> None:
+        """Add another histogram's :meth:`bins` and largest sample: runs measured apart, percentiles together."""
+        for index, count in bins:
+            self.counts[index] += count
+            self.n += count
+        self.max = max(self.max, maximum)
+
     def _upper_edge(self, index: int) -> float:
         if index == 0:
             return 1e-6

@@ -257,6 +257,7 @@ def _run(args: argparse.Namespace) -> int:
                 "deadline_misses": driver.stats.deadline_misses,
                 "worst_cycle_s": driver.stats.worst_cycle,
                 "wakeup_lateness_s": driver.stats.lateness_percentiles(),
+                "wakeup_lateness_bins": driver.stats.lateness.bins(),
                 "feedback_wait_s": driver.stats.feedback_wait_percentiles(),
                 "work_s": driver.stats.work_percentiles(),
             },
