@@ -292,6 +292,8 @@ def _run(args: argparse.Namespace) -> int:
         pass
     finally:
         if args.report:
+            if station.service is not None:  # its side writes reports too (after a cycle, or when idle):
+                station.service.close()  # stopped first, so that this final one is not overwritten
             _write_report(args.report, report())
         station.close()
         for child in recorder:  # after the station: the last frames on the bus are in the log
