@@ -8,6 +8,7 @@ control endpoint on a unix socket in the test's temporary directory. The driver'
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 import os
@@ -22,6 +23,10 @@ import pytest
 import zenoh
 
 from tests.station_fixture import RunningStation, alive, free_port, put_command, station_process, wait_for
+from titan_driver.apps.driver_service import DriverService
+from titan_driver.apps.station import Station
+from titan_driver.apps.telemetry import ServiceSettings, link
+from titan_driver.config import load_config
 from titan_driver.wire import ArmKeys, FreezeCommand, ReleaseCommand
 from titan_driver.wire.commands import command_payload
 from titan_driver.wire.endpoints import open_control_client, open_session
@@ -237,3 +242,38 @@ def test_control_client_helper_still_connects(station) -> None:
         assert json.loads(replies[0].ok.payload.to_bytes())["arm"]["name"] == "arm0"
     finally:
         client.close()
+
+
+def test_reports_go_to_the_side_in_parts_and_the_loop_never_writes_one_while_the_side_lives() -> None:
+    """A status past one atomic pipe write (4.4 kB at 1 kHz) was written as JSON by the loop itself: a missed
+    period each time. Now: parts through the pipe; a report that finds the pipe full is dropped and counted
+    (the next follows in 0.25 s); only once the side is gone does the caller write its own."""
+    config = load_config()
+    station = Station.create(config, in_process_sim=True, lockstep=True, zenoh=False)
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    try:
+        service = DriverService(config, station.driver, ServiceSettings.from_config(config))
+        service._out = write_end
+        status = {"mode": "hold", "bins": [[i, 3 * i] for i in range(1500)]}
+        assert len(link.report_frames(status, 1)) > 1
+        assert service.send_report(status, [])
+        reader, assembler = link.Reader(), link.ReportAssembler()
+        got = [assembler.feed(k, b) for k, b in reader.feed(os.read(read_end, 1 << 16))]
+        assert got[-1] == status and service.reports_dropped == 0
+        with pytest.raises(BlockingIOError):
+            while True:  # the side is behind: its pipe is full
+                os.write(write_end, b"x" * 4096)
+        assert service.send_report(status, []), "the loop would write this report itself"
+        assert service.reports_dropped == 1 and service.side_lost is None
+        os.close(read_end)
+        read_end = -1
+        assert not service.send_report(status, []), "the side is gone: the caller must write its own report"
+        assert service.side_lost is not None and "pipe is closed" in service.side_lost
+        assert not service.send_report(status, [])
+    finally:
+        for fd in (read_end, write_end):
+            if fd >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(fd)
+        station.close()

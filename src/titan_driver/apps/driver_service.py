@@ -66,6 +66,8 @@ class DriverService:
         self._text: tuple[Any, ...] | None = None
         self.snapshots_sent = 0
         self.snapshots_dropped = 0
+        self._reports = 0
+        self.reports_dropped = 0
         self.commands_applied = 0
         self.commands_rejected = 0
         self.side_lost: str | None = None
@@ -285,11 +287,20 @@ class DriverService:
             self._write(link.frame_object(link.REJECTED, (command, str(exc))))
 
     def send_report(self, status: dict[str, Any], wrench: list[dict[str, Any]]) -> bool:
-        """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON."""
+        """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON.
+
+        True while the side writes the reports (one may be dropped when it is behind: the next follows),
+        False once it is gone: the caller then writes its own."""
+        if self._out < 0 or self.side_lost is not None:
+            return False
         for start in range(0, len(wrench), 40):
             self._write(link.frame_object(link.WRENCH, wrench[start : start + 40]))
-        data = link.frame_object(link.REPORT, status)
-        return len(data) <= link.PIPE_BUF and self._write(data)
+        self._reports += 1
+        for data in link.report_frames(status, self._reports):
+            if not self._write(data):
+                self.reports_dropped += 1
+                break
+        return self.side_lost is None
 
     def status(self) -> dict[str, Any]:
         return {
@@ -297,6 +308,7 @@ class DriverService:
             "lost": self.side_lost,
             "snapshots_sent": self.snapshots_sent,
             "snapshots_dropped": self.snapshots_dropped,
+            "reports_dropped": self.reports_dropped,
             "commands_applied": self.commands_applied,
             "commands_rejected": self.commands_rejected,
         }

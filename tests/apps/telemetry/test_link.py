@@ -27,3 +27,44 @@ def test_messages_come_out_whole_however_the_stream_is_split() -> None:
 
 def test_a_cycle_message_fits_one_atomic_pipe_write() -> None:
     assert link.HEADER.size + link.CYCLE.size <= link.PIPE_BUF
+
+
+def _status(size: int) -> dict:
+    """A status dictionary of about ``size`` bytes pickled, with the lateness bins that grew the real one."""
+    return {"mode": "cartesian", "loop_timing": {"wakeup_lateness_bins": [[i, i * 7 + 1] for i in range(size // 9)]}}
+
+
+def test_a_report_larger_than_one_atomic_write_goes_in_parts_and_comes_out_whole() -> None:
+    status = _status(12_000)
+    frames = link.report_frames(status, 5)
+    assert len(frames) >= 3 and all(len(f) <= link.PIPE_BUF for f in frames)
+    stream = b"".join(frames)
+    for step in (1, 1000, len(stream)):
+        reader, assembler, got = link.Reader(), link.ReportAssembler(), []
+        for i in range(0, len(stream), step):
+            for kind, body in reader.feed(stream[i : i + step]):
+                result = assembler.feed(kind, body)
+                if result is not None:
+                    got.append(result)
+        assert got == [status] and assembler.incomplete == 0
+    assert len(link.report_frames({"mode": "hold"}, 6)) == 1  # a small one is a single R, as before
+
+
+def test_a_report_missing_a_part_is_dropped_and_counted_and_the_next_one_is_whole() -> None:
+    first, second = _status(12_000), _status(9_000)
+    broken = link.report_frames(first, 1)
+    del broken[1]  # the loop could not write this part: the side was behind
+    reader, assembler, got = link.Reader(), link.ReportAssembler(), []
+    for kind, body in reader.feed(b"".join(broken + link.report_frames(second, 2))):
+        result = assembler.feed(kind, body)
+        if result is not None:
+            got.append(result)
+    assert got == [second] and assembler.incomplete == 1
+    # a report cut short before its R, then the next one: the parts of the first are not glued to it
+    assembler = link.ReportAssembler()
+    got = []
+    for kind, body in reader.feed(b"".join(link.report_frames(first, 3)[:-1] + link.report_frames(second, 4))):
+        result = assembler.feed(kind, body)
+        if result is not None:
+            got.append(result)
+    assert got == [second] and assembler.incomplete == 1

@@ -2,8 +2,9 @@
 
 Loop -> side (one pipe): ``S`` a cycle's numbers (a fixed :data:`CYCLE` struct, ~350 bytes), ``X`` the
 slowly changing text state (mode, nodes, faults, pickled, sent only when it changed), ``E`` an event,
-``C`` the start-up message (configuration and settings), ``R``/``W`` the status and JR3 readings
-for the driver's ``--report`` file (the side encodes and writes it: 1.4 ms of JSON per report is not
+``C`` the start-up message (configuration and settings), ``R``/``W`` the status (in ``P`` parts
+before its ``R`` when it is larger than one write: :func:`report_frames`) and JR3 readings for the driver's
+``--report`` file (the side encodes and writes it: 1.4 ms of JSON per report is not
 the loop's business). Side -> loop (the other pipe): ``K`` an operator
 command (a :mod:`titan_driver.wire.commands` object, already parsed and validated by the side).
 
@@ -33,6 +34,11 @@ torque (N m)."""
 SNAPSHOT, TEXT, EVENT, CONFIG, COMMAND = b"S"[0], b"X"[0], b"E"[0], b"C"[0], b"K"[0]
 REPORT, WRENCH, REJECTED = b"R"[0], b"W"[0], b"J"[0]
 """The driver's status for its ``--report`` file, and JR3 readings for it (the side writes the JSON)."""
+REPORT_PART = b"P"[0]
+"""A part of a status larger than one atomic write; the ``R`` message that follows holds its last part."""
+REPORT_HEAD = struct.Struct("<IH")
+"""Each report part begins with the report's number and how many parts it has."""
+REPORT_CHUNK = PIPE_BUF - HEADER.size - REPORT_HEAD.size
 
 
 def frame(kind: int, body: bytes) -> bytes:
@@ -41,6 +47,44 @@ def frame(kind: int, body: bytes) -> bytes:
 
 def frame_object(kind: int, obj: Any) -> bytes:
     return frame(kind, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def report_frames(status: Any, number: int) -> list[bytes]:
+    """The status as ``P`` ... ``P`` ``R`` messages, each at most :data:`PIPE_BUF` bytes (one atomic write).
+
+    A status that grew past one write (at 1 kHz its lateness bins took it to 4.4 kB) was written as JSON by
+    the loop itself, a missed period each time; parts keep that in the side."""
+    data = pickle.dumps(status, protocol=pickle.HIGHEST_PROTOCOL)
+    chunks = [data[i : i + REPORT_CHUNK] for i in range(0, len(data), REPORT_CHUNK)] or [b""]
+    head = REPORT_HEAD.pack(number & 0xFFFFFFFF, len(chunks))
+    return [frame(REPORT_PART, head + c) for c in chunks[:-1]] + [frame(REPORT, head + chunks[-1])]
+
+
+class ReportAssembler:
+    """The side's end of :func:`report_frames`: a report is whole only with all its parts, in order."""
+
+    def __init__(self) -> None:
+        self._number: int | None = None
+        self._parts: list[bytes] = []
+        self.incomplete = 0
+        """Reports dropped because a part was missing (a part the loop could not write: the side was behind)."""
+
+    def feed(self, kind: int, body: bytes) -> Any | None:
+        """A ``P`` or ``R`` message; the status once its ``R`` completes it, else None."""
+        number, total = REPORT_HEAD.unpack_from(body)
+        chunk = body[REPORT_HEAD.size :]
+        if number != self._number:
+            if self._parts:
+                self.incomplete += 1
+            self._number, self._parts = number, []
+        self._parts.append(chunk)
+        if kind != REPORT:
+            return None
+        parts, self._number, self._parts = self._parts, None, []
+        if len(parts) != total:
+            self.incomplete += 1
+            return None
+        return pickle.loads(b"".join(parts))
 
 
 def write_all(fd: int, data: bytes) -> None:

@@ -83,7 +83,8 @@ class TelemetrySide:
         self.latest: StationSnapshot | None = None
         self.report_path: str | None = start.get("report")
         self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=200)
-        self._report: bytes | None = None
+        self._reports = link.ReportAssembler()
+        self._report: dict[str, Any] | None = None
 
     def _forward(self, command: object) -> None:
         """A zenoh thread: an accepted command goes to the loop (applied at its next cycle boundary)."""
@@ -116,9 +117,10 @@ class TelemetrySide:
             self.service.reject(command, reason)
         elif kind == link.WRENCH:
             self._wrench.extend(pickle.loads(body))
-        elif kind == link.REPORT:
-            if self.report_path:
-                self._report = body  # written after the next published cycle (write_report)
+        elif kind in (link.REPORT_PART, link.REPORT):
+            status = self._reports.feed(kind, body)
+            if status is not None and self.report_path:
+                self._report = status  # written after the next published cycle (write_report)
         elif kind == link.TEXT:
             self._text = pickle.loads(body)
         elif kind == link.EVENT:
@@ -131,9 +133,9 @@ class TelemetrySide:
 
     def write_report(self) -> None:
         """The latest status from the loop into the ``--report`` file, if one came since the last write."""
-        body, self._report = self._report, None
-        if body is not None and self.report_path:
-            write_json(self.report_path, {**pickle.loads(body), "recent_wrench": list(self._wrench)})
+        status, self._report = self._report, None
+        if status is not None and self.report_path:
+            write_json(self.report_path, {**status, "recent_wrench": list(self._wrench)})
 
     def joint_state(self, v: tuple[Any, ...]) -> tuple[float, list[float], list[float], list[float]]:
         """The cycle's stamp, joint positions, velocities and efforts: cheap, sent first."""
