@@ -12,7 +12,8 @@ For each rate (50, 500, 1000 Hz) and each condition (idle; two CPU-bound process
 Both are measured in ``--rounds`` alternating parts of ``--duration / --rounds`` s each (floor, station,
 station, floor, ...) and added up: this machine's late wake-ups come in bursts of seconds to minutes, seen
 by the floor and the station alike, and measured one after the other a burst decided the ratio (0.2 to 21
-at 500 Hz in runs of the same code). Each part's missed periods are printed too.
+at 500 Hz in runs of the same code). Each part's missed periods are printed too, with the CPU time the
+hypervisor took from this virtual machine's vCPUs during it (``steal`` in /proc/stat).
 
 Figures: cycles, missed periods (a cycle that ends more than 1.1 periods after it was due; the same
 test for both), the driver's own deadline misses, worst cycle (start to start), wake-up lateness
@@ -105,11 +106,23 @@ def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
 
+def steal_seconds() -> float:
+    """CPU time the hypervisor ran something else while this machine's vCPUs were runnable (all CPUs, s):
+    the ``steal`` column of /proc/stat; NaN where there is none."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return float("nan")
+
+
 def floor(rate: float, duration: float) -> dict[str, Any]:
+    steal0 = steal_seconds()
     out = subprocess.run(
         [sys.executable, "-c", FLOOR, str(rate), str(duration)], capture_output=True, text=True, check=True
     )
-    return json.loads(out.stdout)
+    return {**json.loads(out.stdout), "steal_s": steal_seconds() - steal0}
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -182,6 +195,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         bytes0 = _recorded_bytes(work / "rec")
         driver.send_signal(signal.SIGUSR1)  # reset the loop statistics: steady state from here
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
+        steal0 = steal_seconds()
         t0 = time.monotonic()
         for c in clients.values():
             assert c.stdin is not None
@@ -192,6 +206,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
             assert c.stdout is not None
             latencies[name] = json.loads(c.stdout.readline())
         elapsed = time.monotonic() - t0
+        steal = steal_seconds() - steal0
         cpu = {k: (cpu_seconds(p) - cpu0[k]) / elapsed for k, p in pids.items()}
         recorded = (_recorded_bytes(work / "rec") - bytes0) / elapsed
         time.sleep(0.3)  # one more report
@@ -230,6 +245,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "realtime": r["realtime"],
         "record": record,
         "recorded_bytes_per_s": recorded if record else 0.0,
+        "steal_s": steal,
     }
 
 
@@ -261,6 +277,7 @@ def combine(parts: list[dict[str, Any]]) -> dict[str, Any]:
         "cycles": sum(p["cycles"] for p in parts),
         "missed_periods": sum(p["missed_periods"] for p in parts),
         "parts_missed": [p["missed_periods"] for p in parts],
+        "parts_steal_s": [p.get("steal_s", float("nan")) for p in parts],
         "worst_cycle_s": max(p["worst_cycle_s"] for p in parts),
         "lateness": _lateness(parts),
     }
@@ -345,13 +362,18 @@ def _print_row(row: dict[str, Any]) -> None:
     _print_station(load, row["rate_hz"], "station", s, row["miss_ratio"])
     print(
         f"|  |  | missed by part ({row['rounds']} x {row['duration_s'] / row['rounds']:g} s, alternating): floor "
-        f"{'/'.join(map(str, f['parts_missed']))}, station {'/'.join(map(str, s['parts_missed']))} |",
+        f"{'/'.join(map(str, f['parts_missed']))}, station {'/'.join(map(str, s['parts_missed']))}; "
+        f"host steal ms by part: floor {_steal(f)}, station {_steal(s)} |",
         flush=True,
     )
     if "station_record" in row:
         sr = row["station_record"]
         who = f"station + record ({sr['recorded_bytes_per_s'] / 1e3:.0f} kB/s)"
         _print_station(load, row["rate_hz"], who, sr, row["record_miss_ratio"])
+
+
+def _steal(m: dict[str, Any]) -> str:
+    return "/".join(f"{v * 1e3:.0f}" for v in m["parts_steal_s"])
 
 
 def _print_station(load: str, rate: float, who: str, s: dict[str, Any], ratio: float) -> None:
