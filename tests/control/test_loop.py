@@ -124,3 +124,28 @@ def test_helpers_are_placed_beside_and_away_from_the_loop_every_thread_of_them()
         for p in (hub, sim):
             p.kill()
             p.wait()
+
+
+@pytest.mark.parametrize(
+    ("version", "cmdline", "debugfs", "config", "model"),
+    [
+        ("#1 SMP PREEMPT_RT Tue", "", None, None, "rt"),
+        ("#1 SMP PREEMPT_DYNAMIC", "quiet", "none voluntary (full) lazy\n", "CONFIG_PREEMPT_NONE=y", "full"),
+        ("#1 SMP PREEMPT_DYNAMIC", "quiet preempt=voluntary", None, "CONFIG_PREEMPT_NONE=y", "voluntary"),
+        ("#1 SMP PREEMPT_DYNAMIC", "quiet", None, "# x\nCONFIG_PREEMPT_NONE=y\nCONFIG_HZ=250", "none"),
+        ("#1 SMP", "", None, "CONFIG_PREEMPT=y", "full"),
+        ("#1 SMP", "", None, None, "unknown"),
+    ],
+)
+def test_the_kernels_preemption_model_is_read_from_what_the_kernel_says_first(
+    version: str, cmdline: str, debugfs: str | None, config: str | None, model: str
+) -> None:
+    """Start-up reports it: on preemption "none" (this machine's kernel) kernel code delays a SCHED_FIFO loop."""
+    assert loop.preemption_model(version, cmdline, debugfs, config) == model
+
+
+def test_the_start_up_report_says_when_kernel_code_is_not_preempted(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(loop, "preemption_model", lambda *args: "none")
+    assert "kernel code is not preempted" in loop.preemption_line()
+    monkeypatch.setattr(loop, "preemption_model", lambda *args: "full")
+    assert loop.preemption_line() == "kernel preemption: full"

@@ -252,6 +252,55 @@ def request_wakeup_latency(microseconds: int, device: str = "/dev/cpu_dma_latenc
     return f"wake-up latency: at most {microseconds} us requested ({device}; idle CPUs poll instead of halting)"
 
 
+def preemption_model(version: str, cmdline: str, debugfs: str | None, config: str | None) -> str:
+    """The kernel's preemption model: "rt", "full", "lazy", "voluntary", "none" or "unknown".
+
+    ``version``: ``uname -v``; ``cmdline``: /proc/cmdline; ``debugfs``: /sys/kernel/debug/sched/preempt
+    (the current mode in parentheses) or None; ``config``: the kernel's config text (/proc/config.gz) or None.
+    """
+    if "PREEMPT_RT" in version:
+        return "rt"
+    if debugfs and "(" in debugfs:
+        return debugfs.split("(", 1)[1].split(")", 1)[0].strip()
+    for arg in cmdline.split():
+        if arg.startswith("preempt="):
+            return arg.split("=", 1)[1]
+    for line in (config or "").splitlines():
+        for option, mode in (("CONFIG_PREEMPT_NONE=y", "none"), ("CONFIG_PREEMPT_VOLUNTARY=y", "voluntary"),
+                             ("CONFIG_PREEMPT=y", "full"), ("CONFIG_PREEMPT_LAZY=y", "lazy")):  # fmt: skip
+            if line.strip() == option:
+                return mode
+    return "unknown"
+
+
+def preemption_line() -> str:
+    """One start-up line on the kernel's preemption model: SCHED_FIFO bounds the loop's wake-up against other
+    tasks, not against kernel code that is not preempted (with "none" or "voluntary" a long path in the kernel,
+    e.g. dropping caches, delays it). Seen here: preemption none, and the loop once woken 100 ms late."""
+    import gzip
+
+    def text(path: str, opener: Any = open) -> str | None:
+        try:
+            with opener(path, "rt") as f:
+                return str(f.read())
+        except (OSError, EOFError, ValueError):  # absent, unreadable, or not the gzip it claims to be
+            return None
+
+    version = os.uname().version if hasattr(os, "uname") else ""
+    model = preemption_model(
+        version,
+        text("/proc/cmdline") or "",
+        text("/sys/kernel/debug/sched/preempt"),
+        text("/proc/config.gz", gzip.open),
+    )
+    if model in ("none", "voluntary"):
+        return (
+            f"kernel preemption: {model}: kernel code is not preempted, so SCHED_FIFO does not bound the loop's "
+            "wake-up against it (a real arm wants preempt=full or a PREEMPT_RT kernel)"
+        )
+    return f"kernel preemption: {model}"
+
+
 def apply_realtime(settings: RealtimeSettings) -> list[str]:
     """Apply ``settings`` to this process; one line per part saying what it got (never raises)."""
     lines: list[str] = []
@@ -313,6 +362,8 @@ def apply_realtime(settings: RealtimeSettings) -> list[str]:
             f"threads: {threading.active_count()} in the process; switch interval left at "
             f"{sys.getswitchinterval() * 1e3:g} ms"
         )
+    if sys.platform.startswith("linux"):
+        lines.append(preemption_line())
     return lines
 
 
