@@ -8,6 +8,7 @@ cycle whose own work took longer than a period (what would have missed on a real
 from __future__ import annotations
 
 import gc
+import gzip
 import logging
 import math
 import os
@@ -277,7 +278,6 @@ def preemption_line() -> str:
     """One start-up line on the kernel's preemption model: SCHED_FIFO bounds the loop's wake-up against other
     tasks, not against kernel code that is not preempted (with "none" or "voluntary" a long path in the kernel,
     e.g. dropping caches, delays it). Seen here: preemption none, and the loop once woken 100 ms late."""
-    import gzip
 
     def text(path: str, opener: Any = open) -> str | None:
         try:

@@ -15,6 +15,7 @@ waits for its telemetry side, and the side never sees half a message.
 
 from __future__ import annotations
 
+import json
 import os
 import pickle
 import select
@@ -85,6 +86,18 @@ class ReportAssembler:
             self.incomplete += 1
             return None
         return pickle.loads(b"".join(parts))
+
+
+def write_report_file(path: str | os.PathLike[str], status: dict[str, Any]) -> None:
+    """The ``--report`` JSON, by whichever end writes it (the side; the loop only at exit or without a side).
+
+    Atomically: a reader never sees half a file. One line, by json's C encoder (``json.dump`` and any
+    ``indent`` take the pure-Python one, several times slower)."""
+    tmp = f"{os.fspath(path)}.tmp"
+    text = json.dumps(status)
+    with open(tmp, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
 
 
 def write_all(fd: int, data: bytes) -> None:

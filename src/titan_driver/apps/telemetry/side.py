@@ -17,7 +17,6 @@ for SIGTERM when its parent dies.
 from __future__ import annotations
 
 import collections
-import json
 import logging
 import math
 import os
@@ -135,7 +134,7 @@ class TelemetrySide:
         """The latest status from the loop into the ``--report`` file, if one came since the last write."""
         status, self._report = self._report, None
         if status is not None and self.report_path:
-            write_json(self.report_path, {**status, "recent_wrench": list(self._wrench)})
+            link.write_report_file(self.report_path, {**status, "recent_wrench": list(self._wrench)})
 
     def joint_state(self, v: tuple[Any, ...]) -> tuple[float, list[float], list[float], list[float]]:
         """The cycle's stamp, joint positions, velocities and efforts: cheap, sent first."""
@@ -197,16 +196,6 @@ class TelemetrySide:
         )
 
 
-def write_json(path: str, data: dict[str, Any]) -> None:
-    """Atomically: a reader never sees half a file. One line, by json's C encoder (``json.dump`` and any
-    ``indent`` take the pure-Python one, several times slower)."""
-    tmp = f"{path}.tmp"
-    text = json.dumps(data)
-    with open(tmp, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def _read_start(fd: int) -> dict[str, Any]:
     reader = link.Reader()
     while True:
@@ -225,15 +214,8 @@ def main(argv: list[str] | None = None) -> int:
     in_fd, out_fd = int(argv[0]), int(argv[1])
     logging.basicConfig(level=logging.WARNING, format="telemetry side: %(levelname)s %(name)s: %(message)s")
     die_with_parent()
-    stop = StopFlag()  # set from the signal handler below: it must not take a lock
-    wake_r, wake_w = os.pipe()
-
-    def on_signal(*_: object) -> None:
-        stop.set()
-        os.write(wake_w, b"x")
-
-    for sig in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
-        signal.signal(sig, on_signal)
+    # a signal handler must not take a lock; the flag's pipe wakes the select below
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP, signal.SIGINT))
     start = _read_start(in_fd)
     reader: link.Reader = start.pop("_reader")
     from titan_driver.control.loop import fifo
@@ -248,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         os.write(out_fd, b"R")
         while not stop.is_set():
-            ready = select.select([in_fd, wake_r], [], [], 0.05)[0]
+            ready = select.select([in_fd, stop], [], [], 0.05)[0]
             if in_fd in ready:
                 data = os.read(in_fd, 65536)
                 if not data:

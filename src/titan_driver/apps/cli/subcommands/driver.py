@@ -19,6 +19,7 @@ from titan_driver.apps.cli.common import (
     add_config_argument,
     config_from_args,
 )
+from titan_driver.apps.telemetry.link import write_report_file
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime, place_helpers
 from titan_driver.errors import CommandRejected, TitanError
@@ -233,7 +234,7 @@ def _run(args: argparse.Namespace) -> int:
             # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
             # would cost the loop its period at 500 Hz); without one, here.
             if service is None or not service.send_report(report(with_wrench=False), new_wrench):
-                _write_report(args.report, report())
+                write_report_file(args.report, report())
             new_wrench.clear()
 
     new_wrench: list[dict[str, object]] = []
@@ -294,7 +295,7 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             if station.service is not None:  # its side writes reports too (after a cycle, or when idle):
                 station.service.close()  # stopped first, so that this final one is not overwritten
-            _write_report(args.report, report())
+            write_report_file(args.report, report())
         station.close()
         for child in recorder:  # after the station: the last frames on the bus are in the log
             child.stop()
@@ -313,9 +314,3 @@ def _realtime_settings(args: argparse.Namespace) -> RealtimeSettings:
         # (in the test VM's emulation, much)
         cpu_dma_latency=None if args.cpu_dma_latency < 0 or args.lockstep else args.cpu_dma_latency,
     )
-
-
-def _write_report(path: Path, status: dict[str, object]) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(status, indent=1))
-    tmp.replace(path)

@@ -63,9 +63,8 @@ def _run(args: argparse.Namespace) -> int:
     directory = None if args.black_box_only else (args.dir or Path(config.record.directory))
     bus = None if args.no_can else resolve_bus(args.bus, config.bus)
     connect = args.connect or list(config.telemetry.listen)
-    stop = StopFlag().on_signals(
-        (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-    )  # a signal handler must not take a lock
+    # a signal handler must not take a lock
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGINT, signal.SIGHUP))
     proc = RecorderProcess(config, directory=directory, bus=bus, connect=connect).start()
     if args.ready:
         args.ready.touch()

@@ -85,9 +85,8 @@ def _run(args: argparse.Namespace) -> int:
         listen = list(config.telemetry.listen)
     socket = Path(args.control_socket) if args.control_socket else control_socket_path(rec.arm)
     server = ReplayServer(rec, listen=listen, control_socket=socket, speed=args.speed, start=args.start, loop=args.loop)
-    stop = StopFlag().on_signals(
-        (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-    )  # a signal handler must not take a lock
+    # a signal handler must not take a lock
+    stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGINT, signal.SIGHUP))
     server.start()
     print(
         f"titan replay: {rec.path.name} ({rec.duration:.1f} s, arm {rec.arm}) at {args.speed:g}x on "
