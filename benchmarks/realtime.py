@@ -54,7 +54,7 @@ WARMUP = 3.0
 """s in cartesian mode before the steady state is measured."""
 
 FLOOR = """
-import json, sys, time
+import json, os, sys, time
 from titan_driver.control.loop import LoopStats, Pacer, RealtimeSettings, apply_realtime
 rate, duration = float(sys.argv[1]), float(sys.argv[2])
 settings = RealtimeSettings()
@@ -68,6 +68,7 @@ while time.monotonic() < t_end:
     stats.record(start, 0.0, start, lockstep=False)
     pacer.wait()
 print(json.dumps({"cycles": stats.cycles, "missed_periods": pacer.missed_periods, "worst_cycle_s": stats.worst_cycle,
+                  "miss_spans": list(pacer.miss_spans), "cpu_used": os.sched_getaffinity(0).pop(),
                   "lateness": stats.lateness_percentiles(), "lateness_bins": stats.lateness.bins(),
                   "cpu": (time.process_time() - c0) / duration, "realtime": lines}))
 """
@@ -102,6 +103,82 @@ print(json.dumps(lat), flush=True)
 """
 
 
+WITNESS = """
+import json, os, select, sys, time
+cpu, threshold = int(sys.argv[1]), float(sys.argv[2])
+os.sched_setaffinity(0, {cpu})
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(99))
+    policy = "SCHED_FIFO 99"
+except OSError as exc:
+    policy = f"SCHED_OTHER ({exc.strerror})"
+gaps, last, cycles = [], time.monotonic(), 0
+print("up", flush=True)
+while not select.select([sys.stdin], [], [], 0.001)[0]:
+    now = time.monotonic()
+    if now - last > threshold:
+        gaps.append((last, now))
+    last, cycles = now, cycles + 1
+print(json.dumps({"cpu": cpu, "policy": policy, "cycles": cycles, "gaps": gaps}), flush=True)
+"""
+
+STALL = 0.002
+"""s between two wake-ups of a witness (which asks for 1 ms) that count as a stall of its CPU."""
+
+
+class StallWitnesses:
+    """One process per CPU, pinned there at the top SCHED_FIFO priority, waking every 1 ms: a gap of more than
+    :data:`STALL` between two of its wake-ups is a time its CPU ran nothing of this machine's at all (the
+    hypervisor had the vCPU, or the kernel did not let go of it). Lined up with the missed cycles' (due, ended)
+    times, it tells the misses this machine caused from those the station did. It costs about 2 % of each CPU."""
+
+    def __init__(self, cpus: list[int]) -> None:
+        self.procs = [
+            subprocess.Popen([sys.executable, "-c", WITNESS, str(c), str(STALL)], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, text=True)
+            for c in cpus
+        ]  # fmt: skip
+        for w in self.procs:
+            assert w.stdout is not None and w.stdout.readline().strip() == "up"
+
+    def kill(self) -> None:
+        for w in self.procs:
+            w.kill()
+            w.wait()
+
+    def stop(self) -> dict[int, list[tuple[float, float]]]:
+        """Each CPU's stalls, (start, end) monotonic s."""
+        out = {}
+        for w in self.procs:
+            text, _ = w.communicate("stop\n", timeout=10)
+            got = json.loads(text)
+            out[got["cpu"]] = [tuple(g) for g in got["gaps"]]
+        return out
+
+
+def stall_summary(
+    stalls: dict[int, list[tuple[float, float]]], loop_cpu: int, misses: list[tuple[float, float]]
+) -> dict[str, Any]:
+    """What the witnesses saw during one part: stalls per CPU (count, longest), stalls of every CPU at once
+    (the whole machine stopped), and how many of the missed cycles (due, ended) overlap a stall of the loop's
+    CPU."""
+
+    def overlaps(span: tuple[float, float], gaps: list[tuple[float, float]]) -> bool:
+        return any(a < span[1] and b > span[0] for a, b in gaps)
+
+    own = stalls.get(loop_cpu, [])
+    others = [g for c, g in stalls.items() if c != loop_cpu]
+    everywhere = [g for g in own if others and all(overlaps(g, o) for o in others)]
+    return {
+        "loop_cpu": loop_cpu,
+        "stalls": {c: len(g) for c, g in stalls.items()},
+        "longest_stall_s": {c: max((b - a for a, b in g), default=0.0) for c, g in stalls.items()},
+        "machine_stalls": len(everywhere),
+        "misses_listed": len(misses),
+        "misses_in_a_stall": sum(overlaps(m, own) for m in misses),
+    }
+
+
 def _pct(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
@@ -119,10 +196,16 @@ def steal_seconds() -> float:
 
 def floor(rate: float, duration: float) -> dict[str, Any]:
     steal0 = steal_seconds()
-    out = subprocess.run(
-        [sys.executable, "-c", FLOOR, str(rate), str(duration)], capture_output=True, text=True, check=True
-    )
-    return {**json.loads(out.stdout), "steal_s": steal_seconds() - steal0}
+    witnesses = StallWitnesses(sorted(os.sched_getaffinity(0)))
+    try:
+        out = subprocess.run(
+            [sys.executable, "-c", FLOOR, str(rate), str(duration)], capture_output=True, text=True, check=True
+        )
+    finally:
+        stalls = witnesses.stop()
+    got = json.loads(out.stdout)
+    stalled = stall_summary(stalls, got["cpu_used"], got["miss_spans"])
+    return {**got, "steal_s": steal_seconds() - steal0, "stalls": stalled}
 
 
 def _read(path: Path) -> dict[str, Any]:
@@ -177,6 +260,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
         )  # fmt: skip
     clients: dict[str, subprocess.Popen[str]] = {}
+    witnesses: StallWitnesses | None = None
     try:
         _wait(lambda: _read(report).get("mode") == "cartesian", 90, f"the driver at {rate:g} Hz in cartesian mode")
         for name, where in (("console", str(sock)), ("monitor", endpoint)):
@@ -193,6 +277,8 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         if recorder is not None:
             pids["recorder"] = recorder
         bytes0 = _recorded_bytes(work / "rec")
+        loop_cpus = os.sched_getaffinity(driver.pid)
+        witnesses = StallWitnesses(sorted(os.sched_getaffinity(0)))
         driver.send_signal(signal.SIGUSR1)  # reset the loop statistics: steady state from here
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
         steal0 = steal_seconds()
@@ -206,12 +292,16 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
             assert c.stdout is not None
             latencies[name] = json.loads(c.stdout.readline())
         elapsed = time.monotonic() - t0
+        stalls = witnesses.stop()
+        witnesses = None
         steal = steal_seconds() - steal0
         cpu = {k: (cpu_seconds(p) - cpu0[k]) / elapsed for k, p in pids.items()}
         recorded = (_recorded_bytes(work / "rec") - bytes0) / elapsed
         time.sleep(0.3)  # one more report
         r = _read(report)
     finally:
+        if witnesses is not None:
+            witnesses.kill()
         for c in clients.values():
             c.kill()
             c.wait()
@@ -221,6 +311,9 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         except subprocess.TimeoutExpired:
             driver.kill()
             driver.wait()
+    final = _read(report).get("loop_timing", {})  # written at exit: with the missed cycles' times
+    spans = [tuple(m) for m in final.get("miss_spans_s", []) if t0 <= m[0] <= t0 + elapsed]
+    loop_cpu = min(loop_cpus) if len(loop_cpus) == 1 else -1
     timing = r["loop_timing"]
     return {
         "cycles": timing["cycles"],
@@ -246,7 +339,28 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "record": record,
         "recorded_bytes_per_s": recorded if record else 0.0,
         "steal_s": steal,
+        "stalls": {
+            **stall_summary(stalls, loop_cpu, spans),
+            "faults": _fault_stalls(_read(report).get("mode_changes", []), stalls, t0, t0 + elapsed),
+        },
     }
+
+
+def _fault_stalls(
+    changes: list[dict[str, Any]], stalls: dict[int, list[tuple[float, float]]], t0: float, t1: float
+) -> list[dict[str, Any]]:
+    """Each FAULT or FROZEN during the measurement, with each CPU's longest stall in the 0.3 s before it: a
+    servo processor's 100 ms command timeout needs the commands to stop for that long."""
+    out = []
+    for c in changes:
+        if c.get("new") in ("fault", "frozen") and t0 <= c["stamp"] <= t1:
+            before = {
+                cpu: max((min(b, c["stamp"]) - max(a, c["stamp"] - 0.3) for a, b in g
+                          if a < c["stamp"] and b > c["stamp"] - 0.3), default=0.0)
+                for cpu, g in stalls.items()
+            }  # fmt: skip
+            out.append({"stamp": c["stamp"], "mode": c["new"], "reason": c.get("reason", ""), "stall_before_s": before})
+    return out
 
 
 def _telemetry(latencies: dict[str, list[float]]) -> dict[str, Any]:
@@ -280,6 +394,7 @@ def combine(parts: list[dict[str, Any]]) -> dict[str, Any]:
         "parts_steal_s": [p.get("steal_s", float("nan")) for p in parts],
         "worst_cycle_s": max(p["worst_cycle_s"] for p in parts),
         "lateness": _lateness(parts),
+        "stalls": _combine_stalls([p["stalls"] for p in parts]),
     }
     if isinstance(first["cpu"], dict):
         out["cpu"] = {k: sum(p["cpu"].get(k, 0.0) for p in parts) / len(parts) for k in first["cpu"]}
@@ -295,6 +410,17 @@ def combine(parts: list[dict[str, Any]]) -> dict[str, Any]:
         out["recorded_bytes_per_s"] = sum(p["recorded_bytes_per_s"] for p in parts) / len(parts)
         out.update(_telemetry({k: [v for p in parts for v in p["latencies"][k]] for k in first["latencies"]}))
     return out
+
+
+def _combine_stalls(parts: list[dict[str, Any]]) -> dict[str, Any]:
+    cpus = sorted({c for p in parts for c in p["stalls"]})
+    return {
+        "loop_cpu": parts[0]["loop_cpu"],
+        "stalls": {c: sum(p["stalls"].get(c, 0) for p in parts) for c in cpus},
+        "longest_stall_s": {c: max(p["longest_stall_s"].get(c, 0.0) for p in parts) for c in cpus},
+        **{k: sum(p[k] for p in parts) for k in ("machine_stalls", "misses_listed", "misses_in_a_stall")},
+        "faults": [f for p in parts for f in p.get("faults", [])],
+    }
 
 
 def _recorded_bytes(directory: Path) -> int:
@@ -366,10 +492,27 @@ def _print_row(row: dict[str, Any]) -> None:
         f"host steal ms by part: floor {_steal(f)}, station {_steal(s)} |",
         flush=True,
     )
+    print(f"|  |  | {_stall_line('floor', f['stalls'])}; {_stall_line('station', s['stalls'])} |", flush=True)
     if "station_record" in row:
         sr = row["station_record"]
         who = f"station + record ({sr['recorded_bytes_per_s'] / 1e3:.0f} kB/s)"
         _print_station(load, row["rate_hz"], who, sr, row["record_miss_ratio"])
+
+
+def _stall_line(who: str, st: dict[str, Any]) -> str:
+    """Stalls (no wake-up for > 2 ms at the top priority) per CPU and the misses that fell in one."""
+    per_cpu = ", ".join(
+        f"CPU {c}{' (loop)' if int(c) == st['loop_cpu'] else ''} {n} (longest {_ms(st['longest_stall_s'][c])} ms)"
+        for c, n in st["stalls"].items()
+    )
+    line = (
+        f"{who}: stalls {per_cpu}, {st['machine_stalls']} of every CPU at once; misses in a stall of the loop's "
+        f"CPU {st['misses_in_a_stall']} of {st['misses_listed']} listed"
+    )
+    for fault in st.get("faults", []):
+        before = ", ".join(f"CPU {c} {_ms(v)} ms" for c, v in fault["stall_before_s"].items())
+        line += f"; {fault['mode'].upper()} ({fault['reason']}): longest stall in the 0.3 s before it {before}"
+    return line
 
 
 def _steal(m: dict[str, Any]) -> str:

@@ -69,15 +69,17 @@ def test_a_missed_period_is_blamed_on_its_largest_part(monkeypatch: pytest.Monke
     late, feedback, own, after = pacer.recent_misses[-1]
     assert late == pytest.approx(1e-4) and feedback == pytest.approx(2e-3) and own == pytest.approx(1e-4)
     assert after == pytest.approx(1e-4)
+    assert pacer.miss_spans[-1] == pytest.approx((1.0, start + 0.0020 + work + 0.0001))
     assert stats.feedback_wait_percentiles()["p50"] == pytest.approx(2e-3, rel=0.04)
     # the next cycle on time: no miss
     start = now[0]
     stats.record(start, work, start + 0.0003, lockstep=False)
     now[0] = start + 0.0004
     pacer.wait()
-    assert pacer.missed_periods == 1
+    assert pacer.missed_periods == 1 and len(pacer.miss_spans) == 1
     pacer.reset()
-    assert pacer.missed_periods == 0 and not pacer.recent_misses and sum(pacer.miss_causes.values()) == 0
+    assert pacer.missed_periods == 0 and not pacer.recent_misses and not pacer.miss_spans
+    assert sum(pacer.miss_causes.values()) == 0
 
 
 def test_the_wakeup_latency_request_writes_the_microseconds_and_says_where_it_cannot(tmp_path, monkeypatch) -> None:

@@ -427,6 +427,10 @@ MISS_CAUSES = ("late_wakeup", "waiting_for_feedback", "own_work", "after_cycle")
 work, or what ran after the cycle before the next wait)."""
 
 
+MISS_SPANS_KEPT = 200
+"""Missed cycles whose (due, ended) times a :class:`Pacer` keeps."""
+
+
 class Pacer:
     """Paces a loop on wall time: the next start one period after the last, never a burst to catch up.
 
@@ -449,6 +453,9 @@ class Pacer:
         """Each missed period, by the largest part of it: see :data:`MISS_CAUSES`."""
         self.recent_misses: deque[tuple[float, ...]] = deque(maxlen=20)
         """The parts (s) of the last 20 missed periods, in the order of :data:`MISS_CAUSES`."""
+        self.miss_spans: deque[tuple[float, float]] = deque(maxlen=MISS_SPANS_KEPT)
+        """(due, ended) monotonic s of the last missed cycles: to line them up with what another process saw at
+        the same time (CLOCK_MONOTONIC is one clock for the whole machine), such as a stall of the CPU."""
         self._limit = period * (1.0 + stats.slack)
 
     def wait(self) -> None:
@@ -457,6 +464,7 @@ class Pacer:
         if now - self.next_start > self._limit:
             self.missed_periods += 1
             self._blame(now)
+            self.miss_spans.append((self.next_start, now))
         self.next_start += period
         if now > self.next_start + period:
             self.next_start = now  # overran badly: do not try to catch up in a burst
@@ -488,3 +496,4 @@ class Pacer:
         self.worst_collection = 0.0
         self.miss_causes = dict.fromkeys(MISS_CAUSES, 0)
         self.recent_misses.clear()
+        self.miss_spans.clear()

@@ -239,8 +239,12 @@ def _run(args: argparse.Namespace) -> int:
 
     new_wrench: list[dict[str, object]] = []
 
-    def report(with_wrench: bool = True) -> dict[str, object]:
+    def report(with_wrench: bool = True, final: bool = False) -> dict[str, object]:
+        """The status file's content; ``final`` (at exit) adds the missed cycles' times and the mode changes
+        (monotonic s, to line up with other processes), which cost the loop too much to list in every report."""
         service = station.service
+        pacer = getattr(driver, "pacer", None)
+        spans = [[round(a, 6), round(b, 6)] for a, b in getattr(pacer, "miss_spans", ())] if final else None
         return {
             **driver.status(),
             **({"recent_wrench": list(recent_wrench)} if with_wrench else {}),
@@ -261,7 +265,9 @@ def _run(args: argparse.Namespace) -> int:
                 "wakeup_lateness_bins": driver.stats.lateness.bins(),
                 "feedback_wait_s": driver.stats.feedback_wait_percentiles(),
                 "work_s": driver.stats.work_percentiles(),
+                **({"miss_spans_s": spans} if final else {}),
             },
+            **({"mode_changes": [e.as_dict() for e in driver.events if e.kind == "mode"]} if final else {}),
             "telemetry_side": service.status() if service is not None else None,
             "realtime": rt_lines,
             "pids": station.pids,
@@ -295,7 +301,7 @@ def _run(args: argparse.Namespace) -> int:
         if args.report:
             if station.service is not None:  # its side writes reports too (after a cycle, or when idle):
                 station.service.close()  # stopped first, so that this final one is not overwritten
-            write_report_file(args.report, report())
+            write_report_file(args.report, report(final=True))
         station.close()
         for child in recorder:  # after the station: the last frames on the bus are in the log
             child.stop()

@@ -1,0 +1,53 @@
+"""The realtime benchmark's stall witnesses: the instrument that tells the machine's misses from the station's."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+
+from benchmarks.realtime import StallWitnesses, _fault_stalls, stall_summary
+
+
+def test_a_witness_that_does_not_run_for_80_ms_reports_a_stall_of_that_length() -> None:
+    """SIGSTOP is a stand-in for the hypervisor taking the vCPU: the witness cannot run, as then."""
+    cpu = sorted(os.sched_getaffinity(0))[0]
+    witnesses = StallWitnesses([cpu])
+    try:
+        time.sleep(0.05)
+        os.kill(witnesses.procs[0].pid, signal.SIGSTOP)
+        t0 = time.monotonic()
+        time.sleep(0.08)
+        os.kill(witnesses.procs[0].pid, signal.SIGCONT)
+        t1 = time.monotonic()
+        time.sleep(0.05)
+    except BaseException:
+        witnesses.kill()
+        raise
+    stalls = witnesses.stop()
+    longest = max(stalls[cpu], key=lambda g: g[1] - g[0])
+    assert longest[1] - longest[0] == pytest.approx(t1 - t0, abs=0.02)
+    assert longest[0] <= t0 + 0.002 and longest[1] >= t1 - 0.002
+
+
+def test_misses_are_counted_in_a_stall_of_the_loops_cpu_only() -> None:
+    stalls = {0: [(10.0, 10.05)], 1: [(10.01, 10.03), (20.0, 20.1)]}
+    misses = [(10.04, 10.06), (20.0, 20.002), (30.0, 30.003)]  # in CPU 0's stall; in CPU 1's only; in none
+    got = stall_summary(stalls, loop_cpu=0, misses=misses)
+    assert got["misses_in_a_stall"] == 1 and got["misses_listed"] == 3
+    assert got["machine_stalls"] == 1  # CPU 0's stall overlaps one of CPU 1's: every CPU stopped at once
+    assert got["longest_stall_s"] == {0: pytest.approx(0.05), 1: pytest.approx(0.1)}
+
+
+def test_a_fault_is_listed_with_each_cpus_longest_stall_in_the_300_ms_before_it() -> None:
+    stalls = {0: [(9.8, 9.95), (9.0, 9.5)], 1: []}
+    changes = [
+        {"stamp": 10.0, "kind": "mode", "new": "fault", "reason": "node 2: command timeout"},
+        {"stamp": 11.0, "kind": "mode", "new": "hold", "reason": ""},
+        {"stamp": 99.0, "kind": "mode", "new": "fault", "reason": "after the measurement"},
+    ]
+    (fault,) = _fault_stalls(changes, stalls, t0=5.0, t1=20.0)
+    assert fault["reason"] == "node 2: command timeout"
+    assert fault["stall_before_s"] == {0: pytest.approx(0.15), 1: 0.0}
