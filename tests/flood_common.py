@@ -14,7 +14,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -121,6 +121,9 @@ class FloodResult:
     per_target: dict[str, int]
     emcy_events: int
     jr3_reboots: int
+    lost_on_bus: dict[str, int] = field(default_factory=dict)
+    """Per target, messages the bus itself dropped before they reached the driver (the unix hub's count for
+    the driver's process, whose receive queue was full); none on vcan0 with the VM's raised receive buffers."""
 
 
 def flood_result(
@@ -151,7 +154,9 @@ def check_accounting(result: FloodResult, per_id: int) -> None:
     (1 in 256) that only counted towards re-arming a gate are the slack."""
     slack = 0.02
     for name, _can_id, _length in TARGETS:
-        got = result.per_target[name]
+        lost = result.lost_on_bus.get(name, 0)
+        assert lost <= per_id // 2, f"the bus dropped {lost} of the {per_id} frames on {name}: the flood tested little"
+        got = result.per_target[name] + lost
         if name.startswith(("position", "velocity", "status", "jr3_forces", "jr3_moments")):
             assert got >= (1 - slack) * per_id, (name, got)
         elif name.startswith("heartbeat"):
@@ -175,6 +180,7 @@ def report_line(case: str, lockstep: bool, result: FloodResult, figures: dict[st
         "rejected_per_target": result.per_target,
         "emcy_events": result.emcy_events,
         "jr3_reboots": result.jr3_reboots,
+        "lost_on_bus_per_target": result.lost_on_bus,
         **figures,
     }
     print("FLOOD " + json.dumps(line))

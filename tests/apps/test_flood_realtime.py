@@ -6,8 +6,12 @@ for the simulated arm in real time; its lockstep flood on vcan0 is tests/hil/tes
 process joins the hub as a third client and floods like cangen: 100 000 frames with random IDs, lengths
 and payloads, then 1 000 random payloads on each ID the driver listens to (every feedback, heartbeat and
 EMCY ID of the three servo processors, the JR3's data, acknowledge and boot-up IDs): 119 000 frames, in
-bursts with short pauses so that no client of the hub falls behind (a hub that is behind drops frames,
-which the accounting would miss) and the test ends by itself. A fourth client captures the driver's
+bursts with short pauses so that no client of the hub falls behind and the test ends by itself. (A client
+that is behind loses frames at the hub, as a full SocketCAN receive queue loses them: on a loaded machine
+the driver does now and then. The hub counts what it dropped for the driver's process, and the accounting
+takes those as never received: at most half of a target's frames, or the flood tested too little. The
+count is of hub messages, a feedback frame of the simulator's among them, so it errs on the generous side
+by the few the simulator sent in that time.) A fourth client captures the driver's
 position commands in candump's format; they are decoded with the project's DBC layouts and E2E check.
 The setpoints must stay within 1 mrad of the hold position while holding, and no setpoint step may
 differ from its neighbour by 1 mrad or more while moving under a Cartesian rate (20 Hz, as the console
@@ -46,7 +50,7 @@ from tests.flood_common import (
 )
 from tests.hil.helpers import TITAN, ProcessGroup, events, read_json, wait_for
 from tests.station_fixture import free_port
-from titan_driver.transport.hub import spawn_hub
+from titan_driver.transport.hub import hub_stats, spawn_hub
 from titan_driver.transport.unixbus import FRAME
 
 RANDOM_FRAMES = 100_000
@@ -156,6 +160,11 @@ class Flooder:
         self.sock.close()
 
 
+def lost_to(station: RealtimeStation) -> int:
+    """Messages the hub has dropped so far for the driver's process (its receive queue was full)."""
+    return int(hub_stats(station.hub_path)["dropped_to"].get(station.driver.pid, 0))
+
+
 def flood(station: RealtimeStation) -> FloodResult:
     flooder = Flooder(station.hub_path)
     try:
@@ -163,14 +172,20 @@ def flood(station: RealtimeStation) -> FloodResult:
         log_before = station.driver_log.read_text(errors="replace")
         flooder.send(RANDOM_FRAMES)
         previous = settle(station.status)
+        lost_before = lost_to(station)
         per_target: dict[str, int] = {}
+        lost_on_bus: dict[str, int] = {}
         for name, can_id, length in TARGETS:
             flooder.send(PER_ID, can_id, length)
             now = settle(station.status)
             per_target[name] = delta(now, previous)
             previous = now
+            lost_now = lost_to(station)
+            lost_on_bus[name], lost_before = lost_now - lost_before, lost_now
         new_events = events(station.driver_log.read_text(errors="replace")[len(log_before) :])
-        return flood_result(flooder.sent, before, previous, per_target, new_events)
+        result = flood_result(flooder.sent, before, previous, per_target, new_events)
+        result.lost_on_bus = lost_on_bus
+        return result
     finally:
         flooder.close()
 

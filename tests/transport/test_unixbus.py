@@ -195,3 +195,41 @@ def test_a_batch_on_a_bus_without_send_many_goes_out_frame_by_frame() -> None:
     finally:
         a.shutdown()
         b.shutdown()
+
+
+SLOW_CLIENT = """
+import socket, sys, time
+s = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+s.connect(sys.argv[1])
+print("up", flush=True)
+sys.stdin.readline()  # never reads the bus: its receive queue fills and the hub drops what does not fit
+"""
+
+
+def test_the_hub_counts_the_frames_it_dropped_for_a_client_that_is_behind_by_its_pid() -> None:
+    """A client that never reads loses frames at the hub, like a full SocketCAN receive queue; the hub's
+    counts (asked with a one-byte query) say how many, for that client's process: what a flood test needs to
+    tell frames the driver dropped from frames that never reached it."""
+    from titan_driver.transport.hub import hub_stats
+
+    proc, bus = spawn_hub("unix")
+    path = bus.split(":", 1)[1]
+    slow = subprocess.Popen([sys.executable, "-c", SLOW_CLIENT, path], stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    try:
+        assert slow.stdout is not None and slow.stdout.readline().strip() == b"up"
+        with can.Bus(interface="unix", channel=path) as sender, can.Bus(interface="unix", channel=path) as reader:
+            got = 0
+            for i in range(2000):  # one at a time, each read by the reader before the next
+                sender.send(can.Message(arbitration_id=0x123, data=i.to_bytes(2, "little"), is_extended_id=False))
+                got += reader.recv(2.0) is not None
+            stats = hub_stats(path)
+        dropped = stats["dropped_to"]
+        assert got == 2000  # a client that reads lost nothing
+        assert 0 < dropped[slow.pid] < 2000  # the slow one got what its queue holds, the rest was dropped
+        assert set(dropped) == {slow.pid}
+        assert stats["relayed"] + stats["dropped"] == 2 * 2000  # each frame to the two other clients
+    finally:
+        slow.kill()
+        slow.wait()
+        proc.kill()
+        proc.wait()

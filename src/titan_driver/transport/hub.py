@@ -23,14 +23,17 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import logging
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
 import time
+from typing import Any
 
 from titan_driver.errors import BusError
 from titan_driver.stop import StopFlag
@@ -65,9 +68,43 @@ def die_with_parent(sig: int = signal.SIGTERM) -> bool:
     return os.getppid() != 1
 
 
+STATS_QUERY = b"?"
+"""A message of this one byte (no frame is shorter than 16) asks the unix hub for its counts, which it sends
+back to the asker alone as ``STATS_REPLY`` + JSON: ``relayed``, ``dropped`` and ``dropped_to`` (the messages it
+dropped for each client, by the client's pid: a client that is behind loses frames, as a full SocketCAN receive
+queue does; a test that counts what reached a process reads what the bus itself lost there)."""
+STATS_REPLY = b"STATS"
+
+
+def _peer_pid(conn: socket.socket) -> int:
+    """The pid of the process at the other end of a unix socket (SO_PEERCRED); 0 where unknown."""
+    try:
+        creds = conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i"))
+    except (OSError, AttributeError):
+        return 0
+    return int(struct.unpack("3i", creds)[0])
+
+
+def hub_stats(path: str, timeout: float = 5.0) -> dict[str, Any]:
+    """Ask the unix hub at ``path`` for its counts (see :data:`STATS_QUERY`); ``dropped_to`` keyed by pid (int)."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET) as s:
+        s.settimeout(timeout)
+        s.connect(path)
+        s.send(STATS_QUERY)
+        while True:  # the bus's traffic reaches this client too until the reply comes
+            data = s.recv(MAX_MESSAGE)
+            if not data:
+                raise BusError(f"the CAN hub on {path} closed the connection before it sent its counts")
+            if data.startswith(STATS_REPLY):
+                stats = json.loads(data[len(STATS_REPLY) :])
+                stats["dropped_to"] = {int(k): v for k, v in stats["dropped_to"].items()}
+                return stats
+
+
 def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dict[str, int]:
     """Relay messages (one or more frames each) between the clients of a SOCK_SEQPACKET socket at ``path``
-    until ``stop`` is set; ``relayed`` and ``dropped`` count messages per receiving client."""
+    until ``stop`` is set; ``relayed`` and ``dropped`` count messages per receiving client. A
+    :data:`STATS_QUERY` is answered, never relayed."""
     import selectors
 
     with contextlib.suppress(FileNotFoundError):
@@ -80,6 +117,8 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
     sel.register(listener, selectors.EVENT_READ)
     clients: list[socket.socket] = []
     counts = {"relayed": 0, "dropped": 0}
+    pids: dict[socket.socket, int] = {}
+    dropped_to: dict[int, int] = {}
     dontwait = socket.MSG_DONTWAIT
     try:
         while stop is None or not stop.is_set():
@@ -88,6 +127,7 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                 if sock is listener:
                     conn, _ = listener.accept()
                     clients.append(conn)
+                    pids[conn] = _peer_pid(conn)
                     sel.register(conn, selectors.EVENT_READ)
                     continue
                 try:
@@ -97,7 +137,13 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                 if not data:
                     sel.unregister(sock)
                     clients.remove(sock)  # type: ignore[arg-type]
+                    pids.pop(sock, None)  # type: ignore[call-overload]
                     sock.close()  # type: ignore[union-attr]
+                    continue
+                if data == STATS_QUERY:
+                    reply = json.dumps({**counts, "dropped_to": dropped_to}).encode()
+                    with contextlib.suppress(OSError):
+                        sock.send(STATS_REPLY + reply, dontwait)  # type: ignore[union-attr]
                     continue
                 for other in clients:
                     if other is not sock:
@@ -106,6 +152,8 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                             counts["relayed"] += 1
                         except (BlockingIOError, OSError):
                             counts["dropped"] += 1  # that client is behind (or dying): its frame is lost
+                            pid = pids.get(other, 0)
+                            dropped_to[pid] = dropped_to.get(pid, 0) + 1
     finally:
         for c in clients:
             c.close()
