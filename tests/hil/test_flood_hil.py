@@ -4,9 +4,11 @@
 emulated VM is too slow for the simulated arm: its station loses heartbeats with no flood at all, so the
 real-time flood runs on the host's unix-socket CAN hub instead: tests/apps/test_flood_realtime.py. The
 real-time variant runs here only where vcan0 is native, on a host, never inside the VM.) Each run floods
-100 000 frames with random IDs, lengths and payloads, then 1 000 random payloads on each ID the driver
+20 000 frames with random IDs, lengths and payloads, then 1 000 random payloads on each ID the driver
 listens to (every feedback, heartbeat and EMCY ID of the three servo processors, and the JR3's data,
-acknowledge and boot-up IDs): 119 000 frames. The driver's commands are captured by candump (a kernel
+acknowledge and boot-up IDs): 39 000 frames. (The emulated VM's driver takes about 1.5 ms a frame: 100 000
+random ones, as the host's real-time flood sends, cost 150 s of each run here and most of CI's time. Every
+reason the accounting checks comes from the 1 000 per ID; the random part is unknown IDs and lengths.) The driver's commands are captured by candump (a kernel
 filter on the command IDs) and decoded with the project's DBC layouts and E2E check (tests/flood_common.py,
 shared with the real-time flood); the setpoints must stay within 1 mrad of what was commanded: the hold
 position while holding, a smooth Cartesian rate while moving (no setpoint step differs from its neighbour
@@ -54,7 +56,7 @@ from tests.station_fixture import free_port
 
 pytestmark = pytest.mark.hil
 
-RANDOM_FRAMES = 100_000
+RANDOM_FRAMES = 20_000
 PER_ID = 1_000
 # Lockstep everywhere; real time too where vcan0 is native (a host with vcan0), never in the emulated VM,
 # whose simulated arm loses heartbeats in real time without any flood. Decided at collection, the same way
