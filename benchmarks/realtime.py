@@ -279,6 +279,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         bytes0 = _recorded_bytes(work / "rec")
         loop_cpus = os.sched_getaffinity(driver.pid)
         witnesses = StallWitnesses(sorted(os.sched_getaffinity(0)))
+        t_reset = time.monotonic()
         driver.send_signal(signal.SIGUSR1)  # reset the loop statistics: steady state from here
         cpu0 = {k: cpu_seconds(p) for k, p in pids.items()}
         steal0 = steal_seconds()
@@ -292,13 +293,14 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
             assert c.stdout is not None
             latencies[name] = json.loads(c.stdout.readline())
         elapsed = time.monotonic() - t0
-        stalls = witnesses.stop()
-        witnesses = None
         steal = steal_seconds() - steal0
         cpu = {k: (cpu_seconds(p) - cpu0[k]) / elapsed for k, p in pids.items()}
         recorded = (_recorded_bytes(work / "rec") - bytes0) / elapsed
         time.sleep(0.3)  # one more report
         r = _read(report)
+        t_read = time.monotonic()  # the counts in r are of t_reset .. t_read: so are the stalls and the spans
+        stalls = witnesses.stop()
+        witnesses = None
     finally:
         if witnesses is not None:
             witnesses.kill()
@@ -312,7 +314,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
             driver.kill()
             driver.wait()
     final = _read(report).get("loop_timing", {})  # written at exit: with the missed cycles' times
-    spans = [tuple(m) for m in final.get("miss_spans_s", []) if t0 <= m[0] <= t0 + elapsed]
+    spans = [tuple(m) for m in final.get("miss_spans_s", []) if t_reset <= m[0] <= t_read]
     loop_cpu = min(loop_cpus) if len(loop_cpus) == 1 else -1
     timing = r["loop_timing"]
     return {
@@ -341,7 +343,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "steal_s": steal,
         "stalls": {
             **stall_summary(stalls, loop_cpu, spans),
-            "faults": _fault_stalls(_read(report).get("mode_changes", []), stalls, t0, t0 + elapsed),
+            "faults": _fault_stalls(_read(report).get("mode_changes", []), stalls, t_reset, t_read),
         },
     }
 
