@@ -92,7 +92,7 @@ def hub_stats(path: str, timeout: float = 5.0) -> dict[str, Any]:
         s.connect(path)
         s.send(STATS_QUERY)
         while True:  # the bus's traffic reaches this client too until the reply comes
-            data = s.recv(MAX_MESSAGE)
+            data = s.recv(65536)  # a reply may be longer than a message of frames
             if not data:
                 raise BusError(f"the CAN hub on {path} closed the connection before it sent its counts")
             if data.startswith(STATS_REPLY):
