@@ -18,9 +18,11 @@ def test_histogram_percentiles_are_within_its_resolution_of_the_exact_ones() -> 
     for s in samples:
         h.add(s)
     ordered = sorted(samples)
-    for q in (0.5, 0.99, 0.999):
+    qs = (0.0, 0.1, 0.5, 0.9, 0.99, 0.999, 0.9999)
+    for q, got in zip(qs, h.percentiles(qs), strict=True):  # several at once, as a report asks for them
         exact = ordered[int(len(ordered) * q)]
-        assert exact <= h.percentile(q) <= exact * 1.04, q  # the upper edge of a bin 1/32 of an octave wide
+        assert exact <= got <= exact * 1.04, q  # the upper edge of a bin 1/32 of an octave wide
+        assert h.percentile(q) == got
     assert h.max == max(samples) and h.n == len(samples)
     h.clear()
     assert h.n == 0 and h.percentile(0.5) == 0.0

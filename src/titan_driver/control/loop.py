@@ -7,8 +7,10 @@ cycle whose own work took longer than a period (what would have missed on a real
 
 from __future__ import annotations
 
+import bisect
 import gc
 import gzip
+import itertools
 import logging
 import math
 import os
@@ -62,7 +64,8 @@ class DurationHistogram:
 
     def bins(self) -> list[list[int]]:
         """The non-empty bins as ``[index, count]`` pairs: what :meth:`merge` takes (e.g. from a ``--report``)."""
-        return [[i, c] for i, c in enumerate(self.counts) if c]
+        counts = self.counts
+        return [[i, counts[i]] for i in itertools.compress(range(len(counts)), counts)]  # C walks the empty ones
 
     def merge(self, bins: list[list[int]], maximum: float) -> None:
         """Add another histogram's :meth:`bins` and largest sample: runs measured apart, percentiles together."""
@@ -79,16 +82,20 @@ class DurationHistogram:
 
     def percentile(self, q: float) -> float:
         """The upper edge of the bin holding the ``q`` quantile (s), at most the largest sample."""
+        return self.percentiles((q,))[0]
+
+    def percentiles(self, qs: tuple[float, ...]) -> list[float]:
+        """:meth:`percentile` of each of ``qs`` from one cumulative sum (the report asks for three or four at a
+        time, inside a cycle: a walk of the bins in Python per quantile cost about 20 us each at 1 kHz)."""
         if self.n == 0:
-            return 0.0
-        rank = min(self.n - 1, int(self.n * q))
-        seen = 0
-        for index, count in enumerate(self.counts):
-            seen += count
-            if seen > rank:
-                last = index == len(self.counts) - 1  # the overflow bin: no upper edge but the maximum
-                return self.max if last else min(self._upper_edge(index), self.max)
-        return self.max
+            return [0.0] * len(qs)
+        cumulative = list(itertools.accumulate(self.counts))
+        top = len(self.counts) - 1  # the overflow bin: no upper edge but the maximum
+        out = []
+        for q in qs:
+            index = bisect.bisect_right(cumulative, min(self.n - 1, int(self.n * q)))
+            out.append(self.max if index >= top else min(self._upper_edge(index), self.max))
+        return out
 
 
 @dataclass
@@ -140,8 +147,7 @@ class LoopStats:
 
     def lateness_percentiles(self) -> dict[str, float]:
         """p50 / p99 / p99.9 / max of the wake-up lateness (s), to the histogram's 3 %."""
-        h = self.lateness
-        return {"p50": h.percentile(0.5), "p99": h.percentile(0.99), "p999": h.percentile(0.999), "max": h.max}
+        return _tail(self.lateness)
 
     def record(self, start: float, work: float, end: float, *, lockstep: bool) -> None:
         """One cycle: it began at ``start`` (wall), its own work took ``work`` s, it ended at ``end``."""
@@ -171,12 +177,17 @@ class LoopStats:
 
     def feedback_wait_percentiles(self) -> dict[str, float]:
         """p50 / p99 / p99.9 / max of the SYNC -> feedback time (s), to the histogram's 3 %."""
-        h = self.feedback_wait
-        return {"p50": h.percentile(0.5), "p99": h.percentile(0.99), "p999": h.percentile(0.999), "max": h.max}
+        return _tail(self.feedback_wait)
 
     def work_percentiles(self) -> dict[str, float]:
         """Median and p99 of the cycles' own work (s), to the histogram's 3 %."""
-        return {"median": self.work.percentile(0.5), "p99": self.work.percentile(0.99)}
+        median, p99 = self.work.percentiles((0.5, 0.99))
+        return {"median": median, "p99": p99}
+
+
+def _tail(h: DurationHistogram) -> dict[str, float]:
+    p50, p99, p999 = h.percentiles((0.5, 0.99, 0.999))
+    return {"p50": p50, "p99": p99, "p999": p999, "max": h.max}
 
 
 SPIN = 0.0002
