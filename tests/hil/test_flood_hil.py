@@ -8,12 +8,12 @@ real-time variant runs here only where vcan0 is native, on a host, never inside 
 listens to (every feedback, heartbeat and EMCY ID of the three servo processors, and the JR3's data,
 acknowledge and boot-up IDs): 39 000 frames. (The emulated VM's driver takes about 1.5 ms a frame: 100 000
 random ones, as the host's real-time flood sends, cost 150 s of each run here and most of CI's time. Every
-reason the accounting checks comes from the 1 000 per ID; the random part is unknown IDs and lengths.) The driver's commands are captured by candump (a kernel
-filter on the command IDs) and decoded with the project's DBC layouts and E2E check (tests/flood_common.py,
-shared with the real-time flood); the setpoints must stay within 1 mrad of what was commanded: the hold
-position while holding, a smooth Cartesian rate while moving (no setpoint step differs from its neighbour
-by 1 mrad or more). The driver's drop counters must account for the flood frames that reached it, the
-loop and the telemetry must keep running.
+reason the accounting checks comes from the 1 000 per ID; the random part is unknown IDs and lengths.)
+The driver's commands are captured by candump (a kernel filter on the command IDs) and decoded with the
+project's DBC layouts and E2E check (tests/flood_common.py, shared with the real-time flood); the setpoints
+must stay within 1 mrad of what was commanded: the hold position while holding, a smooth Cartesian rate
+while moving (no setpoint step differs from its neighbour by 1 mrad or more). The driver's drop counters
+must account for the flood frames that reached it, the loop and the telemetry must keep running.
 
 Each socket's receive buffer is raised inside the VM (net.core.rmem_default) so the kernel drops
 nothing: the flood rate is cangen's fastest (-g 0, polling on ENOBUFS), and every frame sent is

@@ -24,6 +24,7 @@ import select
 import subprocess
 import sys
 import time
+from collections.abc import Iterable
 from typing import Any
 
 from titan_driver.apps.operator_commands import apply_command
@@ -286,15 +287,16 @@ class DriverService:
             # the side says so (command_rejected event, and the commands topic a recorder keeps)
             self._write(link.frame_object(link.REJECTED, (command, str(exc))))
 
-    def send_report(self, status: dict[str, Any], wrench: list[dict[str, Any]]) -> bool:
-        """The driver's status and new JR3 readings for the side to write as the ``--report`` JSON.
+    def send_report(self, status: dict[str, Any], wrench: Iterable[bytes]) -> bool:
+        """The driver's status and new JR3 readings (:func:`link.pack_wrench`) for the side to write as the
+        ``--report`` JSON.
 
         True while the side writes the reports (one may be dropped when it is behind: the next follows),
         False once it is gone: the caller then writes its own."""
         if self._out < 0 or self.side_lost is not None:
             return False
-        for start in range(0, len(wrench), 40):
-            self._write(link.frame_object(link.WRENCH, wrench[start : start + 40]))
+        for data in link.wrench_frames(wrench):
+            self._write(data)
         self._reports += 1
         for data in link.report_frames(status, self._reports):
             if not self._write(data):

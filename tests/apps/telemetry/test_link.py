@@ -68,3 +68,18 @@ def test_a_report_missing_a_part_is_dropped_and_counted_and_the_next_one_is_whol
         if result is not None:
             got.append(result)
     assert got == [second] and assembler.incomplete == 1
+
+
+def test_jr3_readings_are_packed_in_atomic_messages_and_come_out_as_the_report_lists_them() -> None:
+    """250 readings (a report's worth at 1 kHz) go in messages of at most PIPE_BUF and come out in order, each
+    with its stamp, counter, force (N) and torque (N m) as the ``--report`` lists them."""
+    readings = [link.pack_wrench(10.0 + i * 0.001, i, (i, -1.5, 2.25), (0.5, i * 0.1, -3.0)) for i in range(250)]
+    frames = link.wrench_frames(readings)
+    assert len(frames) > 1 and all(len(f) <= link.PIPE_BUF for f in frames)
+    got = []
+    for kind, body in link.Reader().feed(b"".join(frames)):
+        assert kind == link.WRENCH
+        got += link.wrench_readings(body)
+    assert [r["counter"] for r in got] == list(range(250))
+    assert got[7] == {"stamp": 10.007, "counter": 7, "force": [7.0, -1.5, 2.25], "torque": [0.5, 7 * 0.1, -3.0]}
+    assert link.wrench_frames([]) == []

@@ -75,13 +75,15 @@ def test_report_waits_for_the_next_cycle_to_be_published_and_is_then_written(tmp
         session.declare_subscriber("titan/arm0/joints", on_joints)
         time.sleep(1.0)  # the subscription reaches the side's session
         big = {"mode": "cartesian", "cycle": 41, "bins": [[i, i] for i in range(800)]}  # parts: > PIPE_BUF
-        for kind, body in link.Reader().feed(b"".join(link.report_frames(big, 1))):
+        readings = [link.pack_wrench(5.0, 3, (1.0, 2.0, -40.0), (0.1, 0.2, 0.3))]
+        for kind, body in link.Reader().feed(b"".join(link.wrench_frames(readings) + link.report_frames(big, 1))):
             side.on_message(kind, body)
         assert not report.exists(), "the report was written on arrival, before any cycle went out"
         stamp = time.time()
         values = list(cycle_values(stamp, [0.0] * 6))
         side.on_message(link.SNAPSHOT, link.CYCLE.pack(*values))
-        assert json.loads(report.read_text()) == {**big, "recent_wrench": []}
+        wrench = [{"stamp": 5.0, "counter": 3, "force": [1.0, 2.0, -40.0], "torque": [0.1, 0.2, 0.3]}]
+        assert json.loads(report.read_text()) == {**big, "recent_wrench": wrench}
         assert arrived.wait(5.0), "the cycle's joints never reached the subscriber"
         assert abs(got[0] - stamp) < 1e-6
         report.unlink()

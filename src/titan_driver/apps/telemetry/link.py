@@ -5,7 +5,7 @@ slowly changing text state (mode, nodes, faults, pickled, sent only when it chan
 ``C`` the start-up message (configuration and settings), ``R``/``W`` the status (in ``P`` parts
 before its ``R`` when it is larger than one write: :func:`report_frames`) and JR3 readings for the driver's
 ``--report`` file (the side encodes and writes it: 1.4 ms of JSON per report is not
-the loop's business). Side -> loop (the other pipe): ``K`` an operator
+the loop's business; the readings packed, :data:`WRENCH_READING`). Side -> loop (the other pipe): ``K`` an operator
 command (a :mod:`titan_driver.wire.commands` object, already parsed and validated by the side).
 
 Each message is one ``os.write`` of at most ``PIPE_BUF`` bytes, so on the loop's non-blocking end a
@@ -40,6 +40,36 @@ REPORT_PART = b"P"[0]
 REPORT_HEAD = struct.Struct("<IH")
 """Each report part begins with the report's number and how many parts it has."""
 REPORT_CHUNK = PIPE_BUF - HEADER.size - REPORT_HEAD.size
+
+
+WRENCH_READING = struct.Struct("<dq3d3d")
+"""A JR3 reading for the ``--report``: stamp (driver s), the sensor's counter, force (N), torque (N m). Packed in
+the cycle it arrived in, sent with the next report in ``W`` messages of :data:`WRENCH_PER_MESSAGE`: a dict per
+reading, pickled at report time, took 0.3 ms of the loop per report at 1 kHz (250 readings)."""
+WRENCH_PER_MESSAGE = (PIPE_BUF - HEADER.size) // WRENCH_READING.size
+WRENCH_KEPT = 200
+"""The readings a ``--report`` lists (the latest)."""
+
+
+def pack_wrench(stamp: float, counter: int, force: Any, torque: Any) -> bytes:
+    return WRENCH_READING.pack(stamp, counter, *force, *torque)
+
+
+def wrench_frames(readings: Any) -> list[bytes]:
+    """Packed readings (:func:`pack_wrench`) as ``W`` messages, each one atomic write."""
+    readings = list(readings)
+    return [
+        frame(WRENCH, b"".join(readings[i : i + WRENCH_PER_MESSAGE]))
+        for i in range(0, len(readings), WRENCH_PER_MESSAGE)
+    ]
+
+
+def wrench_readings(body: bytes) -> list[dict[str, Any]]:
+    """The readings of a ``W`` message (or of joined :func:`pack_wrench` bytes) as the report lists them."""
+    return [
+        {"stamp": round(v[0], 6), "counter": v[1], "force": list(v[2:5]), "torque": list(v[5:8])}
+        for v in WRENCH_READING.iter_unpack(body)
+    ]
 
 
 def frame(kind: int, body: bytes) -> bytes:

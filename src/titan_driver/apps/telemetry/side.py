@@ -81,7 +81,7 @@ class TelemetrySide:
         self._last_stamp = 0.0
         self.latest: StationSnapshot | None = None
         self.report_path: str | None = start.get("report")
-        self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=200)
+        self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=link.WRENCH_KEPT)
         self._reports = link.ReportAssembler()
         self._report: dict[str, Any] | None = None
 
@@ -115,7 +115,7 @@ class TelemetrySide:
             command, reason = pickle.loads(body)
             self.service.reject(command, reason)
         elif kind == link.WRENCH:
-            self._wrench.extend(pickle.loads(body))
+            self._wrench.extend(link.wrench_readings(body))
         elif kind in (link.REPORT_PART, link.REPORT):
             status = self._reports.feed(kind, body)
             if status is not None and self.report_path:

@@ -19,6 +19,7 @@ from titan_driver.apps.cli.common import (
     add_config_argument,
     config_from_args,
 )
+from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.link import write_report_file
 from titan_driver.arm import JOINT_NAMES
 from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime, place_helpers
@@ -177,7 +178,8 @@ def _run(args: argparse.Namespace) -> int:
         driver.event_listeners.append(lambda e: print(json.dumps(e.as_dict()), flush=True))
     stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP))  # a signal handler must not take a lock
     pending = list(moves)
-    recent_wrench: deque[dict[str, object]] = deque(maxlen=200)
+    recent_wrench: deque[bytes] = deque(maxlen=link.WRENCH_KEPT)  # link.pack_wrench: a reading costs ~1 us
+    last_wrench_stamp = [float("nan")]
     next_move_at = [0.0]
     last_report = [0.0]
 
@@ -220,8 +222,9 @@ def _run(args: argparse.Namespace) -> int:
         if not args.report:
             return
         w = driver.jr3.wrench
-        if w is not None and (not recent_wrench or recent_wrench[-1]["stamp"] != w.stamp):
-            entry = {"stamp": round(w.stamp, 6), "counter": w.counter, "force": list(w.force), "torque": list(w.torque)}
+        if w is not None and w.stamp != last_wrench_stamp[0]:
+            last_wrench_stamp[0] = w.stamp
+            entry = link.pack_wrench(w.stamp, w.counter, w.force, w.torque)
             recent_wrench.append(entry)
             new_wrench.append(entry)
         # Every 0.25 s, in a cycle with most of its period left: the status dictionary and its pickle cost
@@ -237,7 +240,7 @@ def _run(args: argparse.Namespace) -> int:
                 write_report_file(args.report, report())
             new_wrench.clear()
 
-    new_wrench: list[dict[str, object]] = []
+    new_wrench: deque[bytes] = deque(maxlen=link.WRENCH_KEPT)  # since the last report: the side keeps as many
 
     def report(with_wrench: bool = True, final: bool = False) -> dict[str, object]:
         """The status file's content; ``final`` (at exit) adds the missed cycles' times and the mode changes
@@ -247,7 +250,7 @@ def _run(args: argparse.Namespace) -> int:
         spans = [[round(a, 6), round(b, 6)] for a, b in getattr(pacer, "miss_spans", ())] if final else None
         return {
             **driver.status(),
-            **({"recent_wrench": list(recent_wrench)} if with_wrench else {}),
+            **({"recent_wrench": link.wrench_readings(b"".join(recent_wrench))} if with_wrench else {}),
             "loop_timing": {
                 "missed_periods": getattr(getattr(driver, "pacer", None), "missed_periods", 0),
                 "miss_causes": getattr(getattr(driver, "pacer", None), "miss_causes", {}),
