@@ -15,6 +15,12 @@ by the floor and the station alike, and measured one after the other a burst dec
 at 500 Hz in runs of the same code). Each part's missed periods are printed too, with the CPU time the
 hypervisor took from this virtual machine's vCPUs during it (``steal`` in /proc/stat).
 
+During each part a witness per CPU (:class:`StallWitnesses`: pinned, SCHED_FIFO 99, waking every 1 ms) records
+the times its CPU ran nothing at all for more than 2 ms, and each missed cycle's (due, ended) times are lined up
+with the stalls of the loop's CPU: a miss inside such a stall is the machine's (not even the top priority ran),
+one outside is the station's own. A FAULT or FROZEN is printed with each CPU's longest stall in the 0.3 s before
+it.
+
 Figures: cycles, missed periods (a cycle that ends more than 1.1 periods after it was due; the same
 test for both), the driver's own deadline misses, worst cycle (start to start), wake-up lateness
 p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the console-like client and in
