@@ -2,8 +2,8 @@
 
 A python-evdev ``UInput`` device with the axes and buttons of a SpaceMouse, and one of a gamepad, is read by
 the console (``console.input``) like any evdev device; the console sends its rates on the driver's local
-control socket. The station runs in lockstep in this process (the software-emulated VM is far slower than
-real time), so rates, stop times and expiry are measured on the driver's clock. Skipped with the reason where
+control socket. The station runs in lockstep in this process, never ahead of the wall clock (:class:`Recorder`),
+so rates, stop times and expiry are measured on the driver's clock. Skipped with the reason where
 /dev/uinput cannot be had; under CI=true that is a failure (the VM loads uinput).
 """
 
@@ -70,16 +70,31 @@ def _device(evdev: Any, kind: str) -> tuple[Any, dict[str, Any]]:
 
 
 class Recorder:
-    """(driver time, measured tool z, commanded Z rate of the virtual trajectory) every control cycle."""
+    """(driver time, measured tool z, commanded Z rate of the virtual trajectory) every control cycle; and the
+    lockstep station held to at most real time.
+
+    The console reads the device and sends its rate at 50 Hz of wall time, and the driver's rate expiry (200 ms)
+    counts driver time: a lockstep driver that ran ahead of the wall clock saw the console's commands further
+    apart than they were, and let the rate expire between them (a gamepad measured 14.7 % slow once). Held to
+    the wall clock, driver time passes as on a real arm, and the thread sleeps (the console gets the
+    interpreter) whenever it is ahead.
+    """
 
     def __init__(self) -> None:
         self.samples: list[tuple[float, float, float]] = []
         self.lock = threading.Lock()
+        self._origin: tuple[float, float] | None = None  # (driver s, wall s) of the first cycle
 
     def __call__(self, driver: Any) -> None:
         v = float(driver.cartesian_controller.rate.trajectory.velocity[2]) if driver.mode.value == "cartesian" else 0.0
+        now = driver.clock.now()
         with self.lock:
-            self.samples.append((driver.clock.now(), float(driver.tool_pose.position[2]), v))
+            self.samples.append((now, float(driver.tool_pose.position[2]), v))
+        if self._origin is None:
+            self._origin = (now, time.monotonic())
+        ahead = (now - self._origin[0]) - (time.monotonic() - self._origin[1])
+        if ahead > 0:
+            time.sleep(ahead)
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self.lock:
