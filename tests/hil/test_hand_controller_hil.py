@@ -83,7 +83,7 @@ class Recorder:
     def __init__(self) -> None:
         self.samples: list[tuple[float, float, float]] = []
         self.lock = threading.Lock()
-        self._origin: tuple[float, float] | None = None  # (driver s, wall s) of the first cycle
+        self._origin: tuple[float, float] | None = None  # (driver s, wall s) of the last cycle not ahead
 
     def __call__(self, driver: Any) -> None:
         v = float(driver.cartesian_controller.rate.trajectory.velocity[2]) if driver.mode.value == "cartesian" else 0.0
@@ -95,6 +95,8 @@ class Recorder:
         ahead = (now - self._origin[0]) - (time.monotonic() - self._origin[1])
         if ahead > 0:
             time.sleep(ahead)
+        elif ahead < 0:  # behind: lag is not banked, or the driver would run ahead of the console later
+            self._origin = (now, time.monotonic())
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self.lock:

@@ -30,7 +30,7 @@ INSIDE_VM_ENV = "TITAN_HIL_INSIDE_VM"
 
 TIMEOUT_ENV = "TITAN_HIL_TIMEOUT"
 KERNEL_ENV = "TITAN_HIL_KERNEL"
-DEFAULT_TIMEOUT_S = 20 * 60.0
+DEFAULT_TIMEOUT_S = 50 * 60.0
 LOCK_PATH = Path("/tmp/titan-hil-vm.lock")
 """One HIL VM at a time per machine: a second session waits for the first (they share few cores)."""
 
@@ -141,7 +141,11 @@ def _pick_kernel(reasons: list[str]) -> tuple[Path | None, str]:
 
 
 def timeout_s() -> float:
-    """The hard wall-clock limit of one VM run, from TITAN_HIL_TIMEOUT (seconds) or 20 min."""
+    """The hard wall-clock limit of one VM run, from TITAN_HIL_TIMEOUT (seconds) or 50 min.
+
+    The limit is there to end a hung guest, not to time the tests: the emulated VM's speed follows the host's
+    load (booted in 17 s on one day, 55 s on another, the hand-controller pair 5 min and over 20 min).
+    """
     raw = os.environ.get(TIMEOUT_ENV)
     if not raw:
         return DEFAULT_TIMEOUT_S
