@@ -2,15 +2,17 @@
 
 A python-evdev ``UInput`` device with the axes and buttons of a SpaceMouse, and one of a gamepad, is read by
 the console (``console.input``) like any evdev device; the console sends its rates on the driver's local
-control socket. The station runs in lockstep in this process, never ahead of the wall clock (:class:`Recorder`),
-so rates, stop times and expiry are measured on the driver's clock. Skipped with the reason where
+control socket. The station runs in lockstep in this process, at most at real time and at the console's pace
+(:class:`Recorder`), so rates, stop times and expiry are measured on the driver's clock. Skipped with the reason where
 /dev/uinput cannot be had; under CI=true that is a failure (the VM loads uinput).
 """
 
 from __future__ import annotations
 
 import contextlib
+import math
 import os
+import select
 import shutil
 import tempfile
 import threading
@@ -69,24 +71,36 @@ def _device(evdev: Any, kind: str) -> tuple[Any, dict[str, Any]]:
     return ui, {"axis": (e.EV_ABS, e.ABS_RY, -32767), "deadman": e.BTN_TR, "spec": ui.device.path}
 
 
+CONSOLE_LEAD_S = 0.1
+"""Driver s a cartesian rate may age before the station waits for the console's next one: half the expiry."""
+CONSOLE_WAIT_S = 2.0
+"""Wall s the station waits for it; then it runs on (dead-man released, device unplugged) until one comes."""
+
+
 class Recorder:
     """(driver time, measured tool z, commanded Z rate of the virtual trajectory) every control cycle; and the
-    lockstep station held to at most real time.
+    lockstep station held to the console's pace.
 
-    The console reads the device and sends its rate at 50 Hz of wall time, and the driver's rate expiry (200 ms)
-    counts driver time: a lockstep driver that ran ahead of the wall clock saw the console's commands further
-    apart than they were, and let the rate expire between them (a gamepad measured 14.7 % slow once). Held to
-    the wall clock, driver time passes as on a real arm, and the thread sleeps (the console gets the
-    interpreter) whenever it is ahead.
+    The console reads the device and sends its rate at 50 Hz of wall time, in this process's interpreter, and
+    the driver's rate expiry (200 ms) counts driver time. A lockstep driver ahead of the wall clock saw the
+    console's commands further apart than they were (a gamepad measured 14.7 % slow once); on a loaded host the
+    emulated VM starves the console, and its commands come late even at real time. So after each cycle the
+    station runs no faster than the wall clock, and while a rate is commanded it waits (at most
+    :data:`CONSOLE_WAIT_S`) for the console's next command to be on the loop's command pipe once the last
+    one is :data:`CONSOLE_LEAD_S` old: the rate then expires only when the console stops sending.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, command_fd: int = -1) -> None:
         self.samples: list[tuple[float, float, float]] = []
         self.lock = threading.Lock()
+        self.command_fd = command_fd  # the telemetry side -> loop pipe (operator commands only)
+        self.console_waits = 0
         self._origin: tuple[float, float] | None = None  # (driver s, wall s) of the last cycle not ahead
+        self._gave_up_at = math.nan  # the command time after which no command came within CONSOLE_WAIT_S
 
     def __call__(self, driver: Any) -> None:
-        v = float(driver.cartesian_controller.rate.trajectory.velocity[2]) if driver.mode.value == "cartesian" else 0.0
+        cartesian = driver.mode.value == "cartesian"
+        v = float(driver.cartesian_controller.rate.trajectory.velocity[2]) if cartesian else 0.0
         now = driver.clock.now()
         with self.lock:
             self.samples.append((now, float(driver.tool_pose.position[2]), v))
@@ -97,6 +111,16 @@ class Recorder:
             time.sleep(ahead)
         elif ahead < 0:  # behind: lag is not banked, or the driver would run ahead of the console later
             self._origin = (now, time.monotonic())
+        if cartesian and self.command_fd >= 0:
+            self._wait_for_console(now, driver.cartesian_controller.rate.command_time)
+
+    def _wait_for_console(self, now: float, last_command: float) -> None:
+        if now - last_command <= CONSOLE_LEAD_S or last_command == self._gave_up_at:
+            return
+        self.console_waits += 1
+        if not select.select([self.command_fd], [], [], CONSOLE_WAIT_S)[0]:
+            self._gave_up_at = last_command
+        self._origin = None  # the wait is not driver time
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self.lock:
@@ -147,7 +171,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
     station = Station.create(
         cfg, in_process_sim=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"], control_socket=str(sock)
     )
-    rec = Recorder()
+    rec = Recorder(station.service.command_fd)  # only waited on, never read
     stop = threading.Event()
     thread = threading.Thread(target=station.run, args=(None, stop, rec), daemon=True)
     thread.start()
@@ -212,7 +236,8 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             f"{kind}: Z rate {rate * 1000:.2f} mm/s vs mapped {EXPECTED_RATE * 1000:.2f} mm/s "
             f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); commanded rate zero after dead-man release "
             f"{stop_deadman:.3f} s, after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); tool "
-            f"below 10 % of the rate after {tool_stop_deadman:.3f} s / {tool_stop_unplug:.3f} s; console: {log}"
+            f"below 10 % of the rate after {tool_stop_deadman:.3f} s / {tool_stop_unplug:.3f} s; the station waited "
+            f"for the console {rec.console_waits} times; console: {log}"
         )
         assert rate == pytest.approx(EXPECTED_RATE, rel=0.10)
         assert stop_deadman <= expiry

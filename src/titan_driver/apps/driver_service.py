@@ -158,6 +158,12 @@ class DriverService:
     def pid(self) -> int | None:
         return self.proc.pid if self.proc is not None else None
 
+    @property
+    def command_fd(self) -> int:
+        """The loop's end of the side -> loop pipe (operator commands only; -1 once closed): readable when a
+        command waits for the next cycle, which a lockstep test that paces the loop to a console can select on."""
+        return self._in
+
     # the link ----------------------------------------------------------------------------------
     def _write(self, data: bytes) -> bool:
         if self._out < 0 or self.side_lost is not None:

@@ -80,6 +80,11 @@ class RateCommand:
     def trajectory(self) -> VirtualTrajectory:
         return self._traj
 
+    @property
+    def command_time(self) -> float:
+        """When (s, the ``t`` given) the last accepted command arrived; -inf before any or after a reset."""
+        return self._t_cmd
+
     def reset(self, position: VectorLike = 0.0) -> None:
         """Place ``x_v`` at ``position`` at rest (e.g. the measured pose at start-up) and drop the command."""
         self._traj.position[:] = as_dof_vector(position, "virtual trajectory position", allow_negative=True)
