@@ -184,11 +184,17 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             time.sleep(0.05)
         client = open_control_client(sock)
         kind_, body = command_payload(ModeCommand("cartesian"))
-        client.put(ArmKeys("arm0").cmd(kind_), body)
         deadline = time.monotonic() + 600
         while d.mode.value != "cartesian":
             assert time.monotonic() < deadline, "no cartesian mode"
-            time.sleep(0.05)
+            # again each second until taken: a put before the telemetry side's subscription has reached this
+            # new session is lost, and in the emulated VM on a loaded host that took longer than the loop's
+            # start (the only put of a run was lost twice: no cartesian mode in 600 s)
+            client.put(ArmKeys("arm0").cmd(kind_), body)
+            for _ in range(20):
+                if d.mode.value == "cartesian":
+                    break
+                time.sleep(0.05)
         client.close()
         messages: list[str] = []
         hand = HandController(spec["spec"])
