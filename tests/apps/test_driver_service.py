@@ -277,3 +277,31 @@ def test_reports_go_to_the_side_in_parts_and_the_loop_never_writes_one_while_the
                 with contextlib.suppress(OSError):
                     os.close(fd)
         station.close()
+
+
+def test_command_fd_is_readable_exactly_while_an_operator_command_waits_for_the_loop(tmp_path: Path) -> None:
+    """A lockstep test paces its loop to a console by waiting on this pipe (tests/hil, hand controllers)."""
+    import select
+
+    sock = tmp_path / "titan-arm0.sock"
+    station = Station.create(
+        load_config(), in_process_sim=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"],
+        control_socket=str(sock),
+    )  # fmt: skip
+    try:
+        fd = station.service.command_fd
+        assert fd >= 0 and not select.select([fd], [], [], 0.5)[0]  # nothing sent, nothing waiting
+        client = open_control_client(sock)
+        try:
+            kind, body = command_payload(FreezeCommand())
+            deadline = time.monotonic() + 20
+            while not select.select([fd], [], [], 0.5)[0]:  # put again: the first may precede the subscription
+                assert time.monotonic() < deadline, "the command never reached the loop's pipe"
+                client.put(KEYS.cmd(kind), body)
+        finally:
+            client.close()
+        station.service.on_cycle(station.driver)  # the loop takes it at the end of a cycle
+        assert not select.select([fd], [], [], 0.0)[0]
+    finally:
+        station.close()
+    assert station.service.command_fd == -1

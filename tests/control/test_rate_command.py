@@ -86,3 +86,15 @@ def test_bounds_stop_without_windup_and_accel_limit():
         v.append(slew.step(n * T).velocity[0])
     assert v[0] == pytest.approx(0.01) and v[-1] == pytest.approx(0.1)
     assert np.diff(v).max() <= 0.5 * T + 1e-12
+
+
+def test_command_time_is_the_last_accepted_command_and_a_rejected_one_leaves_it():
+    rc = RateCommand(LIMITS, T)
+    assert rc.command_time == -np.inf
+    rc.command(1.5, [0, 0, 0.01, 0, 0, 0])
+    assert rc.command_time == 1.5
+    with pytest.raises(CommandRejected):
+        rc.command(2.0, [0, 0, 1e3, 0, 0, 0])  # beyond the limit: not taken
+    assert rc.command_time == 1.5
+    rc.reset()
+    assert rc.command_time == -np.inf
