@@ -10,7 +10,6 @@ control socket. The station runs in lockstep in this process, at most at real ti
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import select
 import shutil
@@ -73,8 +72,9 @@ def _device(evdev: Any, kind: str) -> tuple[Any, dict[str, Any]]:
 
 CONSOLE_LEAD_S = 0.1
 """Driver s a cartesian rate may age before the station waits for the console's next one: half the expiry."""
-CONSOLE_WAIT_S = 2.0
-"""Wall s the station waits for it; then it runs on (dead-man released, device unplugged) until one comes."""
+CONSOLE_WAIT_S = 0.1
+"""Wall s the station waits for it per cycle, until the rate has expired. Short: the loop's telemetry must keep
+flowing, or the console sees its link stale (0.5 s), freezes the arm and rates stop for good (a 2-s wait did)."""
 
 
 class Recorder:
@@ -85,9 +85,10 @@ class Recorder:
     the driver's rate expiry (200 ms) counts driver time. A lockstep driver ahead of the wall clock saw the
     console's commands further apart than they were (a gamepad measured 14.7 % slow once); on a loaded host the
     emulated VM starves the console, and its commands come late even at real time. So after each cycle the
-    station runs no faster than the wall clock, and while a rate is commanded it waits (at most
-    :data:`CONSOLE_WAIT_S`) for the console's next command to be on the loop's command pipe once the last
-    one is :data:`CONSOLE_LEAD_S` old: the rate then expires only when the console stops sending.
+    station runs no faster than the wall clock, and once the last rate is :data:`CONSOLE_LEAD_S` old, until it
+    has expired, each cycle waits up to :data:`CONSOLE_WAIT_S` for the console's next command to be on the
+    loop's command pipe: a console late by up to about 0.5 s keeps its rate; one that stopped sending
+    (dead-man released, device unplugged) sees it expire within 0.5 s of wall time.
     """
 
     def __init__(self, command_fd: int = -1) -> None:
@@ -96,7 +97,6 @@ class Recorder:
         self.command_fd = command_fd  # the telemetry side -> loop pipe (operator commands only)
         self.console_waits = 0
         self._origin: tuple[float, float] | None = None  # (driver s, wall s) of the last cycle not ahead
-        self._gave_up_at = math.nan  # the command time after which no command came within CONSOLE_WAIT_S
 
     def __call__(self, driver: Any) -> None:
         cartesian = driver.mode.value == "cartesian"
@@ -112,15 +112,11 @@ class Recorder:
         elif ahead < 0:  # behind: lag is not banked, or the driver would run ahead of the console later
             self._origin = (now, time.monotonic())
         if cartesian and self.command_fd >= 0:
-            self._wait_for_console(now, driver.cartesian_controller.rate.command_time)
-
-    def _wait_for_console(self, now: float, last_command: float) -> None:
-        if now - last_command <= CONSOLE_LEAD_S or last_command == self._gave_up_at:
-            return
-        self.console_waits += 1
-        if not select.select([self.command_fd], [], [], CONSOLE_WAIT_S)[0]:
-            self._gave_up_at = last_command
-        self._origin = None  # the wait is not driver time
+            rate = driver.cartesian_controller.rate
+            if CONSOLE_LEAD_S < now - rate.command_time <= rate.expiry:
+                self.console_waits += 1
+                select.select([self.command_fd], [], [], CONSOLE_WAIT_S)
+                self._origin = None  # the wait is not driver time
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         with self.lock:
