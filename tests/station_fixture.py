@@ -110,6 +110,29 @@ def station_process(
         log.close()
 
 
+def put_until(
+    sock: Path, command: Any, done: Callable[[], Any], timeout: float = 20.0, what: str = "the command taken"
+) -> None:
+    """Put ``command`` on the control socket again each second until ``done()``: a put on a session opened a
+    moment ago is lost while the telemetry side's subscription has not reached it (seen in the emulated VM on a
+    loaded host: the only put of a run lost twice)."""
+    client = open_control_client(sock)
+    kind, body = command_payload(command)
+    deadline = time.monotonic() + timeout
+    try:
+        while True:
+            client.put(ArmKeys("arm0").cmd(kind), body)
+            next_put = time.monotonic() + 1.0
+            while time.monotonic() < next_put:
+                if done():
+                    return
+                if time.monotonic() > deadline:
+                    raise AssertionError(f"timed out waiting for {what}")
+                time.sleep(0.05)
+    finally:
+        client.close()
+
+
 def put_command(sock: Path, command: Any) -> None:
     """One command on the control socket, as a console sends it."""
     client = open_control_client(sock)

@@ -22,7 +22,15 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from tests.station_fixture import RunningStation, alive, free_port, put_command, station_process, wait_for
+from tests.station_fixture import (
+    RunningStation,
+    alive,
+    free_port,
+    put_command,
+    put_until,
+    station_process,
+    wait_for,
+)
 from titan_driver.apps.driver_service import DriverService
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ServiceSettings, link
@@ -291,15 +299,7 @@ def test_command_fd_is_readable_exactly_while_an_operator_command_waits_for_the_
     try:
         fd = station.service.command_fd
         assert fd >= 0 and not select.select([fd], [], [], 0.5)[0]  # nothing sent, nothing waiting
-        client = open_control_client(sock)
-        try:
-            kind, body = command_payload(FreezeCommand())
-            deadline = time.monotonic() + 20
-            while not select.select([fd], [], [], 0.5)[0]:  # put again: the first may precede the subscription
-                assert time.monotonic() < deadline, "the command never reached the loop's pipe"
-                client.put(KEYS.cmd(kind), body)
-        finally:
-            client.close()
+        put_until(sock, FreezeCommand(), lambda: select.select([fd], [], [], 0.0)[0], 20, "the loop's pipe")
         station.service.on_cycle(station.driver)  # the loop takes it at the end of a cycle
         assert not select.select([fd], [], [], 0.0)[0]
     finally:

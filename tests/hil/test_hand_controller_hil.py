@@ -27,10 +27,8 @@ from console.client import control_client_factory
 from console.input.device import HandController
 from console.settings import ConsoleSettings
 from titan_driver.apps.station import Station
-from titan_driver.apps.telemetry import ArmKeys, ModeCommand
+from titan_driver.apps.telemetry import ModeCommand
 from titan_driver.config import load_config
-from titan_driver.wire.commands import command_payload
-from titan_driver.wire.endpoints import open_control_client
 
 pytestmark = pytest.mark.hil
 
@@ -158,7 +156,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
     kind: str, tmp_path: Path
 ) -> None:
     evdev = _uinput_or_skip()
-    from tests.station_fixture import free_port
+    from tests.station_fixture import free_port, put_until
 
     cfg = load_config()
     # Not under tmp_path: in the VM that is a 9p share, where a unix socket cannot be created.
@@ -178,20 +176,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
         while d.mode.value != "hold":
             assert time.monotonic() < deadline, "the driver never came up"
             time.sleep(0.05)
-        client = open_control_client(sock)
-        kind_, body = command_payload(ModeCommand("cartesian"))
-        deadline = time.monotonic() + 600
-        while d.mode.value != "cartesian":
-            assert time.monotonic() < deadline, "no cartesian mode"
-            # again each second until taken: a put before the telemetry side's subscription has reached this
-            # new session is lost, and in the emulated VM on a loaded host that took longer than the loop's
-            # start (the only put of a run was lost twice: no cartesian mode in 600 s)
-            client.put(ArmKeys("arm0").cmd(kind_), body)
-            for _ in range(20):
-                if d.mode.value == "cartesian":
-                    break
-                time.sleep(0.05)
-        client.close()
+        put_until(sock, ModeCommand("cartesian"), lambda: d.mode.value == "cartesian", 600, "cartesian mode")
         messages: list[str] = []
         hand = HandController(spec["spec"])
         assert hand.device is not None, f"the console did not find the {kind}"
