@@ -165,7 +165,9 @@ def check_accounting(result: FloodResult, per_id: int) -> None:
             assert got + result.jr3_reboots >= (1 - slack) * per_id, (name, got, result.jr3_reboots)
         elif name == "jr3_ack":
             assert got >= (1 - slack - 2 * 2 / 9 / 128) * per_id, (name, got)
-    assert result.emcy_events >= len(NODES) * per_id  # every random EMCY (8 bytes) is one, and reported
+    emcy_lost = sum(result.lost_on_bus.get(f"emcy[{n}]", 0) for n in NODES)
+    # every random EMCY (8 bytes) that reached the driver is one, and reported
+    assert result.emcy_events + emcy_lost >= len(NODES) * per_id, (result.emcy_events, emcy_lost)
     for reason in GATE_REASONS:
         assert result.rejected.get(reason, 0) > 0, (reason, result.rejected)
 
