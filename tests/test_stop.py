@@ -39,3 +39,47 @@ def test_a_waiting_thread_wakes_when_it_is_set() -> None:
     waiter.join(timeout=2.0)
     assert woke and woke[0] - t0 < 1.0, "the waiter did not wake at the set"
     assert stop.is_set() and stop.wait(0.0)
+
+
+ORPHAN = """
+import subprocess, sys
+child = subprocess.Popen([sys.executable, "-c", '''
+import sys, time
+from titan_driver.stop import die_with_parent
+print("set" if die_with_parent() else "not set", flush=True)
+time.sleep(30)
+'''], stdout=sys.stdout)
+print(child.pid, flush=True)
+__import__("time").sleep(30)
+"""
+
+
+def test_a_child_that_asked_to_die_with_its_parent_is_gone_soon_after_the_parent_is_killed() -> None:
+    parent = subprocess.Popen([sys.executable, "-c", ORPHAN], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        child_pid = int(parent.stdout.readline())
+        assert parent.stdout.readline().strip() == "set", "PR_SET_PDEATHSIG was not set"
+        parent.kill()
+        parent.wait(timeout=5)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline and _alive(child_pid):
+            time.sleep(0.02)
+        assert not _alive(child_pid), "the child outlived its killed parent by 3 s"
+    finally:
+        parent.kill()
+
+
+def test_the_telemetry_side_starts_without_python_can() -> None:
+    """The side has no bus: importing python-can for it would cost each station start 10-20 s in the HIL VM."""
+    code = "import sys, titan_driver.apps.telemetry.side; print(sorted({m.split('.')[0] for m in sys.modules}))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
+    assert "'can'" not in out.stdout, out.stdout
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has died (its reaper is init)
+    except FileNotFoundError:
+        return False

@@ -6,6 +6,10 @@ handler's ``set`` when SIGTERM from a parent and SIGTERM from PR_SET_PDEATHSIG c
 itself forever: the CAN hub of ``titan demo`` hung so in one closing of three
 (tests/apps/test_demo_e2e.py). :class:`StopFlag` sets a plain attribute and writes a byte to a pipe, both
 safe in a handler; ``wait`` sleeps on the pipe.
+
+:func:`die_with_parent` is the other way a station's child learns to stop. It lives here, below the transport,
+so that a child that has no bus (the telemetry side) does not import python-can for it: an import that costs
+0.15 s here and 10-20 s in the emulated HIL VM, where every process of a station starts from 9p.
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import contextlib
 import os
 import select
 import signal
+import sys
 from collections.abc import Iterable
 
 
@@ -49,3 +54,23 @@ class StopFlag:
         for sig in signals:
             signal.signal(sig, lambda *_: self.set())
         return self
+
+
+def die_with_parent(sig: int = signal.SIGTERM) -> bool:
+    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux PR_SET_PDEATHSIG).
+
+    True if set. Children of a station call it first thing, so that a killed parent never leaves them behind.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        if libc.prctl(pr_set_pdeathsig, sig, 0, 0, 0) != 0:
+            return False
+    except (OSError, AttributeError):
+        return False
+    # the parent may have died before prctl: then we are already orphaned
+    return os.getppid() != 1

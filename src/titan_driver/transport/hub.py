@@ -36,7 +36,7 @@ import time
 from typing import Any
 
 from titan_driver.errors import BusError
-from titan_driver.stop import StopFlag
+from titan_driver.stop import StopFlag, die_with_parent
 from titan_driver.transport.unixbus import MAX_MESSAGE
 
 HOST = "127.0.0.1"
@@ -46,26 +46,6 @@ def free_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
         s.bind((HOST, 0))
         return int(s.getsockname()[1])
-
-
-def die_with_parent(sig: int = signal.SIGTERM) -> bool:
-    """Ask the kernel to send ``sig`` to this process when its parent dies (Linux PR_SET_PDEATHSIG).
-
-    True if set. Children of a station call it first thing, so that a killed parent never leaves them behind.
-    """
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        pr_set_pdeathsig = 1
-        if libc.prctl(pr_set_pdeathsig, sig, 0, 0, 0) != 0:
-            return False
-    except (OSError, AttributeError):
-        return False
-    # the parent may have died before prctl: then we are already orphaned
-    return os.getppid() != 1
 
 
 STATS_QUERY = b"?"

@@ -31,8 +31,7 @@ from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import TelemetryService
 from titan_driver.arm import TitanKinematics, from_arm_config
 from titan_driver.arm.pose import rotation_to_rpy
-from titan_driver.stop import StopFlag
-from titan_driver.transport.hub import die_with_parent
+from titan_driver.stop import StopFlag, die_with_parent
 from titan_driver.wire import payloads
 from titan_driver.wire.snapshot import StationSnapshot
 

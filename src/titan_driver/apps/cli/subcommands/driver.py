@@ -131,7 +131,7 @@ def _run(args: argparse.Namespace) -> int:
     from titan_driver.apps.station import Station
 
     if args.with_parent:
-        from titan_driver.transport.hub import die_with_parent
+        from titan_driver.stop import die_with_parent
 
         die_with_parent()
     config = config_from_args(args)

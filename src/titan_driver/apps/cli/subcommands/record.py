@@ -56,7 +56,7 @@ def _run(args: argparse.Namespace) -> int:
     from titan_driver.transport.bus import resolve_bus
 
     if args.with_parent:
-        from titan_driver.transport.hub import die_with_parent
+        from titan_driver.stop import die_with_parent
 
         die_with_parent()  # SIGTERM when the parent dies: the handler below closes the files as on any stop
     config = config_from_args(args)

@@ -54,7 +54,7 @@ def _run(args: argparse.Namespace) -> int:
     from titan_driver.transport.bus import open_bus
 
     if args.with_parent:
-        from titan_driver.transport.hub import die_with_parent
+        from titan_driver.stop import die_with_parent
 
         die_with_parent()
     from titan_driver.control.loop import fifo
