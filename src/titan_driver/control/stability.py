@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from titan_driver.control.roots import brentq
 from titan_driver.errors import StabilityError
 
 __all__ = [
@@ -226,8 +227,6 @@ def _first_branch(
 
     def edge(inside: float, outside: float) -> float:
         fn = k_of if k_of(outside) <= 0 else b_of
-        from scipy.optimize import brentq  # imported here: scipy costs ~0.7 s at start-up
-
         return float(brentq(fn, min(inside, outside), max(inside, outside), xtol=1e-14, rtol=1e-14))
 
     lo = grid[first] if first == 0 else edge(grid[first], grid[first - 1])
@@ -375,7 +374,7 @@ def classify_position(model: PositionLoopModel, j: float, k: float, b: float) ->
     for i in np.flatnonzero(np.sign(g[:-1]) != np.sign(g[1:])):
         if not (np.isfinite(g[i]) and np.isfinite(g[i + 1])):
             continue
-        wc = float(_brentq()(lambda w: float(log_gain(np.array([w]))[0]), grid[i], grid[i + 1], xtol=1e-13, rtol=1e-13))
+        wc = float(brentq(lambda w: float(log_gain(np.array([w]))[0]), grid[i], grid[i + 1], xtol=1e-13, rtol=1e-13))
         crossings.append((wc, _phase_position(model, j, k, b, wc)))
     return _verdict(crossings, stable_without=bool(np.all(g < 0)))
 
@@ -407,10 +406,3 @@ def classify(model: LoopModel, j: float, k: float, b: float) -> PointVerdict:
     if isinstance(model, PositionLoopModel):
         return classify_position(model, j, k, b)
     return classify_torque(model, j, k, b)
-
-
-def _brentq():  # type: ignore[no-untyped-def]
-    """scipy's root finder, imported on first use (scipy costs ~0.7 s at start-up)."""
-    from scipy.optimize import brentq
-
-    return brentq
