@@ -305,3 +305,50 @@ def test_command_fd_is_readable_exactly_while_an_operator_command_waits_for_the_
     finally:
         station.close()
     assert station.service.command_fd == -1
+
+
+def _children() -> set[int]:
+    """This process's child pids (Linux /proc)."""
+    pids: set[int] = set()
+    for task in Path(f"/proc/{os.getpid()}/task").iterdir():
+        pids.update(int(p) for p in (task / "children").read_text().split())
+    return pids
+
+
+def test_the_driver_listens_before_the_simulator_and_the_telemetry_side_start(tmp_path: Path) -> None:
+    """A device that powers on once the driver says it listens is heard from its boot-up on (the HIL tests start
+    the simulator then, while the telemetry side is still starting: a minute of the emulated VM's time)."""
+    seen: dict[str, object] = {}
+
+    def on_open(spec: object) -> None:
+        seen["spec"], seen["children"] = spec, _children()
+
+    station = Station.create(
+        load_config(), sim_process=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"],
+        control_socket=str(tmp_path / "titan-arm0.sock"), on_open=on_open,
+    )  # fmt: skip
+    try:
+        pids = station.pids
+        assert seen["spec"] == station.bus_spec
+        assert pids["sim"] and pids["telemetry"] and pids["sim"] in _children() and pids["telemetry"] in _children()
+        assert pids["sim"] not in seen["children"] and pids["telemetry"] not in seen["children"]
+        for _ in range(200):  # and it hears the simulator's boot-ups: every node operational, the JR3 ready
+            station.driver.cycle()
+            if station.driver.mode.value == "hold":
+                break
+        assert station.driver.mode.value == "hold", station.driver.status()["mode"]
+        assert sum(1 for e in station.driver.events if e.kind == "node_boot") == 3
+    finally:
+        station.close()
+
+
+def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
+    out = subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--lockstep", "--no-zenoh",
+         "--duration", "0.2"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    lines = out.stderr.splitlines()
+    listening = [i for i, line in enumerate(lines) if line.startswith("titan driver: listening on ")]
+    on = [i for i, line in enumerate(lines) if line.startswith("titan driver: on ")]
+    assert out.returncode == 0 and listening and on and listening[0] < on[0], out.stderr

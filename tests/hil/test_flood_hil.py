@@ -122,7 +122,7 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
         station = FloodStation(group, lockstep, report, capture, sock, endpoint, driver.log_path)
         telemetry = threading.Thread(target=_watch_status, args=(station,), daemon=True)
         try:
-            wait_for(lambda: "titan driver: on" in driver.read_log(), what="the driver to open the bus")
+            wait_for(lambda: "titan driver: listening on" in driver.read_log(), what="the driver to open the bus")
             group([*TITAN, "sim", "--bus", "socketcan:vcan0", *timing], name="sim")
             # In real time in the VM the station also faults on its own (issue 9): reaching the mode once is
             # the start condition; the setpoint checks hold in whatever mode the flood leaves it.

@@ -81,7 +81,7 @@ def station(tmp_path_factory: pytest.TempPathFactory) -> Iterator[HilStation]:
         name="driver",
     )  # fmt: skip
     # The sim powers on after the driver is on the bus, so that the driver sees the boot-up messages.
-    wait_for(lambda: "titan driver: on" in driver.read_log(), what="the driver to open the bus")
+    wait_for(lambda: "titan driver: listening on" in driver.read_log(), what="the driver to open the bus")
     sim = spawn_module(sim_argv("vcan0", "--config", str(overlay), "--report", str(sim_report)), name="sim")
     try:
         yield HilStation(spawn_module, "vcan0", overlay, sim, driver, sim_report, driver_report, press_q)

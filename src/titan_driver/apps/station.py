@@ -117,8 +117,11 @@ class Station:
         control_socket: str | None = None,
         report: str | None = None,
         on_bus: Callable[[BusSpec], None] | None = None,
+        on_open: Callable[[BusSpec], None] | None = None,
     ) -> Station:
-        """``on_bus`` is called with the chosen bus before anything joins it (a recorder's listener)."""
+        """``on_bus`` is called with the chosen bus before anything joins it (a recorder's listener);
+        ``on_open`` once the driver listens on it, before the simulator and the telemetry side start (a
+        device that powers on from then is heard from its boot-up on, while the side is still starting)."""
         hub = None
         if in_process_sim:
             # The embedded default: python-can's virtual bus, one channel per station.
@@ -136,6 +139,8 @@ class Station:
             stop_child(hub)
             raise
         try:
+            if on_open is not None:
+                on_open(spec)
             if in_process_sim:
                 from sim_device.station import SimulatedStation
 

@@ -168,6 +168,7 @@ def _run(args: argparse.Namespace) -> int:
             control_socket=args.control_socket,
             report=str(args.report) if args.report else None,
             on_bus=on_bus,
+            on_open=lambda spec: print(f"titan driver: listening on {spec}", file=sys.stderr, flush=True),
         )
     except BaseException:
         for child in recorder:
