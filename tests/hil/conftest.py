@@ -220,6 +220,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
             f"HIL: ran {n} tests on vcan0 inside a virtme-ng VM (kernel {state.tools.kernel_version}) "
             f"in {run.wall_s:.1f} s ({boot}); guest log {run.log_path}"
         )
+        if run.bytecode_error:
+            line += f"\nHIL: no project bytecode written before the boot (slower imports): {run.bytecode_error}"
         if run.error:
             line += f"\nHIL: VM run FAILED: {run.error}"
     else:

@@ -65,6 +65,8 @@ class VmRun:
     pytest_exit: int | None = None
     vng_exit: int | None = None
     timed_out: bool = False
+    bytecode_error: str | None = None
+    """Why the project's bytecode could not be written before the boot (slower imports in the guest), or None."""
     error: str | None = None
 
 
@@ -202,6 +204,25 @@ def vng_argv(tools: VmTools, workdir: Path, script: Path) -> list[str]:
     ]  # fmt: skip
 
 
+BYTECODE_DIRS = ("src", "sim_device", "tests", "benchmarks")
+"""The project's own sources, compiled on the host before the VM boots. The guest cannot write bytecode (its
+root is the host's, read-only) and these machines set PYTHONDONTWRITEBYTECODE, so without this every process
+in the guest compiled every project module again: measured in the VM, importing the telemetry side took 70 s
+without bytecode and 37-45 s with it, the driver's modules 98 s and 54 s (on the host: 1 s to compile all)."""
+
+
+def compile_bytecode(python: str, rootdir: Path) -> str | None:
+    """Write the project's bytecode (``__pycache__``, ignored by git); None, or why not (the run goes on)."""
+    dirs = [str(rootdir / d) for d in BYTECODE_DIRS if (rootdir / d).is_dir()]
+    try:
+        done = subprocess.run(
+            [python, "-m", "compileall", "-q", "-j", "0", *dirs], capture_output=True, text=True, timeout=300
+        )
+    except (OSError, subprocess.TimeoutExpired) as exc:
+        return f"compileall did not run: {exc}"
+    return None if done.returncode == 0 else f"compileall exited {done.returncode}: {done.stdout[-500:]}"
+
+
 def run_pytest_in_vm(
     tools: VmTools,
     nodeids: list[str],
@@ -217,6 +238,7 @@ def run_pytest_in_vm(
     script.write_text(guest_script(nodeids, python=python, rootdir=rootdir, workdir=workdir))
     run = VmRun(log_path=workdir / "vm.log", junit_path=workdir / "junit.xml")
     run.junit_path.unlink(missing_ok=True)
+    run.bytecode_error = compile_bytecode(python, rootdir)
     env = dict(os.environ)
     env["PATH"] = f"{tools.vng.parent}{os.pathsep}{env.get('PATH', '')}"  # vng runs virtme-run from PATH
     env.pop(INSIDE_VM_ENV, None)
