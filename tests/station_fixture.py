@@ -131,15 +131,3 @@ def put_until(
                 time.sleep(0.05)
     finally:
         client.close()
-
-
-def put_command(sock: Path, command: Any) -> None:
-    """One command on the control socket, as a console sends it."""
-    client = open_control_client(sock)
-    try:
-        time.sleep(0.3)
-        kind, body = command_payload(command)
-        client.put(ArmKeys("arm0").cmd(kind), body)
-        time.sleep(0.1)
-    finally:
-        client.close()

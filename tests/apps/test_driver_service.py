@@ -26,7 +26,6 @@ from tests.station_fixture import (
     RunningStation,
     alive,
     free_port,
-    put_command,
     put_until,
     station_process,
     wait_for,
@@ -108,10 +107,8 @@ def test_remote_command_moves_nothing_and_is_recorded(station) -> None:
 
 
 def test_local_console_freezes_and_releases(station) -> None:
-    put_command(station.socket, FreezeCommand())
-    wait_for(lambda: station.report().get("mode") == "frozen", what="the freeze")
-    put_command(station.socket, ReleaseCommand())
-    wait_for(lambda: station.report().get("mode") == "hold", what="the release")
+    put_until(station.socket, FreezeCommand(), lambda: station.report().get("mode") == "frozen", what="the freeze")
+    put_until(station.socket, ReleaseCommand(), lambda: station.report().get("mode") == "hold", what="the release")
 
 
 # --- kill one process of the station: the others end in a safe, reported state -------------------
