@@ -58,8 +58,9 @@ def test_a_child_that_asked_to_die_with_its_parent_is_gone_soon_after_the_parent
     parent = subprocess.Popen([sys.executable, "-c", ORPHAN], stdout=subprocess.PIPE, text=True)
     try:
         assert parent.stdout is not None
-        child_pid = int(parent.stdout.readline())
-        assert parent.stdout.readline().strip() == "set", "PR_SET_PDEATHSIG was not set"
+        lines = sorted(parent.stdout.readline().strip() for _ in range(2))  # the pid, and the child's "set"
+        assert lines[1] == "set", f"PR_SET_PDEATHSIG was not set: {lines}"
+        child_pid = int(lines[0])
         parent.kill()
         parent.wait(timeout=5)
         deadline = time.monotonic() + 3.0

@@ -9,7 +9,7 @@ safe in a handler; ``wait`` sleeps on the pipe.
 
 :func:`die_with_parent` is the other way a station's child learns to stop. It lives here, below the transport,
 so that a child that has no bus (the telemetry side) does not import python-can for it: an import that costs
-0.15 s here and 10-20 s in the emulated HIL VM, where every process of a station starts from 9p.
+0.15 s here and 10-20 s in the emulated HIL VM, which starts a process about a hundred times slower.
 """
 
 from __future__ import annotations
