@@ -61,8 +61,19 @@ def station_bus(
     return BusSpec(spec.interface, spec.channel, spec.bitrate, "no vcan0: a unix-socket CAN hub"), hub
 
 
+HUB_BELOW = 5
+"""SCHED_FIFO levels under the loop's of the station's other processes. The hub relays while the loop waits for
+the nodes. The telemetry side is above the simulator: the two share a CPU once the loop is pinned, the side's
+work is a short burst after each cycle, while the simulator computes its physics in 1-ms chunks (30 % of a CPU).
+With the simulator above the side, the side's burst waited behind a chunk: telemetry stamp -> receipt p50
+2.67-3.12 ms at 50 Hz and 2.43-2.84 ms at 500 Hz; with the side above, 1.51-1.94 and 1.44-1.77 ms, the loop's
+misses alike (README, realtime benchmark). A real arm has no simulator on that CPU."""
+TELEMETRY_BELOW = 10
+SIM_BELOW = 20
+
+
 def helper_priority(loop_priority: int | None, below: int) -> int | None:
-    """The SCHED_FIFO priority of a stand-in for hardware (sim, hub): ``below`` under the loop's."""
+    """The SCHED_FIFO priority of another process of the station (hub, side, sim): ``below`` under the loop's."""
     return max(1, loop_priority - below) if loop_priority else None
 
 
@@ -127,7 +138,7 @@ class Station:
             # The embedded default: python-can's virtual bus, one channel per station.
             spec = BusSpec("virtual", f"titan-{uuid.uuid4().hex[:8]}", int(config.bus.bitrate), "in-process sim")
         elif sim_process:
-            spec, hub = station_bus(bus_argument, config, helper_priority(realtime_priority, 5))
+            spec, hub = station_bus(bus_argument, config, helper_priority(realtime_priority, HUB_BELOW))
         else:
             spec = resolve_bus(bus_argument, config.bus)
         try:
@@ -150,11 +161,10 @@ class Station:
                 )
                 station.sim_thread.start()
             elif sim_process:
-                station._spawn_sim(lockstep, rate, sim_log, sim_report, helper_priority(realtime_priority, 10))
+                station._spawn_sim(lockstep, rate, sim_log, sim_report, helper_priority(realtime_priority, SIM_BELOW))
             if zenoh:
-                station.service = _start_service(
-                    station, listen, connect, control_socket, report, helper_priority(realtime_priority, 20)
-                )
+                side_priority = helper_priority(realtime_priority, TELEMETRY_BELOW)
+                station.service = _start_service(station, listen, connect, control_socket, report, side_priority)
         except BaseException:
             station.close()
             raise

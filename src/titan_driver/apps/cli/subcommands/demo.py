@@ -105,7 +105,7 @@ def _signal_group(proc: subprocess.Popen[bytes], sig: int) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from titan_driver.apps.station import helper_priority, station_bus, write_resolved_config
+    from titan_driver.apps.station import HUB_BELOW, SIM_BELOW, helper_priority, station_bus, write_resolved_config
 
     config = config_from_args(args)
     workdir = Path(tempfile.mkdtemp(prefix="titan-demo-"))
@@ -125,7 +125,7 @@ def _run(args: argparse.Namespace) -> int:
     for sig in (signal.SIGHUP, signal.SIGTERM):
         signal.signal(sig, on_signal)
     try:
-        spec, hub = station_bus(args.bus, config, helper_priority(LOOP_PRIORITY, 5))
+        spec, hub = station_bus(args.bus, config, helper_priority(LOOP_PRIORITY, HUB_BELOW))
         names: list[str] = []
         if hub is not None:
             children.add(hub, HUB)
@@ -133,7 +133,7 @@ def _run(args: argparse.Namespace) -> int:
         print(f"titan demo: CAN bus {spec} ({spec.source})", file=sys.stderr, flush=True)
         common = ["--config", str(write_resolved_config(config, workdir))]
         sim_cmd = [*TITAN, "sim", "--bus", str(spec), "--with-parent", *common]
-        sim_cmd += ["--fifo-priority", str(helper_priority(LOOP_PRIORITY, 10))]
+        sim_cmd += ["--fifo-priority", str(helper_priority(LOOP_PRIORITY, SIM_BELOW))]
         driver_cmd = [*TITAN, "driver", "--bus", str(spec), "--with-parent", *common]
         driver_cmd += ["--control-socket", str(socket), "--start-mode", "cartesian"]
         if args.rate:
