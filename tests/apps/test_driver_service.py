@@ -351,9 +351,9 @@ def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
     assert out.returncode == 0 and listening and on and listening[0] < on[0], out.stderr
 
 
-def test_the_telemetry_side_runs_above_the_simulator_and_both_below_the_loop(tmp_path: Path) -> None:
-    """The side's short burst after each cycle must not wait behind the simulator's physics on their shared CPU
-    (telemetry p50 2.7-3.1 ms at 50 Hz that way, 1.5-1.9 ms this way)."""
+def test_the_simulator_runs_above_the_telemetry_side_and_both_below_the_loop(tmp_path: Path) -> None:
+    """The stand-in for hardware answers each SYNC before the side's telemetry work on their shared CPU: with the
+    side above, its report writing held the replies and the loop missed 271 periods in 30 s at 1 kHz."""
     station = Station.create(
         load_config(), sim_process=True, lockstep=True, realtime_priority=50, listen=[f"tcp/127.0.0.1:{free_port()}"],
         control_socket=str(tmp_path / "titan-arm0.sock"),
@@ -366,6 +366,6 @@ def test_the_telemetry_side_runs_above_the_simulator_and_both_below_the_loop(tmp
         if os.sched_getscheduler(pids["telemetry"]) != os.SCHED_FIFO:
             pytest.skip("SCHED_FIFO is not permitted here: the processes run SCHED_OTHER")
         side, sim = (os.sched_getparam(pids[k]).sched_priority for k in ("telemetry", "sim"))
-        assert 50 > side > sim > 0, (side, sim)
+        assert 50 > sim > side > 0, (side, sim)
     finally:
         station.close()

@@ -63,13 +63,13 @@ def station_bus(
 
 HUB_BELOW = 5
 """SCHED_FIFO levels under the loop's of the station's other processes. The hub relays while the loop waits for
-the nodes. The telemetry side is above the simulator: the two share a CPU once the loop is pinned, the side's
-work is a short burst after each cycle, while the simulator computes its physics in 1-ms chunks (30 % of a CPU).
-With the simulator above the side, the side's burst waited behind a chunk: telemetry stamp -> receipt p50
-2.67-3.12 ms at 50 Hz and 2.43-2.84 ms at 500 Hz; with the side above, 1.51-1.94 and 1.44-1.77 ms, the loop's
-misses alike (README, realtime benchmark). A real arm has no simulator on that CPU."""
-TELEMETRY_BELOW = 10
-SIM_BELOW = 20
+the nodes. The simulator and the telemetry side share a CPU once the loop is pinned, and which goes first is a
+trade (README, realtime benchmark, 2026-12-20): with the side above, telemetry stamp -> receipt p50 fell from
+2.7-3.1 to 1.5-2.1 ms at 50 Hz, but at 1 kHz the loop missed 271 periods in 30 s waiting for feedback (3 with the
+simulator above): the side's report (a JSON file, 1-10 ms) held the simulator's replies. The simulator stands in
+for hardware, which answers whatever this machine does, so it stays above."""
+SIM_BELOW = 10
+TELEMETRY_BELOW = 20
 
 
 def helper_priority(loop_priority: int | None, below: int) -> int | None:
