@@ -7,6 +7,7 @@ import sys
 import threading
 import time
 
+from tests.station_fixture import alive
 from titan_driver.stop import StopFlag
 
 CHILD = """
@@ -64,9 +65,9 @@ def test_a_child_that_asked_to_die_with_its_parent_is_gone_soon_after_the_parent
         parent.kill()
         parent.wait(timeout=5)
         deadline = time.monotonic() + 3.0
-        while time.monotonic() < deadline and _alive(child_pid):
+        while time.monotonic() < deadline and alive(child_pid):
             time.sleep(0.02)
-        assert not _alive(child_pid), "the child outlived its killed parent by 3 s"
+        assert not alive(child_pid), "the child outlived its killed parent by 3 s"
     finally:
         parent.kill()
 
@@ -76,11 +77,3 @@ def test_the_telemetry_side_starts_without_python_can() -> None:
     code = "import sys, titan_driver.apps.telemetry.side; print(sorted({m.split('.')[0] for m in sys.modules}))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=True)
     assert "'can'" not in out.stdout, out.stdout
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().split(")")[-1].split()[0] != "Z"  # a zombie has died (its reaper is init)
-    except FileNotFoundError:
-        return False

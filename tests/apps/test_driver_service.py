@@ -18,18 +18,12 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 import zenoh
 
-from tests.station_fixture import (
-    RunningStation,
-    alive,
-    free_port,
-    put_until,
-    station_process,
-    wait_for,
-)
+from tests.station_fixture import RunningStation, alive, free_port, put_until, station_process, wait_for
 from titan_driver.apps.driver_service import DriverService
 from titan_driver.apps.station import Station
 from titan_driver.apps.telemetry import ServiceSettings, link
@@ -312,6 +306,14 @@ def _children() -> set[int]:
     return pids
 
 
+def _sim_process_station(tmp_path: Path, **options: Any) -> Station:
+    """A lockstep station whose simulator is its own process, as ``titan driver --sim`` makes it."""
+    return Station.create(
+        load_config(), sim_process=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"],
+        control_socket=str(tmp_path / "titan-arm0.sock"), **options,
+    )  # fmt: skip
+
+
 def test_the_driver_listens_before_the_simulator_and_the_telemetry_side_start(tmp_path: Path) -> None:
     """A device that powers on once the driver says it listens is heard from its boot-up on (the HIL tests start
     the simulator then, while the telemetry side is still starting: a minute of the emulated VM's time)."""
@@ -320,10 +322,7 @@ def test_the_driver_listens_before_the_simulator_and_the_telemetry_side_start(tm
     def on_open(spec: object) -> None:
         seen["spec"], seen["children"] = spec, _children()
 
-    station = Station.create(
-        load_config(), sim_process=True, lockstep=True, listen=[f"tcp/127.0.0.1:{free_port()}"],
-        control_socket=str(tmp_path / "titan-arm0.sock"), on_open=on_open,
-    )  # fmt: skip
+    station = _sim_process_station(tmp_path, on_open=on_open)
     try:
         pids = station.pids
         assert seen["spec"] == station.bus_spec
@@ -354,10 +353,7 @@ def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
 def test_the_simulator_runs_above_the_telemetry_side_and_both_below_the_loop(tmp_path: Path) -> None:
     """The stand-in for hardware answers each SYNC before the side's telemetry work on their shared CPU: with the
     side above, its report writing held the replies and the loop missed 271 periods in 30 s at 1 kHz."""
-    station = Station.create(
-        load_config(), sim_process=True, lockstep=True, realtime_priority=50, listen=[f"tcp/127.0.0.1:{free_port()}"],
-        control_socket=str(tmp_path / "titan-arm0.sock"),
-    )  # fmt: skip
+    station = _sim_process_station(tmp_path, realtime_priority=50)
     try:
         pids = station.pids
         deadline = time.monotonic() + 60.0

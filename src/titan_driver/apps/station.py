@@ -61,13 +61,13 @@ def station_bus(
     return BusSpec(spec.interface, spec.channel, spec.bitrate, "no vcan0: a unix-socket CAN hub"), hub
 
 
+# SCHED_FIFO levels under the loop's of the station's other processes. The hub relays while the loop waits for
+# the nodes. The simulator and the telemetry side share a CPU once the loop is pinned, and which goes first is a
+# trade (README, realtime benchmark, 2026-12-20): with the side above, telemetry stamp -> receipt p50 fell from
+# 2.7-3.1 to 1.5-2.1 ms at 50 Hz, but at 1 kHz the loop missed 271 periods in 30 s waiting for feedback (3 with
+# the simulator above): the side's report (a JSON file, 1-10 ms) held the simulator's replies. The simulator
+# stands in for hardware, which answers whatever this machine does, so it stays above.
 HUB_BELOW = 5
-"""SCHED_FIFO levels under the loop's of the station's other processes. The hub relays while the loop waits for
-the nodes. The simulator and the telemetry side share a CPU once the loop is pinned, and which goes first is a
-trade (README, realtime benchmark, 2026-12-20): with the side above, telemetry stamp -> receipt p50 fell from
-2.7-3.1 to 1.5-2.1 ms at 50 Hz, but at 1 kHz the loop missed 271 periods in 30 s waiting for feedback (3 with the
-simulator above): the side's report (a JSON file, 1-10 ms) held the simulator's replies. The simulator stands in
-for hardware, which answers whatever this machine does, so it stays above."""
 SIM_BELOW = 10
 TELEMETRY_BELOW = 20
 
