@@ -162,6 +162,17 @@ def _expm2(a: np.ndarray) -> np.ndarray:
     return result
 
 
+def _edge(opening: float, dp: float, dp_t: float) -> tuple[float, float]:
+    """One metering edge's regularised orifice flow and its slope -dQ/dp (as :meth:`HydraulicJoints.step_vectorised`).
+
+    f(dp) = dp / sqrt(|dp| + dp_t), f' = (|dp|/2 + dp_t) / (|dp| + dp_t)^1.5.
+    """
+    ad = abs(dp)
+    den = ad + dp_t
+    r = 1.0 / math.sqrt(den)
+    return opening * dp * r, opening * (den - 0.5 * ad) * r / den
+
+
 class HydraulicJoints:
     """Six (or n) valve-controlled actuators advanced together in fixed sub-steps of ``dt``."""
 
@@ -197,6 +208,18 @@ class HydraulicJoints:
         wn = 2.0 * math.pi * col("valve_natural_freq_hz")
         self._a11, self._a12, self._a21, self._a22, self._b1, self._b2 = spool_zoh(wn, col("valve_damping"), self.dt)
         self.n = n
+        # The same constants per joint as Python floats, for :meth:`step` (see there).
+        per_joint = (self._a11, self._a12, self._a21, self._a22, self._b1, self._b2, col("valve_cv"))
+        per_joint += (
+            col("transition_pressure"),
+            self.ps,
+            self.pt,
+            self.displacement,
+            self._leak,
+            self._k2[:n],
+            self.p_max,
+        )
+        self._joint_constants = list(zip(*(a.tolist() for a in per_joint), strict=True))
         self.spool = np.zeros(n)
         """Normalised spool positions, [-1, 1]."""
         self.spool_rate = np.zeros(n)
@@ -224,7 +247,48 @@ class HydraulicJoints:
         self.p[self.n :] = np.clip(mid - 0.5 * dp, 0.0, self.p_max)
 
     def step(self, command: np.ndarray, w: np.ndarray) -> None:
-        """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``."""
+        """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``.
+
+        Joint by joint on Python floats: for six joints that is three times faster than the ~50 numpy
+        calls of :meth:`step_vectorised`, and the same IEEE operations in the same order, so the same
+        numbers to the bit (``tests/sim_device/test_hydraulics.py`` checks that). The simulator runs
+        this a thousand times per simulated second.
+        """
+        n = self.n
+        spool, spool_rate, p = self.spool.tolist(), self.spool_rate.tolist(), self.p.tolist()
+        p_new = p[:]
+        commands, speeds = np.asarray(command, dtype=float).tolist(), np.asarray(w, dtype=float).tolist()
+        for i, (c, wi, consts) in enumerate(zip(commands, speeds, self._joint_constants, strict=True)):
+            a11, a12, a21, a22, b1, b2, cv, dpt, ps, pt, d, leak_c, k, p_max = consts
+            x, v = spool[i], spool_rate[i]
+            x_new = a11 * x + a12 * v + b1 * c
+            v_new = a21 * x + a22 * v + b2 * c
+            if x_new > 1.0:  # the stroke limit: position clipped, velocity into the stop zeroed
+                x_new, v_new = 1.0, 0.0
+            elif x_new < -1.0:
+                x_new, v_new = -1.0, 0.0
+            spool[i], spool_rate[i] = x_new, v_new
+            # Metering edges: for x > 0, P->A and B->T open; for x < 0, P->B and A->T.
+            so_a = x_new if x_new > 0.0 else 0.0
+            so_b = -x_new if -x_new > 0.0 else 0.0
+            pa, pb = p[i], p[n + i]
+            f_pa, s_pa = _edge(so_a * cv, ps - pa, dpt)
+            f_pb, s_pb = _edge(so_b * cv, ps - pb, dpt)
+            f_at, s_at = _edge((so_a - x_new) * cv, pa - pt, dpt)
+            f_bt, s_bt = _edge((so_b + x_new) * cv, pb - pt, dpt)
+            # Actuator flow and cross-port leakage: chamber A loses D w, B gains it.
+            leak = leak_c * (pa - pb)
+            q_a = f_pa - f_at + wi * -d - leak
+            q_b = f_pb - f_bt + wi * d + leak
+            # Linearly implicit Euler on each chamber's own pressure (slope is -dQ/dp >= 0).
+            pa_new = pa + k * q_a / (1.0 + k * (s_pa + s_at + leak_c))
+            pb_new = pb + k * q_b / (1.0 + k * (s_pb + s_bt + leak_c))
+            p_new[i] = min(max(pa_new, 0.0), p_max)
+            p_new[n + i] = min(max(pb_new, 0.0), p_max)
+        self.spool, self.spool_rate, self.p = np.array(spool), np.array(spool_rate), np.array(p_new)
+
+    def step_vectorised(self, command: np.ndarray, w: np.ndarray) -> None:
+        """:meth:`step` on whole arrays: the reference it is tested against, and the model's clearest statement."""
         # Spool: exact second-order lag, then the stroke limit.
         x, v = self.spool, self.spool_rate
         x_new = self._a11 * x + self._a12 * v + self._b1 * command

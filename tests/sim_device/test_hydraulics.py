@@ -139,3 +139,27 @@ def test_bad_parameters_are_rejected_by_name():
     with pytest.raises(ConfigError, match="sub-step"):
         HydraulicJoints(PARAMS, 0.5)
     assert isinstance(PARAMS[0], HydraulicParams)
+
+
+def test_the_per_joint_step_gives_the_vectorised_model_to_the_bit() -> None:
+    """step (floats, joint by joint) and step_vectorised (numpy) from the same random states, over the whole
+    stroke (into the stops), both flow directions and the pressure clamps: identical spools and pressures."""
+    rng = np.random.default_rng(7)
+    fast, reference = HydraulicJoints(PARAMS, 1e-3), HydraulicJoints(PARAMS, 1e-3)
+    top = np.tile(fast.p_max, 2)
+    stops = clamps = 0
+    for trial in range(40):
+        fast.spool = reference.spool = rng.uniform(-1.0, 1.0, 6)
+        fast.spool_rate = reference.spool_rate = rng.normal(0.0, 50.0, 6)
+        fast.p = reference.p = rng.uniform(-0.05, 1.05, 12) * top  # a few outside the clamps
+        for _ in range(25):
+            command = rng.uniform(-1.5, 1.5, 6)  # beyond the stroke now and then
+            w = rng.normal(0.0, 0.5, 6)
+            fast.step(command, w)
+            reference.step_vectorised(command, w)
+            assert fast.spool.tolist() == reference.spool.tolist(), trial
+            assert fast.spool_rate.tolist() == reference.spool_rate.tolist(), trial
+            assert fast.p.tolist() == reference.p.tolist(), trial
+            stops += int((np.abs(fast.spool) == 1.0).sum())
+            clamps += int(((fast.p == 0.0) | (fast.p == top)).sum())
+    assert stops > 0 and clamps > 0  # the stroke limit and the pressure clamps were both exercised
