@@ -229,11 +229,13 @@ class Jr3SensorModel:
 
     def read(self) -> Jr3Reading:
         """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
-        counts = np.clip(np.rint(self._iir), -FULL_SCALE_COUNTS, FULL_SCALE_COUNTS).astype(int)
-        sat = tuple(bool(s) for s in self._sat)
+        fs = FULL_SCALE_COUNTS
+        # round() is numpy's rint (halves to even) on Python floats: read at every SYNC, numpy costs 4x more here
+        counts = tuple(min(max(round(v), -fs), fs) for v in self._iir.tolist())
+        sat = tuple(self._sat.tolist())
         self._sat[:] = False
         self._counter = (self._counter + 1) & 0xFFFF
-        return Jr3Reading(tuple(int(c) for c in counts), sat, self._counter)  # type: ignore[arg-type]
+        return Jr3Reading(counts, sat, self._counter)  # type: ignore[arg-type]
 
     def read_filter(self, index: int) -> tuple[int, ...]:
         """The JR3 DSP's filter ``index`` (0 raw, 1..6 the low-pass cascade), counts, offsets not removed."""

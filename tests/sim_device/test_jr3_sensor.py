@@ -197,3 +197,17 @@ def test_bad_input_is_named():
         s.update(0.0, np.zeros(6))
     with pytest.raises(ConfigError, match="filter index"):
         s.read_filter(7)
+
+
+def test_a_reading_rounds_halves_to_even_and_stops_at_full_scale_as_the_firmware_counts() -> None:
+    """read() on Python floats gives what np.rint and np.clip give: halves to even, +-16384 at most."""
+    from sim_device.jr3_sensor import FULL_SCALE_COUNTS as FS
+
+    s = Jr3SensorModel()
+    for filtered in ([0.5, 1.5, -0.5, -2.5, 2.4999, -7.6], [FS + 0.4, -FS - 3.0, FS - 0.5, 1e9, -1e9, 0.0]):
+        s._iir = np.array(filtered)
+        expected = np.clip(np.rint(np.array(filtered)), -FS, FS).astype(int).tolist()
+        reading = s.read()
+        assert list(reading.counts) == expected
+        assert all(type(c) is int for c in reading.counts)
+    assert list(s.read().counts) == [FS, -FS, FS, FS, -FS, 0]  # FS - 0.5 rounds to the even FS
