@@ -15,6 +15,7 @@ from telemetry_source import TelemetrySource, free_port
 from titan_driver.apps.recorder.reading import read_mcap
 from titan_driver.apps.telemetry import ServiceSettings
 from titan_driver.wire.endpoints import open_session
+from titan_driver.wire.payloads import stamp_seconds
 
 TITAN = [sys.executable, "-m", "titan_driver.apps.cli.main"]
 
@@ -149,7 +150,9 @@ def test_the_recorder_outlives_a_killed_driver(tmp_path: Path) -> None:
     assert recording.complete  # closed cleanly by the recorder, whatever happened to the driver
     notes = [(m.log_ns * 1e-9, m.payload()["kind"]) for m in recording.of("recorder")]
     assert ("driver_alive" in [k for _, k in notes]) and any(k == "driver_gone" and t >= t_kill - 0.5 for t, k in notes)
-    assert max(m.log_ns for m in recording.of("joints")) * 1e-9 < t_kill
+    # No cycle after the kill: the last joints were stamped (their SYNC) before it. (Their receipt may follow the
+    # kill by microseconds: the side publishes what the loop had written to its pipe before it died.)
+    assert max(stamp_seconds(m.payload()["header"]) for m in recording.of("joints")) < t_kill
 
 
 def test_operator_commands_are_recorded_with_source_and_verdict(tmp_path: Path) -> None:
