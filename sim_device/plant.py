@@ -189,6 +189,10 @@ class ArmPlant:
         wn = 2.0 * math.pi * np.array([f.stop_frequency_hz for f in cfg.friction])
         self._k_stop = h_diag * wn * wn
         self._c_stop = 2.0 * np.array([f.stop_damping_ratio for f in cfg.friction]) * h_diag * wn
+        # the same as Python floats, for the per-step code (_substeps)
+        self._lower_list, self._upper_list = self._lower.tolist(), self._upper.tolist()
+        self._visc_list, self._coul_list = self._visc.tolist(), self._coul.tolist()
+        self._k_stop_list, self._c_stop_list = self._k_stop.tolist(), self._c_stop.tolist()
         self._sensor_offset = np.asarray(cfg.sensor_offset, dtype=float)
         self._has_sensor_offset = bool(np.any(self._sensor_offset != 0.0))
         self.time = 0.0
@@ -327,6 +331,50 @@ class ArmPlant:
         if cfg.joint_sensor_noise > 0:
             q_meas = q_meas + cfg.joint_sensor_noise * self._rng.standard_normal(6)
         u = self.servo.update(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque())
+        self._substeps(u)
+        self.time += self.inner_dt
+
+    def _substeps(self, u: np.ndarray) -> None:
+        """The inner step's sub-steps under valve commands ``u``: element-wise on Python floats, the products
+        in numpy. The same operations in the same order as :meth:`_substeps_vectorised`, so the same numbers
+        to the bit (tests/sim_device/test_plant.py), at about half its cost: for 6-vectors numpy's call
+        overhead is most of the work, and the simulator runs this a thousand times per simulated second."""
+        hyd = self.hydraulics
+        dt = self.sub_dt
+        hinv = self._hinv
+        hdiag, g = self._hinv_diag.tolist(), self._g.tolist()
+        visc, coul, ws2 = self._visc_list, self._coul_list, self._ws2
+        lower, upper = self._lower_list, self._upper_list
+        plate_on = self.config.plate.enabled
+        for _ in range(self.config.substeps):
+            q, w = self.q, self.w
+            hyd.step(u, w)
+            ql, wl = q.tolist(), w.tolist()
+            tau = [t - gi for t, gi in zip(hyd.torque().tolist(), g, strict=True)]
+            damp = [v + c / math.sqrt(wi * wi + ws2) for v, c, wi in zip(visc, coul, wl, strict=True)]
+            # End stops: stiff springs beyond the limits, damped while inside them.
+            beyond = [max(qi - hi, 0.0) - max(lo - qi, 0.0) for qi, lo, hi in zip(ql, lower, upper, strict=True)]
+            if any(beyond):
+                k_stop, c_stop = self._k_stop_list, self._c_stop_list
+                for i, b in enumerate(beyond):
+                    tau[i] = tau[i] - k_stop[i] * b
+                    damp[i] = damp[i] + (c_stop[i] if b != 0.0 else 0.0)
+            if plate_on:
+                x = self._x_ref + self._jv @ (q - self._q_ref)
+                v = self._jv @ w
+                contact = self.plate.contact(x.tolist(), v.tolist())
+                self._contact = contact
+                if contact.normal_force > 0.0:
+                    tau = [a + b for a, b in zip(tau, (self._jvt @ np.array(contact.force)).tolist(), strict=True)]
+            accel = (hinv @ np.array(tau)).tolist()
+            w_new = [(wi + dt * a) / (1.0 + dt * hd * c) for wi, a, hd, c in zip(wl, accel, hdiag, damp, strict=True)]
+            self.q = np.array([qi + dt * wi for qi, wi in zip(ql, w_new, strict=True)])
+            self.w = np.array(w_new)
+
+    def _substeps_vectorised(self, u: np.ndarray) -> None:
+        """:meth:`_substeps` on whole arrays: the reference it is tested against."""
+        cfg = self.config
+        hyd = self.hydraulics
         dt = self.sub_dt
         hinv, hdiag, g = self._hinv, self._hinv_diag, self._g
         visc, coul, ws2 = self._visc, self._coul, self._ws2
@@ -352,7 +400,6 @@ class ArmPlant:
             w_new = (w + dt * (hinv @ tau)) / (1.0 + dt * hdiag * damp)
             self.q = q + dt * w_new
             self.w = w_new
-        self.time += self.inner_dt
 
 
 def cartesian_joint_step(kinematics: TitanKinematics, q: np.ndarray, axis: int, step: float) -> np.ndarray:

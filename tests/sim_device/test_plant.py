@@ -273,3 +273,31 @@ def test_identified_cartesian_z_loop_at_ready():
     model = second_order_step(t, np.sqrt(km / mc), bm / (2 * np.sqrt(km * mc)))
     assert np.sqrt(np.mean((model - y) ** 2)) < 0.03
     assert y[-1] == pytest.approx(1.0, abs=0.02)
+
+
+def test_the_float_sub_steps_give_the_vectorised_model_to_the_bit():
+    """_substeps (floats, products in numpy) and _substeps_vectorised from the same states: in free space, pressing
+    the plate and driven beyond an end stop, the same q and w to the bit."""
+    rng = np.random.default_rng(11)
+    lower = np.array(PlantConfig().limits.lower)
+    seen = {"contact": 0, "stop": 0}
+    for trial in range(30):
+        fast, reference = (ArmPlant(PlantConfig(plate=_plate_below(0.002))) for _ in range(2))
+        q = np.array(READY_Q) + rng.normal(0.0, 0.02, 6)
+        if trial % 3 == 2:
+            q[0] = lower[0] - 0.01  # 10 mrad beyond the base joint's stop
+        w = rng.normal(0.0, 0.05, 6)
+        for plant in (fast, reference):
+            plant.q, plant.w = q.copy(), w.copy()
+            plant._refresh_model()
+            plant._refresh_pose()
+        for _ in range(20):
+            u = rng.uniform(-0.3, 0.3, 6)
+            fast._substeps(u)
+            reference._substeps_vectorised(u)
+            assert fast.q.tolist() == reference.q.tolist(), trial
+            assert fast.w.tolist() == reference.w.tolist(), trial
+            assert fast.hydraulics.p.tolist() == reference.hydraulics.p.tolist(), trial
+            seen["contact"] += fast.contact.normal_force > 0.0
+            seen["stop"] += bool(fast.q[0] < lower[0])
+    assert seen["contact"] > 0 and seen["stop"] > 0, seen  # both branches were exercised
