@@ -114,8 +114,6 @@ class SimulatedStation:
         self.time = 0.0
         self._commands_key: tuple[tuple[float, ...], ...] | None = None
         self._last_commands = JointCommands.hold()
-        self._unsensed = 0
-        """Inner steps of physics the JR3's electronics have not seen yet."""
         self.stats = SimStats()
         self._booted = False
         self.after_sync: Callable[[], None] | None = None
@@ -140,12 +138,8 @@ class SimulatedStation:
                 continue
             net.subscribe(
                 op + self.jr3.node_id,
-                self._on_jr3_command,
+                lambda m: self.jr3.on_command(m.arbitration_id, bytes(m.data), self.time),
             )
-
-    def _on_jr3_command(self, msg: can.Message) -> None:
-        self._sense()  # a command (zero offsets, a new cutoff) acts on the sensor as it is now
-        self.jr3.on_command(msg.arbitration_id, bytes(msg.data), self.time)
 
     # power-on --------------------------------------------------------------------------------
     def boot(self) -> None:
@@ -174,38 +168,23 @@ class SimulatedStation:
         chunk = self.plant.inner_dt
         steps = max(1, round(duration / chunk))
         # The JR3's electronics see the wrench every JR3_EVERY inner steps (250 Hz at 1 kHz), well
-        # above its 31 Hz filter, and before anything reads them (_sense); its model integrates the
-        # 8 kHz internal sampling exactly over dt.
+        # above its 31 Hz filter; its model integrates the 8 kHz internal sampling exactly over dt. In real
+        # time that is after every chunk, so that a SYNC's reply never waits for the sensor model: run only
+        # when read instead (every 4 ms or at a SYNC), its 30-50 us inside the reply took the driver's SYNC ->
+        # feedback p99 at 1 kHz from 0.27-0.28 ms to 0.54-0.83 ms (two interleaved pairs of 20-s runs).
         done = 0
         while done < steps:
-            n = min(JR3_EVERY - self._unsensed, steps - done)
+            n = min(JR3_EVERY, steps - done)
             self.plant.advance(n * chunk, commands)
-            self._unsensed += n
+            wrench = self.plant.sensor_wrench()
+            if self.tool.mass:
+                wrench = wrench + self.tool.wrench(self.plant.tool_pose().rotation)
+            self.sensor.update(n * chunk, wrench)
             done += n
-            if self._unsensed >= JR3_EVERY:
-                self._sense()
-        if self.lockstep:
-            self._sense()
         self.time += steps * chunk
         for node in self.nodes:
             node.tick(self.time)
-        if self.jr3.mode == "async":
-            self._sense()
         self.jr3.tick(self.time)
-
-    def _sense(self) -> None:
-        """The JR3's electronics catch up with the physics advanced since they last saw the wrench.
-
-        In real time the physics advances 1 ms at a time; the sensor model (a third of that millisecond's
-        CPU) then runs every JR3_EVERY of them, or sooner when the JR3 is read or commanded, not after each.
-        """
-        if not self._unsensed:
-            return
-        wrench = self.plant.sensor_wrench()
-        if self.tool.mass:
-            wrench = wrench + self.tool.wrench(self.plant.tool_pose().rotation)
-        self.sensor.update(self._unsensed * self.plant.inner_dt, wrench)
-        self._unsensed = 0
 
     def on_sync(self) -> None:
         if self.lockstep:
@@ -218,7 +197,6 @@ class SimulatedStation:
         with self.network.batch():  # the replies to one SYNC leave together (one hub message)
             for node in self.nodes:
                 node.on_sync(ql, wl, el, at_limit)
-            self._sense()
             self.jr3.on_sync()
         self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:

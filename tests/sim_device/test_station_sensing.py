@@ -12,7 +12,6 @@ import pytest
 from sim_device.plant import ServoMode
 from sim_device.station import JR3_EVERY, SimulatedStation
 from titan_driver.config import load_config
-from titan_driver.protocol.ids import Jr3Op
 
 
 @pytest.fixture
@@ -32,26 +31,15 @@ def make_station() -> Iterator:
         bus.shutdown()
 
 
-def test_real_time_the_jr3_sees_the_physics_every_few_steps_and_always_before_a_sync_reply(make_station) -> None:
+def test_real_time_the_jr3_has_seen_each_chunk_of_physics_before_a_sync_comes(make_station) -> None:
+    """The sensor model runs with the physics, between SYNCs: a SYNC's reply sends what it has, never waits for it."""
     station = make_station(lockstep=False)
-    dt = station.plant.inner_dt
-    for _ in range(JR3_EVERY - 1):
-        station.advance(dt)
-    assert station.sensor.time == 0.0  # not yet: the sensor model runs once per JR3_EVERY steps
-    station.advance(dt)
-    assert station.sensor.time == pytest.approx(JR3_EVERY * dt)
-    station.advance(dt)
-    station.on_sync()  # the reading sent now is of the wrench as it is now
-    assert station.sensor.time == pytest.approx(station.time)
-    assert station.sensor.time == pytest.approx((JR3_EVERY + 1) * dt)
-
-
-def test_a_jr3_command_acts_on_the_sensor_as_it_is_now(make_station) -> None:
-    station = make_station(lockstep=False)
-    station.advance(station.plant.inner_dt)
-    zero_offsets = Jr3Op.ZERO_OFFSETS + station.jr3.node_id
-    station.network.dispatch(can.Message(arbitration_id=zero_offsets, data=b"", is_extended_id=False))
-    assert station.sensor.time == pytest.approx(station.time)  # it saw the step before it zeroed
+    for _ in range(JR3_EVERY + 1):
+        station.advance(station.plant.inner_dt)
+        assert station.sensor.time == pytest.approx(station.time)
+    before = station.sensor.time
+    station.on_sync()
+    assert station.sensor.time == before  # the reply ran no sensor model
 
 
 @pytest.mark.parametrize("rate", [50.0, 500.0])
