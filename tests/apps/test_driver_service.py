@@ -350,6 +350,20 @@ def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
     assert out.returncode == 0 and listening and on and listening[0] < on[0], out.stderr
 
 
+def test_a_lockstep_driver_takes_no_sched_fifo_for_its_station() -> None:
+    """A lockstep loop never sleeps (it runs as fast as the simulator answers): under SCHED_FIFO the loop, hub and
+    simulator would take every CPU from the rest of the machine."""
+    out = subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--lockstep", "--no-zenoh",
+         "--duration", "0.2"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "titan driver: real time: scheduler: left as is (SCHED_OTHER)" in out.stderr
+    assert "titan driver: real time: lockstep: no SCHED_FIFO" in out.stderr
+    assert "SCHED_FIFO priority" not in out.stderr
+
+
 def test_the_simulator_runs_above_the_telemetry_side_and_both_below_the_loop(tmp_path: Path) -> None:
     """The stand-in for hardware answers each SYNC before the side's telemetry work on their shared CPU: with the
     side above, its report writing held the replies and the loop missed 271 periods in 30 s at 1 kHz."""

@@ -391,6 +391,23 @@ def pin_process(pid: int, cpus: set[int]) -> None:
             continue  # a thread that just ended, or not ours to move
 
 
+SIDE_WITH_THE_LOOP_UP_TO_HZ = 500.0
+"""Loop rates at which the telemetry side shares the loop's CPU (the loop leaves it idle 75 % of the time or more).
+
+Elsewhere it shares the other CPU with the simulator, which runs above it (a stand-in for hardware), and waits
+for its physics: 0.4-0.8 ms from a snapshot's arrival to its joints on zenoh, 0.2 ms beside the loop. Measured
+here (realtime benchmark, 20-s rows, three interleaved pairs, 2026-12-20/21): joints stamp -> receipt p50 in the
+two clients at 50 Hz 1.87-2.23 / 2.02-2.38 ms beside against 2.13-2.74 / 2.27-3.06 ms away, at 500 Hz 1.55-1.97 /
+1.68-2.11 against 2.10-2.66 / 2.78-2.85 ms; the loop's SYNC -> feedback median at 500 Hz 30-45 us longer (the
+side's system calls beside the hub), its misses alike. At 1 kHz the loop's CPU is half busy, and two pairs there
+gave the clients' p50 worse beside (2.6-3.0 against 2.0-2.8 ms): the side stays away."""
+
+
+def side_with_the_loop(rate: float) -> bool:
+    """Whether the telemetry side is pinned beside a loop of ``rate`` Hz (see SIDE_WITH_THE_LOOP_UP_TO_HZ)."""
+    return rate <= SIDE_WITH_THE_LOOP_UP_TO_HZ
+
+
 def place_helpers(
     loop_cpu: int | None, allowed: set[int], beside: dict[str, int | None], away: dict[str, int | None]
 ) -> str:

@@ -22,7 +22,13 @@ from titan_driver.apps.cli.common import (
 from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.link import write_report_file
 from titan_driver.arm import JOINT_NAMES
-from titan_driver.control.loop import MISS_CAUSES, RealtimeSettings, apply_realtime, place_helpers
+from titan_driver.control.loop import (
+    MISS_CAUSES,
+    RealtimeSettings,
+    apply_realtime,
+    place_helpers,
+    side_with_the_loop,
+)
 from titan_driver.errors import CommandRejected, TitanError
 from titan_driver.stop import StopFlag
 from titan_driver.transport.bus import BusSpec
@@ -159,7 +165,7 @@ def _run(args: argparse.Namespace) -> int:
             sim_process=args.sim,
             sim_log=args.sim_log,
             sim_report=args.sim_report,
-            realtime_priority=None if args.no_realtime else (args.fifo_priority or None),
+            realtime_priority=_fifo_priority(args),
             lockstep=args.lockstep,
             rate=args.rate,
             zenoh=not args.no_zenoh,
@@ -290,11 +296,14 @@ def _run(args: argparse.Namespace) -> int:
     realtime = _realtime_settings(args)
     allowed = set(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else set()
     rt_lines = apply_realtime(realtime)
+    if args.lockstep and not args.no_realtime:
+        rt_lines.append("lockstep: no SCHED_FIFO for the station and no wake-up latency request (no deadline)")
     if realtime.pin and hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) == 1:
         pids = station.pids
-        away = {"sim": pids["sim"], "telemetry side": pids["telemetry"]}
+        beside, away = {"hub": pids["hub"]}, {"sim": pids["sim"]}
+        (beside if side_with_the_loop(driver.rate) else away)["telemetry side"] = pids["telemetry"]
         away.update({f"recorder {i + 1}": child.process.pid for i, child in enumerate(recorder)})
-        rt_lines.append(place_helpers(next(iter(os.sched_getaffinity(0))), allowed, {"hub": pids["hub"]}, away))
+        rt_lines.append(place_helpers(next(iter(os.sched_getaffinity(0))), allowed, beside, away))
     for line in rt_lines:
         print(f"titan driver: real time: {line}", file=sys.stderr, flush=True)
     try:
@@ -312,11 +321,22 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fifo_priority(args: argparse.Namespace) -> int | None:
+    """The loop's SCHED_FIFO priority (the station's other processes take theirs below it); None: none.
+
+    None in lockstep too: a lockstep loop has no deadline and never sleeps, it runs as fast as the simulator
+    answers, so under SCHED_FIFO the loop, the hub and the simulator took every CPU from everything else (in the
+    test VM the kernel's RT throttling cut in and a flood test that takes 100 s took 270 s)."""
+    if args.no_realtime or args.lockstep:
+        return None
+    return args.fifo_priority or None
+
+
 def _realtime_settings(args: argparse.Namespace) -> RealtimeSettings:
     if args.no_realtime:
         return RealtimeSettings.off()
     return RealtimeSettings(
-        fifo_priority=args.fifo_priority or None,
+        fifo_priority=_fifo_priority(args),
         cpu=args.cpu,
         pin=not args.no_pin,
         gc_in_cycles=args.gc_in_cycles,
