@@ -413,10 +413,10 @@ def place_helpers(
 ) -> str:
     """CPUs for the station's other processes, once the loop is pinned to ``loop_cpu``; says what it did.
 
-    ``beside`` (the CAN hub) share the loop's CPU: the hub relays while the loop waits for the nodes, so a
-    reply wakes the loop without a wake-up across CPUs. ``away`` (the simulator, the telemetry side, a
-    recorder) get the other ``allowed`` CPUs. Measured at 1 kHz here: SYNC -> feedback median 0.39 ms ->
-    0.11 ms, missed periods 704 -> 13 in 15 s.
+    ``beside`` (the CAN hub; the telemetry side up to SIDE_WITH_THE_LOOP_UP_TO_HZ) share the loop's CPU: the hub
+    relays while the loop waits for the nodes, so a reply wakes the loop without a wake-up across CPUs. ``away``
+    (the simulator, a recorder, the side at 1 kHz) get the other ``allowed`` CPUs. Measured at 1 kHz here:
+    SYNC -> feedback median 0.39 ms -> 0.11 ms, missed periods 704 -> 13 in 15 s.
     """
     if loop_cpu is None or not hasattr(os, "sched_setaffinity"):
         return "placement: the loop is not pinned: the other processes left where the kernel puts them"
