@@ -151,6 +151,22 @@ async def _driver_time_passes(pilot: Any, driver: Any, seconds: float, feed: Any
         await pilot.pause(0.02)
 
 
+async def _console_rate_arrives(pilot: Any, rec: Recorder, since: float, feed: Any) -> None:
+    """Until the driver moves on the console's rate again after driver time ``since``.
+
+    With no rate live the station does not wait for the console (it runs at wall time), and the emulated VM
+    on a loaded host has starved the console for longer than the 1.5 s of driver time the test then lets pass:
+    the re-pressed dead-man's first rate came after it (the tool had not moved, once)."""
+    deadline = time.monotonic() + 300.0
+    while True:
+        t, _, v = rec.arrays()
+        if np.any((t > since) & (v != 0.0)):
+            return
+        assert time.monotonic() < deadline, "the console sent no rate after the dead-man was pressed again"
+        feed()
+        await pilot.pause(0.02)
+
+
 @pytest.mark.parametrize("kind", ["spacemouse", "gamepad"])
 async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug_stop_it(
     kind: str, tmp_path: Path
@@ -210,6 +226,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             # again, then unplug while moving
             ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
             deflect()
+            await _console_rate_arrives(pilot, rec, d.clock.now(), deflect)
             await _driver_time_passes(pilot, d, 1.5, deflect)
             t_unplug = d.clock.now()
             ui.close()
