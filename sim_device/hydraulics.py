@@ -249,8 +249,8 @@ class HydraulicJoints:
     def step(self, command: np.ndarray, w: np.ndarray) -> None:
         """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``.
 
-        Joint by joint on Python floats: for six joints that is three times faster than the ~50 numpy
-        calls of :meth:`step_vectorised`, and the same IEEE operations in the same order, so the same
+        Joint by joint on Python floats: for six joints that costs about 24 us here against 42 us for the
+        ~50 numpy calls of :meth:`step_vectorised`, with the same IEEE operations in the same order, so the same
         numbers to the bit (``tests/sim_device/test_hydraulics.py`` checks that). The simulator runs
         this a thousand times per simulated second.
         """

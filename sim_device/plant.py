@@ -337,8 +337,8 @@ class ArmPlant:
     def _substeps(self, u: np.ndarray) -> None:
         """The inner step's sub-steps under valve commands ``u``: element-wise on Python floats, the products
         in numpy. The same operations in the same order as :meth:`_substeps_vectorised`, so the same numbers
-        to the bit (tests/sim_device/test_plant.py), at about half its cost: for 6-vectors numpy's call
-        overhead is most of the work, and the simulator runs this a thousand times per simulated second."""
+        to the bit (tests/sim_device/test_plant.py), for less (one inner step 82-90 -> 67-75 us here): for
+        6-vectors numpy's call overhead is most of the work, and the simulator runs this 1 000 times per simulated s."""
         hyd = self.hydraulics
         dt = self.sub_dt
         hinv = self._hinv
