@@ -326,7 +326,7 @@ def _fifo_priority(args: argparse.Namespace) -> int | None:
 
     None in lockstep too: a lockstep loop has no deadline and never sleeps, it runs as fast as the simulator
     answers, so under SCHED_FIFO the loop, the hub and the simulator took every CPU from everything else (in the
-    test VM the kernel's RT throttling cut in and a flood test that takes 100 s took 270 s)."""
+    test VM the kernel's RT throttling cut in during a flood test)."""
     if args.no_realtime or args.lockstep:
         return None
     return args.fifo_priority or None
