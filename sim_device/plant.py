@@ -359,17 +359,23 @@ class ArmPlant:
                 for i, b in enumerate(beyond):
                     tau[i] = tau[i] - k_stop[i] * b
                     damp[i] = damp[i] + (c_stop[i] if b != 0.0 else 0.0)
-            if plate_on:
-                x = self._x_ref + self._jv @ (q - self._q_ref)
-                v = self._jv @ w
-                contact = self.plate.contact(x.tolist(), v.tolist())
-                self._contact = contact
-                if contact.normal_force > 0.0:
-                    tau = [a + b for a, b in zip(tau, (self._jvt @ np.array(contact.force)).tolist(), strict=True)]
+            pressing = self._plate_torque(q, w) if plate_on else None
+            if pressing is not None:
+                tau = [a + b for a, b in zip(tau, pressing.tolist(), strict=True)]
             accel = (hinv @ np.array(tau)).tolist()
             w_new = [(wi + dt * a) / (1.0 + dt * hd * c) for wi, a, hd, c in zip(wl, accel, hdiag, damp, strict=True)]
             self.q = np.array([qi + dt * wi for qi, wi in zip(ql, w_new, strict=True)])
             self.w = np.array(w_new)
+
+    def _plate_torque(self, q: np.ndarray, w: np.ndarray) -> np.ndarray | None:
+        """Joint torques of the plate's push on the tool at ``q``, ``w`` (linearised pose); None when not pressing."""
+        x = self._x_ref + self._jv @ (q - self._q_ref)
+        v = self._jv @ w
+        contact = self.plate.contact(x.tolist(), v.tolist())
+        self._contact = contact
+        if contact.normal_force > 0.0:
+            return self._jvt @ np.array(contact.force)
+        return None
 
     def _substeps_vectorised(self, u: np.ndarray) -> None:
         """:meth:`_substeps` on whole arrays: the reference it is tested against."""
@@ -390,13 +396,9 @@ class ArmPlant:
             if beyond.any():
                 tau = tau - self._k_stop * beyond
                 damp = damp + np.where(beyond != 0.0, self._c_stop, 0.0)
-            if plate_on:
-                x = self._x_ref + self._jv @ (q - self._q_ref)
-                v = self._jv @ w
-                contact = self.plate.contact(x.tolist(), v.tolist())
-                self._contact = contact
-                if contact.normal_force > 0.0:
-                    tau = tau + self._jvt @ np.array(contact.force)
+            pressing = self._plate_torque(q, w) if plate_on else None
+            if pressing is not None:
+                tau = tau + pressing
             w_new = (w + dt * (hinv @ tau)) / (1.0 + dt * hdiag * damp)
             self.q = q + dt * w_new
             self.w = w_new
