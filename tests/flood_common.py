@@ -124,6 +124,9 @@ class FloodResult:
     lost_on_bus: dict[str, int] = field(default_factory=dict)
     """Per target, messages the bus itself dropped before they reached the driver (the unix hub's count for
     the driver's process, whose receive queue was full); none on vcan0 with the VM's raised receive buffers."""
+    seconds: dict[str, float] = field(default_factory=dict)
+    """Wall seconds spent sending the flood and waiting for the driver to work through it ("send", "drain"):
+    where a flood test's time goes."""
 
 
 def flood_result(
@@ -183,6 +186,7 @@ def report_line(case: str, lockstep: bool, result: FloodResult, figures: dict[st
         "emcy_events": result.emcy_events,
         "jr3_reboots": result.jr3_reboots,
         "lost_on_bus_per_target": result.lost_on_bus,
+        "seconds": {k: round(v, 1) for k, v in result.seconds.items()},
         **figures,
     }
     print("FLOOD " + json.dumps(line))

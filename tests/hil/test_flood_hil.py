@@ -29,9 +29,10 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TypeVar
 
 import pytest
 
@@ -56,6 +57,7 @@ from tests.station_fixture import free_port
 
 pytestmark = pytest.mark.hil
 
+T = TypeVar("T")
 RANDOM_FRAMES = 20_000
 PER_ID = 1_000
 # Lockstep everywhere; real time too where vcan0 is native (a host with vcan0), never in the emulated VM,
@@ -157,20 +159,31 @@ def _cangen(*args: str) -> None:
 
 
 def flood(station: FloodStation) -> FloodResult:
+    seconds = {"send": 0.0, "drain": 0.0}
+
+    def timed(phase: str, fn: Callable[[], T]) -> T:
+        t0 = time.monotonic()
+        try:
+            return fn()
+        finally:
+            seconds[phase] += time.monotonic() - t0
+
     before = settle(station.status)
-    _cangen("-I", "r", "-L", "r", "-D", "r", "-n", str(RANDOM_FRAMES))
+    timed("send", lambda: _cangen("-I", "r", "-L", "r", "-D", "r", "-n", str(RANDOM_FRAMES)))
     sent = RANDOM_FRAMES
     per_target: dict[str, int] = {}
-    previous = settle(station.status)
+    previous = timed("drain", lambda: settle(station.status))
     log_before = station.driver_log.read_text(errors="replace")
     for name, can_id, length in TARGETS:
-        _cangen("-I", f"{can_id:03X}", "-L", str(length), "-D", "r", "-n", str(PER_ID))
+        timed("send", lambda: _cangen("-I", f"{can_id:03X}", "-L", str(length), "-D", "r", "-n", str(PER_ID)))  # noqa: B023
         sent += PER_ID
-        now = settle(station.status)
+        now = timed("drain", lambda: settle(station.status))
         per_target[name] = delta(now, previous)
         previous = now
     new_events = events(station.driver_log.read_text(errors="replace")[len(log_before) :])
-    return flood_result(sent, before, previous, per_target, new_events)
+    result = flood_result(sent, before, previous, per_target, new_events)
+    result.seconds = seconds
+    return result
 
 
 def capture_lines(capture: Path) -> int:

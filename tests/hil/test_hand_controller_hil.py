@@ -9,6 +9,7 @@ control socket. The station runs in lockstep in this process, at most at real ti
 
 from __future__ import annotations
 
+import asyncio
 import contextlib
 import os
 import select
@@ -151,18 +152,65 @@ async def _driver_time_passes(pilot: Any, driver: Any, seconds: float, feed: Any
         await pilot.pause(0.02)
 
 
-async def _console_rate_arrives(pilot: Any, rec: Recorder, since: float, feed: Any) -> None:
-    """Until the driver moves on the console's rate again after driver time ``since``.
+def _console_state(app: Any, driver: Any) -> str:
+    """What the console and the driver were doing: for a failure's message."""
+    screen = app.screen
+    flags = {name: getattr(screen, name, None) for name in ("link_state", "link_frozen", "operator_frozen")}
+    events = getattr(_event_log(screen), "lines", [])
+    frozen = driver.cartesian_controller.rate.frozen.tolist()
+    return (
+        f"console {flags}, driver mode {driver.mode.value}, driver's rate frozen per DOF {frozen}; "
+        f"console events (newest first): {' | '.join(list(events)[:12])}"
+    )
+
+
+def _event_log(screen: Any) -> Any:
+    from console.widgets.panels import EventLog
+
+    with contextlib.suppress(Exception):
+        return screen.query_one(EventLog)
+    return None
+
+
+def _frozen(app: Any) -> bool:
+    screen = app.screen
+    return bool(getattr(screen, "link_frozen", False) or getattr(screen, "driver_frozen", False))
+
+
+async def _console_rate_arrives(
+    pilot: Any, app: Any, driver: Any, sock: Path, rec: Recorder, since: float, feed: Any
+) -> int:
+    """Until the driver moves on the console's rate again after driver time ``since``; the operator's releases
+    it took (the console's release key, pressed with live telemetry), normally none.
 
     With no rate live the station does not wait for the console (it runs at wall time), and the emulated VM
-    on a loaded host has starved the console for longer than the 1.5 s of driver time the test then lets pass:
-    the re-pressed dead-man's first rate came after it (the tool had not moved, once)."""
+    on a loaded host has starved the console for longer than the 1.5 s of driver time the test then lets pass
+    (the re-pressed dead-man's first rate came after it, once). Once on CI's host no rate came for 300 s: most
+    likely the console had been starved past its stale timeout (0.5 s) and froze the arm, as it must, and then
+    sends no rate until an operator's release (a failure's message now says which freeze it was).
+    The freeze on a stale link has its own tests (tests/console); here the operator releases, as one would,
+    selects cartesian mode again (a release leaves the arm in HOLD), and the test goes on to the re-pressed
+    dead-man and the unplug."""
+    from tests.station_fixture import put_until
+
     deadline = time.monotonic() + 300.0
+    releases = 0
     while True:
         t, _, v = rec.arrays()
         if np.any((t > since) & (v != 0.0)):
-            return
-        assert time.monotonic() < deadline, "the console sent no rate after the dead-man was pressed again"
+            return releases
+        assert time.monotonic() < deadline, (
+            f"the console sent no rate after the dead-man was pressed again ({releases} releases): "
+            f"{_console_state(app, driver)}"
+        )
+        if _frozen(app) and getattr(app.screen, "link_state", None) == "OK":
+            print(f"frozen while the station ran at wall time: {_console_state(app, driver)}; releasing")
+            await pilot.press("x")  # the release key; the driver then holds, in HOLD mode
+            releases += 1
+            await asyncio.to_thread(
+                put_until, sock, ModeCommand("cartesian"), lambda: driver.mode.value == "cartesian", 600,
+                "cartesian mode after the release",
+            )  # fmt: skip
         feed()
         await pilot.pause(0.02)
 
@@ -226,7 +274,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             # again, then unplug while moving
             ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
             deflect()
-            await _console_rate_arrives(pilot, rec, d.clock.now(), deflect)
+            releases = await _console_rate_arrives(pilot, app, d, sock, rec, d.clock.now(), deflect)
             await _driver_time_passes(pilot, d, 1.5, deflect)
             t_unplug = d.clock.now()
             ui.close()
@@ -241,7 +289,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); commanded rate zero after dead-man release "
             f"{stop_deadman:.3f} s, after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); tool "
             f"below 10 % of the rate after {tool_stop_deadman:.3f} s / {tool_stop_unplug:.3f} s; the station waited "
-            f"for the console {rec.console_waits} times; console: {log}"
+            f"for the console {rec.console_waits} times; operator's releases after a freeze {releases}; console: {log}"
         )
         assert rate == pytest.approx(EXPECTED_RATE, rel=0.10)
         assert stop_deadman <= expiry
