@@ -79,6 +79,12 @@ class FloodStation:
     endpoint: str
     driver_log: Path
     statuses: list[float] = field(default_factory=list)  # wall times of telemetry status samples
+    started: float = field(default_factory=time.monotonic)
+    timeline: dict[str, float] = field(default_factory=dict)
+    """Wall seconds from the start of the station to each step of a test (where a flood test's time goes)."""
+
+    def mark(self, step: str) -> None:
+        self.timeline[step] = round(time.monotonic() - self.started, 1)
 
     def status(self) -> dict:
         return read_json(self.report) or {}
@@ -105,6 +111,7 @@ def _rmem(size: int) -> Iterator[None]:
 
 @contextlib.contextmanager
 def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[FloodStation]:
+    t0 = time.monotonic()
     group = ProcessGroup(tmp)
     report, capture = tmp / "driver.json", tmp / "commands.log"
     # The VM's pytest directory is a 9p share, which cannot hold a Unix socket: the control socket goes to /tmp.
@@ -121,10 +128,11 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
              "--listen", endpoint, "--control-socket", str(sock), "--start-mode", start_mode, "--duration", "3600"],
             name="driver",
         )  # fmt: skip
-        station = FloodStation(group, lockstep, report, capture, sock, endpoint, driver.log_path)
+        station = FloodStation(group, lockstep, report, capture, sock, endpoint, driver.log_path, started=t0)
         telemetry = threading.Thread(target=_watch_status, args=(station,), daemon=True)
         try:
             wait_for(lambda: "titan driver: listening on" in driver.read_log(), what="the driver to open the bus")
+            station.mark("bus open")
             group([*TITAN, "sim", "--bus", "socketcan:vcan0", *timing], name="sim")
             # In real time in the VM the station also faults on its own (issue 9): reaching the mode once is
             # the start condition; the setpoint checks hold in whatever mode the flood leaves it.
@@ -134,10 +142,13 @@ def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[Flo
                 lambda: any(e["kind"] == "mode" and e["new"] in ready for e in events(driver.read_log())),
                 what=f"the driver in {' or '.join(sorted(ready))} mode",
             )
+            station.mark(f"{start_mode} mode")
             telemetry.start()
             yield station
         finally:
+            t_stop = time.monotonic()
             group.stop_all()
+            print(f"flood station: timeline {station.timeline}; stopped in {time.monotonic() - t_stop:.1f} s")
             dump.terminate()
             dump.wait(timeout=10)
             print(group.logs()[-6000:])
@@ -197,8 +208,8 @@ def flood_start(capture: Path, start_line: int) -> float:
 
 
 def _report(case: str, station: FloodStation, result: FloodResult, figures: dict[str, object]) -> None:
-    report_line(case, station.lockstep, result, {**figures, "mode_after": station.status().get("mode")},
-                station.report.parent)  # fmt: skip
+    figures = {**figures, "mode_after": station.status().get("mode"), "timeline_s": station.timeline}
+    report_line(case, station.lockstep, result, figures, station.report.parent)
 
 
 def _check_alive(station: FloodStation, cycles_before: int) -> None:
@@ -215,8 +226,11 @@ def test_flood_while_holding_never_moves_a_setpoint(tmp_path: Path, lockstep: bo
         time.sleep(2.0)  # some commands before the flood
         cycles = station.status()["loop"]["cycles"]
         start_line = capture_lines(station.capture)
+        station.mark("flood starts")
         result = flood(station)
+        station.mark("flood drained")
         _check_alive(station, cycles)
+        station.mark("alive after it")
         time.sleep(1.0)
         worst = largest_change_from_hold(commands(station.capture), flood_start(station.capture, start_line))
         _report("holding", station, result, {"largest_setpoint_change_rad": worst})
@@ -231,8 +245,11 @@ def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tm
             time.sleep(2.0)
             cycles = station.status()["loop"]["cycles"]
             start_line = capture_lines(station.capture)
+            station.mark("flood starts")
             result = flood(station)
+            station.mark("flood drained")
             _check_alive(station, cycles)
+            station.mark("alive after it")
         cmds = commands(station.capture)
         t_flood = flood_start(station.capture, start_line)
         worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)

@@ -170,6 +170,9 @@ def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Pat
         f"--junitxml={workdir / 'junit.xml'}",
         "-o", "junit_logging=all",
         "-p", "no:cacheprovider",
+        # no HIL test uses hypothesis, and its plugin's import is about 0.8 of the 2 s a collection of tests/hil
+        # takes on the host: about half a minute of the emulated VM's
+        "-p", "no:hypothesispytest",
         f"--basetemp={workdir / 'tmp'}",
         f"--rootdir={rootdir}",
         "-q",
