@@ -98,19 +98,30 @@ def largest_step_changes(cmds: dict[int, list[Command]], since: float) -> tuple[
     return worst_step, worst_jerk
 
 
-def settle(status: Callable[[], dict[str, Any]], timeout: float = 120.0) -> dict[str, int]:
-    """Wait until the driver has worked through what is queued: its drop counts stay the same while the
-    loop goes on for 2 more cycles (a cycle drains the whole queue before its report is written)."""
-    last, cycles_at_change = None, -1
+def frames_received(status: Callable[[], dict[str, Any]]) -> int:
+    """The frames the driver has taken off its bus (its report's ``bus.frames_received``)."""
+    return int(status().get("bus", {}).get("frames_received", 0))
+
+
+def settle(status: Callable[[], dict[str, Any]], timeout: float = 120.0, received: int = 0) -> dict[str, int]:
+    """Wait until the driver has worked through what is queued: it has taken at least ``received`` frames off
+    its bus (where the test knows how many reach it), and its drop counts stay the same while the loop goes on
+    for 2 more cycles (a cycle drains the whole queue before its report is written)."""
+    last, cycles_at_change, taken = None, -1, 0
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         time.sleep(0.25)
         report = status()
+        taken = int(report.get("bus", {}).get("frames_received", 0))
+        if taken < received:
+            continue
         drops, cycles = dict(report.get("bus", {}).get("drops", {})), report.get("loop", {}).get("cycles", 0)
         if drops != last:
             last, cycles_at_change = drops, cycles
         elif cycles >= cycles_at_change + 2:
             return drops
+    if taken < received:
+        raise AssertionError(f"the driver took {taken} frames off its bus in {timeout:.0f} s, {received} expected")
     raise AssertionError("the driver's drop counts never settled")
 
 

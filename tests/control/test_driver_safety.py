@@ -553,6 +553,7 @@ def test_status_counts_rejected_frames_by_check() -> None:
         d = r.driver
         node = r.sim.nodes[0]
         before = d.status()["bus"]["rejected"]
+        taken = d.status()["bus"]["frames_received"]
         assert set(before) == {"crc", "counter", "implausible", "suspicious"}
         stale = node.frames.position_feedback([0.0] * len(node.joint_indices), 0)  # an old counter
         for _ in range(3):
@@ -560,5 +561,7 @@ def test_status_counts_rejected_frames_by_check() -> None:
             d.cycle()
         after = d.status()["bus"]["rejected"]
         assert after["counter"] - before["counter"] >= 2  # (one may happen to be the next counter)
+        # rejected frames are frames taken off the bus too: the floods' settle waits on this count
+        assert d.status()["bus"]["frames_received"] >= taken + 3 + 3 * len(d.nodes)
         assert d.status()["bus"]["rejected_in_a_row"][str(node.node_id)] == 0  # genuine frames in between
         assert d.mode == Mode.HOLD

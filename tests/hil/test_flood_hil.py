@@ -45,6 +45,7 @@ from tests.flood_common import (
     commands,
     delta,
     flood_result,
+    frames_received,
     largest_change_from_hold,
     largest_step_changes,
     operator_rate_stream,
@@ -186,9 +187,12 @@ def flood(station: FloodStation) -> FloodResult:
     previous = timed("drain", lambda: settle(station.status))
     log_before = station.driver_log.read_text(errors="replace")
     for name, can_id, length in TARGETS:
+        # Every frame on a target ID reaches the driver (its kernel filter passes the ID, the buffers are raised):
+        # the settle waits until it has taken all of them, with its own traffic on top, off the bus.
+        received = frames_received(station.status) + PER_ID
         timed("send", lambda: _cangen("-I", f"{can_id:03X}", "-L", str(length), "-D", "r", "-n", str(PER_ID)))  # noqa: B023
         sent += PER_ID
-        now = timed("drain", lambda: settle(station.status))
+        now = timed("drain", lambda: settle(station.status, received=received))  # noqa: B023
         per_target[name] = delta(now, previous)
         previous = now
     new_events = events(station.driver_log.read_text(errors="replace")[len(log_before) :])

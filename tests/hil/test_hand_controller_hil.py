@@ -172,11 +172,6 @@ def _event_log(screen: Any) -> Any:
     return None
 
 
-def _frozen(app: Any) -> bool:
-    screen = app.screen
-    return bool(getattr(screen, "link_frozen", False) or getattr(screen, "driver_frozen", False))
-
-
 async def _console_rate_arrives(
     pilot: Any, app: Any, driver: Any, sock: Path, rec: Recorder, since: float, feed: Any
 ) -> int:
@@ -188,9 +183,9 @@ async def _console_rate_arrives(
     (the re-pressed dead-man's first rate came after it, once). Once on CI's host no rate came for 300 s: most
     likely the console had been starved past its stale timeout (0.5 s) and froze the arm, as it must, and then
     sends no rate until an operator's release (a failure's message now says which freeze it was).
-    The freeze on a stale link has its own tests (tests/console); here the operator releases, as one would,
-    selects cartesian mode again (a release leaves the arm in HOLD), and the test goes on to the re-pressed
-    dead-man and the unplug."""
+    The freeze on a stale link has its own tests (tests/console); here, for that freeze only, the operator
+    releases, as one would, selects cartesian mode again (a release leaves the arm in HOLD), and the test goes
+    on to the re-pressed dead-man and the unplug."""
     from tests.station_fixture import put_until
 
     deadline = time.monotonic() + 300.0
@@ -203,7 +198,9 @@ async def _console_rate_arrives(
             f"the console sent no rate after the dead-man was pressed again ({releases} releases): "
             f"{_console_state(app, driver)}"
         )
-        if _frozen(app) and getattr(app.screen, "link_state", None) == "OK":
+        # Only the console's own freeze on a stale link, once the link is live again: a freeze the driver
+        # made for a reason of its own is not released here, and the wait ends in the failure above.
+        if getattr(app.screen, "link_frozen", False) and getattr(app.screen, "link_state", None) == "OK":
             print(f"frozen while the station ran at wall time: {_console_state(app, driver)}; releasing")
             await pilot.press("x")  # the release key; the driver then holds, in HOLD mode
             releases += 1

@@ -1043,6 +1043,7 @@ class ArmDriver:
                     **{str(n.node_id): int(getattr(n, "rejected_in_a_row", 0)) for n in self.nodes},
                     "jr3": int(getattr(self.jr3, "rejected_in_a_row", 0)),
                 },
+                "frames_received": self.network.frames_received,
                 "error_frames": self.network.health.error_frames,
                 "state": self.network.health.state.value,
             },
