@@ -9,7 +9,6 @@ control socket. The station runs in lockstep in this process, at most at real ti
 
 from __future__ import annotations
 
-import asyncio
 import contextlib
 import os
 import select
@@ -172,51 +171,60 @@ def _event_log(screen: Any) -> Any:
     return None
 
 
-async def _console_rate_arrives(
-    pilot: Any, app: Any, driver: Any, sock: Path, rec: Recorder, since: float, feed: Any
-) -> int:
-    """Until the driver moves on the console's rate again after driver time ``since``; the operator's releases
-    it took (the console's release key, pressed with live telemetry), normally none.
+class ConsoleStarved(Exception):
+    """The console froze the arm on a stale link during an attempt (a starved emulated VM): the attempt is void."""
+
+
+def _console_froze(driver: Any) -> bool:
+    """Whether the driver (of this attempt's station) took the console's freeze for a lost link: its freeze on
+    stale telemetry."""
+    return any(
+        e.kind == "command_accepted" and e.info.get("command") == "freeze" and "link lost" in str(e.info.get("reason"))
+        for e in list(driver.events)
+    )
+
+
+async def _console_rate_arrives(pilot: Any, app: Any, driver: Any, rec: Recorder, since: float, feed: Any) -> None:
+    """Until the driver moves on the console's rate again after driver time ``since``.
 
     With no rate live the station does not wait for the console (it runs at wall time), and the emulated VM
     on a loaded host has starved the console for longer than the 1.5 s of driver time the test then lets pass
-    (the re-pressed dead-man's first rate came after it, once). Once on CI's host no rate came for 300 s: most
-    likely the console had been starved past its stale timeout (0.5 s) and froze the arm, as it must, and then
-    sends no rate until an operator's release (a failure's message now says which freeze it was).
-    The freeze on a stale link has its own tests (tests/console); here, for that freeze only, the operator
-    releases, as one would, selects cartesian mode again (a release leaves the arm in HOLD), and the test goes
-    on to the re-pressed dead-man and the unplug."""
-    from tests.station_fixture import put_until
-
+    (the re-pressed dead-man's first rate came after it, once); or past its stale timeout (0.5 s), and the
+    console froze the arm, as it must, and sends no rate until an operator's release: ConsoleStarved."""
     deadline = time.monotonic() + 300.0
-    releases = 0
     while True:
         t, _, v = rec.arrays()
         if np.any((t > since) & (v != 0.0)):
-            return releases
+            return
+        if getattr(app.screen, "link_frozen", False):
+            raise ConsoleStarved(_console_state(app, driver))
         assert time.monotonic() < deadline, (
-            f"the console sent no rate after the dead-man was pressed again ({releases} releases): "
-            f"{_console_state(app, driver)}"
+            f"the console sent no rate after the dead-man was pressed again: {_console_state(app, driver)}"
         )
-        # Only the console's own freeze on a stale link, once the link is live again: a freeze the driver
-        # made for a reason of its own is not released here, and the wait ends in the failure above.
-        if getattr(app.screen, "link_frozen", False) and getattr(app.screen, "link_state", None) == "OK":
-            print(f"frozen while the station ran at wall time: {_console_state(app, driver)}; releasing")
-            await pilot.press("x")  # the release key; the driver then holds, in HOLD mode
-            releases += 1
-            await asyncio.to_thread(
-                put_until, sock, ModeCommand("cartesian"), lambda: driver.mode.value == "cartesian", 600,
-                "cartesian mode after the release",
-            )  # fmt: skip
         feed()
         await pilot.pause(0.02)
 
 
+ATTEMPTS = 3
+"""Attempts of the whole sequence per device. One is void when the console froze the arm on a stale link (its
+telemetry 0.5 s old: the emulated VM on a loaded host starved it; seen on CI's host and here with 42 % of the
+CPUs taken by the hypervisor); the freeze itself has its own tests (tests/console). Every void attempt is printed."""
+
+
 @pytest.mark.parametrize("kind", ["spacemouse", "gamepad"])
-async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug_stop_it(
-    kind: str, tmp_path: Path
-) -> None:
+async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug_stop_it(kind: str) -> None:
     evdev = _uinput_or_skip()
+    for attempt in range(1, ATTEMPTS + 1):
+        try:
+            await _attempt(evdev, kind)
+            return
+        except ConsoleStarved as starved:
+            print(f"{kind}: attempt {attempt} of {ATTEMPTS} void, the console froze the arm on a stale link: {starved}")
+    pytest.fail(f"{kind}: the console froze the arm on a stale link in each of {ATTEMPTS} attempts")
+
+
+async def _attempt(evdev: Any, kind: str) -> None:
+    """The whole sequence on a new station, device and console; ConsoleStarved if the console froze on its link."""
     from tests.station_fixture import free_port, put_until
 
     cfg = load_config()
@@ -271,7 +279,7 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             # again, then unplug while moving
             ui.write(evdev.ecodes.EV_KEY, spec["deadman"], 1)
             deflect()
-            releases = await _console_rate_arrives(pilot, app, d, sock, rec, d.clock.now(), deflect)
+            await _console_rate_arrives(pilot, app, d, rec, d.clock.now(), deflect)
             await _driver_time_passes(pilot, d, 1.5, deflect)
             t_unplug = d.clock.now()
             ui.close()
@@ -280,13 +288,15 @@ async def test_hand_controller_moves_z_at_the_mapped_rate_and_deadman_and_unplug
             stop_unplug, tool_stop_unplug = _command_stop(t, v, t_unplug), _tool_stop(t, z, t_unplug)
             moved_again = float(z[-1] - z_after_release)
             log = " | ".join(messages)
+            if _console_froze(d):
+                raise ConsoleStarved(_console_state(app, d))
         expiry = cfg.control.rate_expiry
         print(
             f"{kind}: Z rate {rate * 1000:.2f} mm/s vs mapped {EXPECTED_RATE * 1000:.2f} mm/s "
             f"({100 * (rate / EXPECTED_RATE - 1):+.1f} %); commanded rate zero after dead-man release "
             f"{stop_deadman:.3f} s, after unplug {stop_unplug:.3f} s (rate expiry {expiry} s, driver time); tool "
             f"below 10 % of the rate after {tool_stop_deadman:.3f} s / {tool_stop_unplug:.3f} s; the station waited "
-            f"for the console {rec.console_waits} times; operator's releases after a freeze {releases}; console: {log}"
+            f"for the console {rec.console_waits} times; console: {log}"
         )
         assert rate == pytest.approx(EXPECTED_RATE, rel=0.10)
         assert stop_deadman <= expiry
