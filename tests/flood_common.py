@@ -98,9 +98,9 @@ def largest_step_changes(cmds: dict[int, list[Command]], since: float) -> tuple[
     return worst_step, worst_jerk
 
 
-def frames_received(status: Callable[[], dict[str, Any]]) -> int:
+def frames_received(report: dict[str, Any]) -> int:
     """The frames the driver has taken off its bus (its report's ``bus.frames_received``)."""
-    return int(status().get("bus", {}).get("frames_received", 0))
+    return int(report.get("bus", {}).get("frames_received", 0))
 
 
 def settle(status: Callable[[], dict[str, Any]], timeout: float = 120.0, received: int = 0) -> dict[str, int]:
@@ -112,7 +112,7 @@ def settle(status: Callable[[], dict[str, Any]], timeout: float = 120.0, receive
     while time.monotonic() < deadline:
         time.sleep(0.25)
         report = status()
-        taken = int(report.get("bus", {}).get("frames_received", 0))
+        taken = frames_received(report)
         if taken < received:
             continue
         drops, cycles = dict(report.get("bus", {}).get("drops", {})), report.get("loop", {}).get("cycles", 0)

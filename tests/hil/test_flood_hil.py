@@ -29,10 +29,9 @@ import subprocess
 import tempfile
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TypeVar
 
 import pytest
 
@@ -58,7 +57,6 @@ from tests.station_fixture import free_port
 
 pytestmark = pytest.mark.hil
 
-T = TypeVar("T")
 RANDOM_FRAMES = 20_000
 PER_ID = 1_000
 # Lockstep everywhere; real time too where vcan0 is native (a host with vcan0), never in the emulated VM,
@@ -170,29 +168,35 @@ def _cangen(*args: str) -> None:
     subprocess.run(["cangen", "vcan0", "-g", "0", "-p", "10", *args], check=True, timeout=300)
 
 
+@contextlib.contextmanager
+def _timed(seconds: dict[str, float], phase: str) -> Iterator[None]:
+    """Adds the block's wall seconds to ``seconds[phase]``."""
+    t0 = time.monotonic()
+    try:
+        yield
+    finally:
+        seconds[phase] += time.monotonic() - t0
+
+
 def flood(station: FloodStation) -> FloodResult:
     seconds = {"send": 0.0, "drain": 0.0}
-
-    def timed(phase: str, fn: Callable[[], T]) -> T:
-        t0 = time.monotonic()
-        try:
-            return fn()
-        finally:
-            seconds[phase] += time.monotonic() - t0
-
     before = settle(station.status)
-    timed("send", lambda: _cangen("-I", "r", "-L", "r", "-D", "r", "-n", str(RANDOM_FRAMES)))
+    with _timed(seconds, "send"):
+        _cangen("-I", "r", "-L", "r", "-D", "r", "-n", str(RANDOM_FRAMES))
     sent = RANDOM_FRAMES
     per_target: dict[str, int] = {}
-    previous = timed("drain", lambda: settle(station.status))
+    with _timed(seconds, "drain"):
+        previous = settle(station.status)
     log_before = station.driver_log.read_text(errors="replace")
     for name, can_id, length in TARGETS:
         # Every frame on a target ID reaches the driver (its kernel filter passes the ID, the buffers are raised):
         # the settle waits until it has taken all of them, with its own traffic on top, off the bus.
-        received = frames_received(station.status) + PER_ID
-        timed("send", lambda: _cangen("-I", f"{can_id:03X}", "-L", str(length), "-D", "r", "-n", str(PER_ID)))  # noqa: B023
+        received = frames_received(station.status()) + PER_ID
+        with _timed(seconds, "send"):
+            _cangen("-I", f"{can_id:03X}", "-L", str(length), "-D", "r", "-n", str(PER_ID))
         sent += PER_ID
-        now = timed("drain", lambda: settle(station.status, received=received))  # noqa: B023
+        with _timed(seconds, "drain"):
+            now = settle(station.status, received=received)
         per_target[name] = delta(now, previous)
         previous = now
     new_events = events(station.driver_log.read_text(errors="replace")[len(log_before) :])
