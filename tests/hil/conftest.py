@@ -222,6 +222,8 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
         )
         if run.bytecode_error:
             line += f"\nHIL: no project bytecode written before the boot (slower imports): {run.bytecode_error}"
+        if run.cache_error:
+            line += f"\nHIL: the guest reads the project through the uncached root (slower imports): {run.cache_error}"
         if run.error:
             line += f"\nHIL: VM run FAILED: {run.error}"
     else:

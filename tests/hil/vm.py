@@ -37,6 +37,8 @@ LOCK_PATH = Path("/tmp/titan-hil-vm.lock")
 GUEST_UP = "TITAN_HIL_GUEST_UP"
 VCAN_UP = "TITAN_HIL_VCAN_UP"
 VCAN_FAILED = "TITAN_HIL_VCAN_FAILED"
+CACHED = "TITAN_HIL_CACHED"
+CACHE_FAILED = "TITAN_HIL_CACHE_FAILED"
 PYTEST_EXIT = "TITAN_HIL_PYTEST_EXIT="
 
 _VCAN_MODULE = "kernel/drivers/net/can/vcan.ko"
@@ -67,6 +69,8 @@ class VmRun:
     timed_out: bool = False
     bytecode_error: str | None = None
     """Why the project's bytecode could not be written before the boot (slower imports in the guest), or None."""
+    cache_error: str | None = None
+    """Why the guest reads the interpreter and the project through the uncached root (slower imports), or None."""
     error: str | None = None
 
 
@@ -160,8 +164,10 @@ def timeout_s() -> float:
     return value
 
 
-def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Path) -> str:
-    """The shell script the guest runs: vcan0 up, then the inner pytest writing junit to workdir."""
+def guest_script(
+    nodeids: list[str], *, python: str, rootdir: Path, workdir: Path, cached: tuple[Path, ...] = ()
+) -> str:
+    """The shell script the guest runs: vcan0 up, `cached` dirs through the cached share, then the inner pytest."""
     passed_env = {k: v for k, v in os.environ.items() if k == "CI" or k.startswith("TITAN_")}
     passed_env.pop(INSIDE_VM_ENV, None)
     exports = "".join(f"export {k}={shlex.quote(v)}\n" for k, v in sorted(passed_env.items()))
@@ -185,6 +191,7 @@ def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Pat
         "fi\n"
         f"echo {VCAN_UP}\n"
         "modprobe uinput || echo 'modprobe uinput failed: the hand-controller tests will say so'\n"
+        f"{_cache_script(cached)}"
         f"{exports}"
         f"export {INSIDE_VM_ENV}=1 PYTHONUNBUFFERED=1 PYTHONDONTWRITEBYTECODE=1 HOME=/tmp\n"
         f"cd {shlex.quote(str(rootdir))} || exit 98\n"
@@ -192,6 +199,44 @@ def guest_script(nodeids: list[str], *, python: str, rootdir: Path, workdir: Pat
         "rc=$?\n"
         f"echo {PYTEST_EXIT}$rc\n"
         "exit $rc\n"
+    )
+
+
+CACHE_TAG = "titanhost"
+CACHE_MOUNT = "/run/titan-host"
+"""The host's root, shared a second time, read-only, and mounted in the guest with the page cache on.
+
+vng mounts the guest's root over 9p without a cache: every stat and read of an import goes to the host
+through the emulated virtio queue. Python's imports are thousands of those, so a process took 2-5 s to run
+`pass` in the VM and 20 s to import `can`; through this cached share 1.3 s and 6-9 s, numpy 18 s -> 4 s
+(measured in one VM, same boot). Nothing under the cached dirs changes while the guest runs: the bytecode is
+written before the boot and the tests write only to the workdir, which keeps its own uncached share."""
+
+
+def cached_dirs(rootdir: Path, workdir: Path, prefixes: tuple[str, ...] = ()) -> tuple[Path, ...]:
+    """The dirs the guest reads through the cached share: the project, the venv and the interpreter's prefix.
+
+    A dir inside another is covered by it; one that holds the workdir (which must stay a live, writable
+    share) and the root itself are left on the uncached root.
+    """
+    candidates = {Path(os.path.realpath(d)) for d in (rootdir, *(prefixes or (sys.prefix, sys.base_prefix)))}
+    work = Path(os.path.realpath(workdir))
+    kept = [d for d in candidates if d != Path("/") and not work.is_relative_to(d)]
+    return tuple(sorted(d for d in kept if not any(d != o and d.is_relative_to(o) for o in kept)))
+
+
+def _cache_script(cached: tuple[Path, ...]) -> str:
+    """Mount the cached share and bind `cached` over the uncached root; any failure is said and the run goes on."""
+    if not cached:
+        return f"echo {CACHE_FAILED} no dir to cache\n"
+    binds = " && ".join(f"mount --bind {shlex.quote(CACHE_MOUNT + str(d))} {shlex.quote(str(d))}" for d in cached)
+    return (
+        f"if mkdir -p {CACHE_MOUNT} && mount -n -t 9p -o ro,trans=virtio,version=9p2000.L,access=any,"
+        f"msize=524288,cache=loose {CACHE_TAG} {CACHE_MOUNT} && {binds}; then\n"
+        f"    echo {CACHED} {shlex.quote(' '.join(map(str, cached)))}\n"
+        "else\n"
+        f"    echo {CACHE_FAILED} mount or bind failed\n"
+        "fi\n"
     )
 
 
@@ -203,6 +248,10 @@ def vng_argv(tools: VmTools, workdir: Path, script: Path) -> list[str]:
         "--verbose",  # the kernel's log into the guest log: the clue when a boot fails
         "--force-9p",  # qemu 7.2's C virtiofsd fails here, and vng would wait ~6 s for it first
         "--rwdir", str(workdir),
+        (  # one argument with '=': argparse would take a separate value starting with '-' for an option
+            f"--qemu-opts=-fsdev local,id={CACHE_TAG},path=/,security_model=none,readonly=on,multidevs=remap "
+            f"-device virtio-9p-pci,fsdev={CACHE_TAG},mount_tag={CACHE_TAG}"
+        ),
         "--exec", f"sh {shlex.quote(str(script))}",
     ]  # fmt: skip
 
@@ -238,7 +287,8 @@ def run_pytest_in_vm(
     """Boot the VM, run the inner pytest on `nodeids`, wait at most `limit_s` in total."""
     workdir.mkdir(parents=True, exist_ok=True)
     script = workdir / "guest.sh"
-    script.write_text(guest_script(nodeids, python=python, rootdir=rootdir, workdir=workdir))
+    cached = cached_dirs(rootdir, workdir)
+    script.write_text(guest_script(nodeids, python=python, rootdir=rootdir, workdir=workdir, cached=cached))
     run = VmRun(log_path=workdir / "vm.log", junit_path=workdir / "junit.xml")
     run.junit_path.unlink(missing_ok=True)
     run.bytecode_error = compile_bytecode(python, rootdir)
@@ -319,6 +369,8 @@ def _pump(proc: subprocess.Popen[bytes], log, run: VmRun, start: float) -> None:
         log.flush()
         if run.boot_s is None and line.startswith(GUEST_UP):
             run.boot_s = time.monotonic() - start
+        elif line.startswith(CACHE_FAILED):
+            run.cache_error = line[len(CACHE_FAILED) :].strip()
         elif line.startswith(VCAN_UP):
             run.vcan_up = True
             run.pytest_s = -(time.monotonic() - start)
