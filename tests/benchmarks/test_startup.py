@@ -21,7 +21,9 @@ time.sleep(60)
 def test_each_line_is_timed_from_the_exec_and_the_process_is_stopped_after_the_last() -> None:
     t0 = time.monotonic()
     first, second = _time_to_lines([sys.executable, "-c", CHILD], ("first", "second"))
-    assert 0.0 < first < second and second - first >= 0.3
+    # The child prints the second line at least 0.3 s after its exec; the gap between the two readings can be
+    # shorter (the first line may be read late: 0.2997 s once, in CI), the second reading never earlier.
+    assert 0.0 < first < second and second >= 0.3
     assert time.monotonic() - t0 < 20.0, "the child was not stopped after its last awaited line"
 
 
