@@ -143,6 +143,8 @@ class SimulatedStation:
 
     # power-on --------------------------------------------------------------------------------
     def boot(self) -> None:
+        if self.lockstep:  # its time moves only on SYNC: whatever it sends goes out with a SYNC's replies
+            self.network.defer_sends()
         for node in self.nodes:
             node.boot(self.time)
         self.jr3.boot()
@@ -187,17 +189,22 @@ class SimulatedStation:
         self.jr3.tick(self.time)
 
     def on_sync(self) -> None:
-        if self.lockstep:
-            self.advance(self.period)
-        self.stats.syncs += 1
-        q, w = self.plant.q, self.plant.w
-        effort = self.plant.actuator_torque
-        at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
-        ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
-        with self.network.batch():  # the replies to one SYNC leave together (one hub message)
+        # The replies to one SYNC leave together (one hub message; at once on a virtual bus), in lockstep with
+        # what the step itself sends (heartbeats) and what was deferred since the last SYNC (boot-ups, NMT
+        # state changes, acknowledges): a driver woken by the first of them sees the whole answer, and nothing
+        # else from this device.
+        with self.network.batch():
+            if self.lockstep:
+                self.advance(self.period)
+            self.stats.syncs += 1
+            q, w = self.plant.q, self.plant.w
+            effort = self.plant.actuator_torque
+            at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
+            ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
             for node in self.nodes:
                 node.on_sync(ql, wl, el, at_limit)
             self.jr3.on_sync()
+        self.network.send_deferred()
         self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()

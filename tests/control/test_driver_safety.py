@@ -299,8 +299,8 @@ def test_feedback_forger_during_a_fault_never_becomes_the_hold_position() -> Non
         victim = r.sim.nodes[-1]
         forged = [float(commanded[i]) + 0.3 for i in victim.joint_indices]
 
-        def forge() -> None:  # answers SYNCs instead of the paused simulator: node's feedback, next counter
-            r.sim.network.send(*victim.frames.position_feedback(forged, victim._next("position")))
+        def forge() -> None:  # a third party answers SYNCs instead of the paused simulator: feedback, next counter
+            r.tap.send(*victim.frames.position_feedback(forged, victim._next("position")))
 
         r.pause_sim(forge)
         r.until(lambda d: d.mode == Mode.FAULT, 60)

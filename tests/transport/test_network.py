@@ -190,3 +190,73 @@ def test_drop_counter_keeps_the_last_few() -> None:
     assert drops.total == 7
     assert [d.detail for d in drops.recent] == ["4", "", ""]
     assert drops.as_dict() == {"counter out of sequence": 5, "unknown ID": 1, "E2E CRC or length wrong": 1}
+
+
+def test_a_batch_on_the_virtual_bus_reaches_each_receiver_whole_and_in_order() -> None:
+    """A receiver woken by a batch's first frame finds the rest already queued: a lockstep driver never runs a
+    cycle on part of a SYNC's answer (frame by frame, the recorder's bit-exact replay diverged on a busy host).
+    The switch interval is cut to 1 us so that sending frame by frame would let the receiver in between."""
+    import sys
+    import threading
+
+    channel = f"test-{uuid.uuid4().hex}"
+    sender, woken, other = (can.Bus(interface="virtual", channel=channel) for _ in range(3))
+    net = BusNetwork(sender)
+    queued_behind_first: list[int] = []
+
+    def wake() -> None:
+        first = woken.recv(5.0)
+        queued_behind_first.append(woken.queue.qsize() if first is not None else -1)
+
+    interval = sys.getswitchinterval()
+    try:
+        sys.setswitchinterval(1e-6)
+        for _ in range(20):
+            waiter = threading.Thread(target=wake)
+            waiter.start()
+            with net.batch():
+                for i in range(30):
+                    net.send(0x181 + i % 3, bytes([i]))
+            waiter.join(5.0)
+            while woken.recv(0.0) is not None:
+                pass
+        sys.setswitchinterval(interval)
+        assert queued_behind_first == [29] * 20
+        got = [other.recv(1.0) for _ in range(600)]
+        assert [m.data[0] for m in got] == list(range(30)) * 20
+        assert all(m.is_rx and m.channel == channel for m in got)
+        assert net.frames_sent == 600
+    finally:
+        sys.setswitchinterval(interval)
+        for bus in (woken, other):
+            bus.shutdown()
+        net.shutdown()
+
+
+def test_a_batch_to_a_bounded_virtual_queue_goes_frame_by_frame_in_order() -> None:
+    channel = f"test-{uuid.uuid4().hex}"
+    net = BusNetwork(can.Bus(interface="virtual", channel=channel))
+    bounded = can.Bus(interface="virtual", channel=channel, rx_queue_size=100)
+    try:
+        with net.batch():
+            for i in range(5):
+                net.send(0x181, bytes([i]))
+        assert [bounded.recv(1.0).data[0] for _ in range(5)] == list(range(5))
+    finally:
+        bounded.shutdown()
+        net.shutdown()
+
+
+def test_deferred_sends_wait_for_send_deferred_and_leave_as_one_batch(buses) -> None:
+    network, listener = buses
+    network.defer_sends()
+    network.send(0x701, b"\x00")
+    with network.batch():  # a batch inside the deferral joins it
+        network.send(0x181, b"\x01")
+    assert listener.recv(0.05) is None and network.frames_sent == 0
+    network.send_deferred()
+    assert [listener.recv(1.0).arbitration_id for _ in range(2)] == [0x701, 0x181]
+    network.send(0x182, b"\x02")  # deferring goes on
+    assert listener.recv(0.05) is None
+    network.send_deferred()
+    assert listener.recv(1.0).arbitration_id == 0x182

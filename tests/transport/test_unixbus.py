@@ -182,7 +182,7 @@ def test_a_batch_of_frames_is_one_hub_message_and_surfaces_frame_by_frame_in_ord
         proc.wait()
 
 
-def test_a_batch_on_a_bus_without_send_many_goes_out_frame_by_frame() -> None:
+def test_a_batch_on_a_bus_without_send_many_arrives_in_order_and_is_counted() -> None:
     a = can.Bus(interface="virtual", channel="titan-batch-test")
     b = can.Bus(interface="virtual", channel="titan-batch-test")
     try:

@@ -13,8 +13,10 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable
+from copy import deepcopy
 
 import can
+from can.interfaces.virtual import VirtualBus
 
 from titan_driver.errors import ProtocolError
 from titan_driver.transport.drops import DropCounter, DropReason
@@ -43,6 +45,37 @@ def _frame_bits(n: int) -> int:
     return _BITS[n] if 0 <= n <= 8 else frame_bits_worst(n)
 
 
+def send_many_virtual(bus: VirtualBus, frames: list[can.Message]) -> bool:
+    """Put ``frames`` into every other queue of ``bus``'s virtual channel at once; False if it cannot.
+
+    ``VirtualBus.send`` puts one frame at a time, so a receiving thread woken by the first frame of a
+    SYNC's replies could act before the rest were there: a lockstep driver then ran a cycle on part of an
+    answer, the rest came a cycle late, and the same bus traffic gave different commands (the recorder's
+    bit-exact replay diverged about once in ten runs on a busy host). Here each queue takes the whole batch
+    under its own lock, as a frame of ``send`` would, with the same copies, stamps and flags. Bounded queues
+    (``rx_queue_size``) go frame by frame instead (False: the caller sends them one by one).
+    """
+    if bus.receive_own_messages or any(q.maxsize > 0 for q in bus.channel):
+        return False
+    bus._check_if_open()
+    timestamp = time.time()
+    for target in list(bus.channel):
+        if target is bus.queue:
+            continue
+        copies = []
+        for msg in frames:
+            copy = deepcopy(msg)
+            copy.timestamp = msg.timestamp if bus.preserve_timestamps else timestamp
+            copy.channel = bus.channel_id
+            copy.is_rx = True
+            copies.append(copy)
+        with target.mutex:  # queue.Queue.put, for many items (the lock its get waits on)
+            target.queue.extend(copies)
+            target.unfinished_tasks += len(copies)
+            target.not_empty.notify()
+    return True
+
+
 class BusNetwork:
     """The driver's (or the simulator's) view of one bus: send, and dispatch what arrives."""
 
@@ -56,6 +89,7 @@ class BusNetwork:
         self.bits_received = 0
         self.bits_sent = 0
         self._batch: list[can.Message] | None = None
+        self._deferring = False
         self.dead: str | None = None
         """Why the bus is gone (its hub died, the interface was removed); None while it works.
 
@@ -104,10 +138,29 @@ class BusNetwork:
         """``with network.batch():`` the frames sent inside go out together when it ends, in order.
 
         For the frames of one instant (a cycle's commands, a SYNC's replies). On a bus with ``send_many``
-        (the unix hub) they are one message: one system call, one wake-up of each receiver. On any other
+        (the unix hub) they are one message: one system call, one wake-up of each receiver. On python-can's
+        ``virtual`` bus they reach each receiver's queue at once (:func:`send_many_virtual`). On any other
         bus they go out one by one, as without the batch.
         """
         return _Batch(self)
+
+    def defer_sends(self) -> None:
+        """From now on every frame sent waits for :meth:`send_deferred` (which sends them as one batch).
+
+        For a lockstep device, whose time moves only on SYNC: what it sends in reply to anything else (a boot-up,
+        an NMT state change, an acknowledge) goes out with the next SYNC's replies. Otherwise a driver waiting for
+        this SYNC's answer could take such a frame, sent while it was not looking, for the answer, and run its
+        cycle a SYNC ahead of the device (the recorder's bit-exact replay then diverged).
+        """
+        if self._batch is None:
+            self._batch = []
+        self._deferring = True
+
+    def send_deferred(self) -> None:
+        """Send what :meth:`defer_sends` has held, in order, as one batch; deferring goes on."""
+        if self._batch:
+            frames, self._batch = self._batch, []
+            self._flush(frames)
 
     def _flush(self, frames: list[can.Message]) -> None:
         if not frames or self.dead is not None:
@@ -116,6 +169,8 @@ class BusNetwork:
         try:
             if send_many is not None:
                 send_many(frames)
+            elif isinstance(self.bus, VirtualBus) and send_many_virtual(self.bus, frames):
+                pass
             else:
                 for msg in frames:
                     self.bus.send(msg)
