@@ -3,7 +3,10 @@
 Tests marked `@pytest.mark.hil` need real SocketCAN vcan0. In order of preference they run:
 1. directly, if a socketcan bus opens on this machine's vcan0 (also the case inside the VM);
 2. inside ONE virtme-ng VM for the whole session (see vm.py), each outer item then reporting the
-   result of the same test inside; a VM that does not boot fails them with the guest log's tail;
+   result of the same test inside; a VM that does not boot fails them with the guest log's tail.
+   The VM starts with the session and runs beside the host's other tests, at the lowest CPU priority
+   (they mostly wait on wall time: it takes the CPU they leave idle); the HIL items run last and wait
+   for its results;
 3. nowhere: skipped with the reason, or failed when CI=true (CI must run them, not skip them).
 """
 
@@ -15,6 +18,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -61,6 +65,12 @@ class _HilState:
     counts: dict[str, int] = field(default_factory=dict)
     host_start: float | None = None
     host_end: float | None = None
+    runner: threading.Thread | None = None
+    """The VM run beside the host's tests (started with the session's test loop)."""
+    cancel: threading.Event = field(default_factory=threading.Event)
+    vm_start: float | None = None
+    """When the VM run started, and when the first HIL item began to wait for it (monotonic s)."""
+    waited_from: float | None = None
 
 
 def _state(config: pytest.Config) -> _HilState:
@@ -91,6 +101,53 @@ def _is_hil(item: pytest.Item) -> bool:
     return item.get_closest_marker("hil") is not None
 
 
+def pytest_collection_modifyitems(session: pytest.Session, config: pytest.Config, items: list[pytest.Item]) -> None:
+    """HIL items last (in their own order): the VM runs them while the host's tests run."""
+    items[:] = [i for i in items if not _is_hil(i)] + [i for i in items if _is_hil(i)]
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtestloop(session: pytest.Session) -> None:
+    """Start the session's VM run in the background, before the first test, if HIL items will go to it."""
+    if session.config.option.collectonly or not any(_is_hil(i) for i in session.items):
+        return
+    state = _state(session.config)
+    if not state.mode:
+        _decide(state)
+    if state.mode == "vm" and state.run is None and state.runner is None:
+        state.vm_start = time.monotonic()
+        state.runner = threading.Thread(target=_run_vm_beside, args=(session, state), name="hil-vm", daemon=True)
+        state.runner.start()
+
+
+def pytest_sessionfinish(session: pytest.Session) -> None:
+    """An interrupted or shortened session (-x, Ctrl-C) never leaves a VM running behind it."""
+    state = _state(session.config)
+    if state.runner is not None and state.runner.is_alive():
+        state.cancel.set()
+        state.runner.join(timeout=30)
+
+
+def _wait_for_vm(state: _HilState, session: pytest.Session) -> None:
+    """Until the VM run's results are in (a finished run returns at once)."""
+    if state.runner is None:
+        if state.run is None:  # no test loop started it (a plugin ran the items another way): run it now
+            _run_vm(session, state)
+        return
+    if state.waited_from is None:
+        state.waited_from = time.monotonic()
+    state.runner.join()
+
+
+def _run_vm_beside(session: pytest.Session, state: _HilState) -> None:
+    """The runner thread's body: whatever goes wrong becomes the run's error, which fails the HIL items."""
+    try:
+        _run_vm(session, state)
+    except Exception as exc:
+        log = Path(tempfile.gettempdir()) / "titan-hil-vm-unstarted.log"
+        state.run = vm.VmRun(log_path=log, junit_path=log.with_suffix(".xml"), error=f"the VM run raised {exc!r}")
+
+
 def _run_vm(session: pytest.Session, state: _HilState) -> None:
     assert state.tools is not None
     nodeids = [item.nodeid for item in session.items if _is_hil(item)]
@@ -108,6 +165,7 @@ def _run_vm(session: pytest.Session, state: _HilState) -> None:
         rootdir=session.config.rootpath,
         workdir=workdir,
         limit_s=limit,
+        cancel=state.cancel,
     )
     if state.run.junit_path.exists():
         try:
@@ -161,8 +219,8 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         _decide(state)
     if state.mode == "host":
         return None
-    if state.mode == "vm" and state.run is None:
-        _run_vm(item.session, state)
+    if state.mode == "vm":
+        _wait_for_vm(state, item.session)
     if state.mode == "vm":
         result = _vm_outcome(state, item)
     else:
@@ -216,6 +274,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus: int, config: pytest.Co
             boot += f", inner pytest {run.pytest_s:.1f} s"
         if run.lock_wait_s >= 1:
             boot += f", after waiting {run.lock_wait_s:.0f} s for another HIL VM"
+        if state.vm_start is not None and state.waited_from is not None:
+            beside = state.waited_from - state.vm_start
+            boot += f"; {min(beside, run.wall_s):.0f} s of it beside the host's tests"
         line = (
             f"HIL: ran {n} tests on vcan0 inside a virtme-ng VM (kernel {state.tools.kernel_version}) "
             f"in {run.wall_s:.1f} s ({boot}); guest log {run.log_path}"

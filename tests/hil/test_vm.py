@@ -18,6 +18,7 @@ from tests.hil.vm import (
     compile_bytecode,
     find_vng,
     guest_script,
+    lowest_priority,
     vng_argv,
 )
 
@@ -72,3 +73,15 @@ def test_vng_takes_the_cached_share_as_a_qemu_device(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode == 0, done.stderr[-2000:]
     assert f"mount_tag={CACHE_TAG}" in done.stdout + done.stderr
+
+
+def test_the_vm_runs_below_every_host_test() -> None:
+    """It runs beside the host's tests, which wait on wall time: it must only take the CPU they leave idle."""
+    probe = "import os; print(os.sched_getscheduler(0), os.nice(0))"
+    prefix = lowest_priority()
+    assert prefix, "neither chrt nor nice on this machine"
+    out = subprocess.run([*prefix, sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    policy, niceness = map(int, out.split())
+    assert policy == os.SCHED_IDLE or niceness == 19
+    tools = VmTools(vng=Path("/usr/bin/vng"), kernel=Path("/boot/vmlinuz"), kernel_version="")
+    assert vng_argv(tools, Path("/tmp/w"), Path("/tmp/w/guest.sh"))[: len(prefix)] == prefix

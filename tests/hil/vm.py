@@ -67,6 +67,7 @@ class VmRun:
     pytest_exit: int | None = None
     vng_exit: int | None = None
     timed_out: bool = False
+    cancelled: bool = False
     bytecode_error: str | None = None
     """Why the project's bytecode could not be written before the boot (slower imports in the guest), or None."""
     cache_error: str | None = None
@@ -240,9 +241,23 @@ def _cache_script(cached: tuple[Path, ...]) -> str:
     )
 
 
+def lowest_priority() -> list[str]:
+    """A prefix that runs a command at the lowest CPU priority there is: SCHED_IDLE (chrt), else nice 19.
+
+    The VM runs beside the host's tests (conftest.py): most of those wait on wall-clock time (timeouts,
+    rates, watchdogs at their defaults) and leave about half of the two CPUs idle, which the emulated guest
+    can take. Below everything else it never takes a CPU a host test wants, so none of their timing
+    changes; the guest's own tests keep to lockstep time.
+    """
+    if shutil.which("chrt"):
+        return ["chrt", "--idle", "0"]
+    return ["nice", "-n", "19"] if shutil.which("nice") else []
+
+
 def vng_argv(tools: VmTools, workdir: Path, script: Path) -> list[str]:
     """vng's command line: no KVM (it hangs on these machines), kernel log on stderr, run and exit."""
     return [
+        *lowest_priority(),
         str(tools.vng), "--run", str(tools.kernel),
         "--disable-kvm", "--memory", "2G", "--cpus", "2",
         "--verbose",  # the kernel's log into the guest log: the clue when a boot fails
@@ -283,8 +298,9 @@ def run_pytest_in_vm(
     rootdir: Path,
     workdir: Path,
     limit_s: float,
+    cancel: threading.Event | None = None,
 ) -> VmRun:
-    """Boot the VM, run the inner pytest on `nodeids`, wait at most `limit_s` in total."""
+    """Boot the VM, run the inner pytest on `nodeids`, wait at most `limit_s` in total (or until `cancel`)."""
     workdir.mkdir(parents=True, exist_ok=True)
     script = workdir / "guest.sh"
     cached = cached_dirs(rootdir, workdir)
@@ -300,7 +316,7 @@ def run_pytest_in_vm(
         if waited < 0:
             run.error = f"another HIL VM held {LOCK_PATH} for longer than {limit_s:.0f} s ({TIMEOUT_ENV})"
             return run
-        _boot_and_wait(tools, workdir, script, rootdir, env, limit_s, run)
+        _boot_and_wait(tools, workdir, script, rootdir, env, limit_s, run, cancel or threading.Event())
     run.error = _diagnose(run, limit_s)
     return run
 
@@ -333,6 +349,7 @@ def _boot_and_wait(
     env: dict[str, str],
     limit_s: float,
     run: VmRun,
+    cancel: threading.Event,
 ) -> None:
     start = time.monotonic()
     with run.log_path.open("w", encoding="utf-8", errors="replace") as log:
@@ -350,10 +367,15 @@ def _boot_and_wait(
         reader = threading.Thread(target=_pump, args=(proc, log, run, start), daemon=True)
         reader.start()
         try:
-            run.vng_exit = proc.wait(timeout=limit_s)
-        except subprocess.TimeoutExpired:
-            run.timed_out = True
-            _kill_group(proc)
+            while run.vng_exit is None:
+                if cancel.is_set():
+                    run.cancelled = True
+                    break
+                if time.monotonic() - start > limit_s:
+                    run.timed_out = True
+                    break
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    run.vng_exit = proc.wait(timeout=0.5)
         finally:
             if proc.poll() is None:  # interrupted (Ctrl-C): never leave a qemu behind
                 _kill_group(proc)
@@ -393,6 +415,8 @@ def _kill_group(proc: subprocess.Popen[bytes]) -> None:
 
 
 def _diagnose(run: VmRun, limit_s: float) -> str | None:
+    if run.cancelled:
+        return "the HIL VM run was stopped before its end (the session ended or was interrupted)"
     if run.timed_out:
         where = "the guest never came up" if run.boot_s is None else f"booted in {run.boot_s:.0f} s"
         return f"the HIL VM run hit its hard limit of {limit_s:.0f} s ({TIMEOUT_ENV}) and was killed; {where}"
