@@ -221,7 +221,6 @@ def pytest_runtest_protocol(item: pytest.Item, nextitem: pytest.Item | None) -> 
         return None
     if state.mode == "vm":
         _wait_for_vm(state, item.session)
-    if state.mode == "vm":
         result = _vm_outcome(state, item)
     else:
         result = vm.CaseResult("skipped" if state.mode == "skip" else "failed", state.reason, 0.0)

@@ -246,11 +246,13 @@ def lowest_priority() -> list[str]:
 
     The VM runs beside the host's tests (conftest.py): most of those wait on wall-clock time (timeouts,
     rates, watchdogs at their defaults) and leave about half of the two CPUs idle, which the emulated guest
-    can take. Below everything else it never takes a CPU a host test wants, so none of their timing
-    changes; the guest's own tests keep to lockstep time.
+    can take. Below everything else it is never given a CPU a host test wants; it still shares the caches and
+    the hypervisor's attention, which changed their timing enough to show a lockstep race (since fixed: the
+    simulator's answers to a SYNC are whole). The guest's own tests keep to lockstep time.
     """
-    if shutil.which("chrt"):
-        return ["chrt", "--idle", "0"]
+    with contextlib.suppress(OSError):
+        if shutil.which("chrt") and subprocess.run(["chrt", "--idle", "0", "true"], check=False).returncode == 0:
+            return ["chrt", "--idle", "0"]
     return ["nice", "-n", "19"] if shutil.which("nice") else []
 
 

@@ -89,7 +89,6 @@ class BusNetwork:
         self.bits_received = 0
         self.bits_sent = 0
         self._batch: list[can.Message] | None = None
-        self._deferring = False
         self.dead: str | None = None
         """Why the bus is gone (its hub died, the interface was removed); None while it works.
 
@@ -154,7 +153,6 @@ class BusNetwork:
         """
         if self._batch is None:
             self._batch = []
-        self._deferring = True
 
     def send_deferred(self) -> None:
         """Send what :meth:`defer_sends` has held, in order, as one batch; deferring goes on."""
@@ -169,9 +167,7 @@ class BusNetwork:
         try:
             if send_many is not None:
                 send_many(frames)
-            elif isinstance(self.bus, VirtualBus) and send_many_virtual(self.bus, frames):
-                pass
-            else:
+            elif not (isinstance(self.bus, VirtualBus) and send_many_virtual(self.bus, frames)):
                 for msg in frames:
                     self.bus.send(msg)
         except can.CanOperationError as exc:
