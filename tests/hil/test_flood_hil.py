@@ -205,6 +205,16 @@ def flood(station: FloodStation) -> FloodResult:
     return result
 
 
+MOVED_BEFORE_FLOOD = 1e-3
+"""rad: how far the first node's setpoints move under the operator's rate before the flood begins."""
+
+
+def _moved_since(capture: Path, t_rate: float) -> float:
+    """rad between the first node's first and last captured setpoints since ``t_rate`` (candump's clock)."""
+    moved = [c[1] for c in commands(capture)[1] if c[0] >= t_rate]
+    return math.dist(moved[0], moved[-1]) if moved else 0.0
+
+
 def capture_lines(capture: Path) -> int:
     return len(capture.read_text(errors="replace").splitlines())
 
@@ -251,6 +261,9 @@ def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tm
     with flood_station(tmp_path, lockstep=lockstep, start_mode="cartesian") as station:
         with operator_rate_stream(station.socket, RATE) as t_rate:
             time.sleep(2.0)
+            # A lockstep station runs as fast as the emulated guest lets it: 2 wall seconds moved the arm 0.87 mrad
+            # once (the VM beside the host's tests). Wait, by the captured setpoints, until it has moved.
+            wait_for(lambda: _moved_since(station.capture, t_rate) > MOVED_BEFORE_FLOOD, what="the arm under the rate")
             cycles = station.status()["loop"]["cycles"]
             start_line = capture_lines(station.capture)
             station.mark("flood starts")
@@ -269,6 +282,6 @@ def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tm
             "moved_before_flood_rad": distance,
         }
         _report("moving", station, result, figures)
-        assert distance > 1e-3, "the arm did not move before the flood"
+        assert distance > MOVED_BEFORE_FLOOD, "the arm did not move before the flood"
         check_accounting(result, PER_ID)
         assert worst_jerk < SETPOINT_TOLERANCE, f"a setpoint step changed by {worst_jerk:.6f} rad"
