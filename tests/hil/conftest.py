@@ -116,7 +116,12 @@ def pytest_runtestloop(session: pytest.Session) -> None:
         _decide(state)
     if state.mode == "vm" and state.run is None and state.runner is None:
         state.vm_start = time.monotonic()
-        state.runner = threading.Thread(target=_run_vm_beside, args=(session, state), name="hil-vm", daemon=True)
+        # The workdir here, in the session's thread: pytest's tmp_path_factory is not thread-safe (its base dir,
+        # made on first use by this thread and by the first test's tmp_path at once, came out two different
+        # dirs, and a test's tmp_path raised "is not a normalized and relative path").
+        workdir = _vm_workdir(session)
+        args = (session, state, workdir)
+        state.runner = threading.Thread(target=_run_vm_beside, args=args, name="hil-vm", daemon=True)
         state.runner.start()
 
 
@@ -132,27 +137,30 @@ def _wait_for_vm(state: _HilState, session: pytest.Session) -> None:
     """Until the VM run's results are in (a finished run returns at once)."""
     if state.runner is None:
         if state.run is None:  # no test loop started it (a plugin ran the items another way): run it now
-            _run_vm(session, state)
+            _run_vm(session, state, _vm_workdir(session))
         return
     if state.waited_from is None:
         state.waited_from = time.monotonic()
     state.runner.join()
 
 
-def _run_vm_beside(session: pytest.Session, state: _HilState) -> None:
+def _run_vm_beside(session: pytest.Session, state: _HilState, workdir: Path) -> None:
     """The runner thread's body: whatever goes wrong becomes the run's error, which fails the HIL items."""
     try:
-        _run_vm(session, state)
+        _run_vm(session, state, workdir)
     except Exception as exc:
         log = Path(tempfile.gettempdir()) / "titan-hil-vm-unstarted.log"
         state.run = vm.VmRun(log_path=log, junit_path=log.with_suffix(".xml"), error=f"the VM run raised {exc!r}")
 
 
-def _run_vm(session: pytest.Session, state: _HilState) -> None:
+def _vm_workdir(session: pytest.Session) -> Path:
+    factory = getattr(session.config, "_tmp_path_factory", None)  # what the tmp_path_factory fixture uses
+    return factory.mktemp("hil-vm") if factory else Path(tempfile.mkdtemp(prefix="titan-hil-vm-"))
+
+
+def _run_vm(session: pytest.Session, state: _HilState, workdir: Path) -> None:
     assert state.tools is not None
     nodeids = [item.nodeid for item in session.items if _is_hil(item)]
-    factory = getattr(session.config, "_tmp_path_factory", None)  # what the tmp_path_factory fixture uses
-    workdir = factory.mktemp("hil-vm") if factory else Path(tempfile.mkdtemp(prefix="titan-hil-vm-"))
     try:
         limit = vm.timeout_s()
     except ValueError as exc:
