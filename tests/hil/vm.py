@@ -354,11 +354,12 @@ def _boot_and_wait(
     cancel: threading.Event,
 ) -> None:
     start = time.monotonic()
+    argv = vng_argv(tools, workdir, script)  # once: its priority prefix is probed with a process
     with run.log_path.open("w", encoding="utf-8", errors="replace") as log:
-        log.write(f"$ {shlex.join(vng_argv(tools, workdir, script))}\n")
+        log.write(f"$ {shlex.join(argv)}\n")
         log.flush()
         proc = subprocess.Popen(
-            vng_argv(tools, workdir, script),
+            argv,
             stdin=subprocess.DEVNULL,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
