@@ -278,6 +278,61 @@ def test_reports_go_to_the_side_in_parts_and_the_loop_never_writes_one_while_the
         station.close()
 
 
+def test_a_picked_cycle_sends_its_joints_before_its_computation_and_its_snapshot_with_the_same_stamp() -> None:
+    """The side publishes a cycle's joints while the loop computes it (half a millisecond earlier at 500 Hz): the
+    ``Q`` message leaves from the feedback hook, before the control computation, only for the cycles the
+    decimation picks, with the measured joints; the cycle's ``S`` follows at its end with the same stamp."""
+    config = load_config()
+    station = Station.create(config, in_process_sim=True, lockstep=True, zenoh=False, rate=500.0)
+    read_end, write_end = os.pipe()
+    os.set_blocking(write_end, False)
+    os.set_blocking(read_end, False)
+
+    def pending() -> list[tuple[int, bytes]]:
+        try:
+            return link.Reader().feed(os.read(read_end, 1 << 16))
+        except BlockingIOError:
+            return []
+
+    try:
+        driver = station.driver
+        service = DriverService(config, driver, ServiceSettings.from_config(config))
+        service._out = write_end
+        every = service._every
+        assert every == 10  # 500 Hz, telemetry at 50 Hz
+        ahead: dict[int, tuple[float, ...]] = {}  # cycle -> the Q in the pipe when its computation began
+        compute = driver._compute_and_send
+        n = 0
+
+        def computing() -> None:
+            for kind, body in pending():
+                assert kind == link.JOINTS, chr(kind)
+                ahead[n] = (*link.JOINTS_BODY.unpack(body), *driver.q.tolist())
+            compute()
+
+        driver._compute_and_send = computing  # type: ignore[method-assign]
+        snapshots: dict[int, tuple[float, ...]] = {}
+        for n in range(3 * every):
+            driver.cycle()
+            service.on_cycle(driver)
+            for kind, body in pending():
+                if kind == link.SNAPSHOT:
+                    snapshots[n] = link.CYCLE.unpack(body)
+        picked = [n for n in range(3 * every) if (n + 1) % every == 0]
+        assert sorted(ahead) == picked, "joints ahead of the computation, and only for the picked cycles"
+        assert sorted(snapshots) == picked
+        for n in picked:
+            joints, cycle = ahead[n], snapshots[n]
+            assert joints[0] == cycle[0], "the snapshot carries the stamp of its joints"
+            assert list(joints[1:7]) == list(cycle[2:8]) == list(joints[19:25]), "the measured q of that cycle"
+            assert abs(cycle[0] - time.time()) < 5.0
+    finally:
+        for fd in (read_end, write_end):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        station.close()
+
+
 def test_command_fd_is_readable_exactly_while_an_operator_command_waits_for_the_loop(tmp_path: Path) -> None:
     """A lockstep test paces its loop to a console by waiting on this pipe (tests/hil, hand controllers)."""
     import select
@@ -350,6 +405,25 @@ def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
     assert out.returncode == 0 and listening and on and listening[0] < on[0], out.stderr
 
 
+def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_path: Path) -> None:
+    """At every rate the side goes to the CPUs the loop does not use: it publishes a cycle's joints while the loop
+    computes that cycle (beside the loop it waited for the whole cycle and the loop's sleep first)."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one CPU: every process of the station shares it")
+    out = subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", "500", "--duration", "0.5",
+         "--listen", f"tcp/127.0.0.1:{free_port()}", "--control-socket", str(tmp_path / "titan-arm0.sock")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    placement = [line for line in out.stderr.splitlines() if "real time: placement:" in line]
+    assert placement, out.stderr
+    if "not pinned" in placement[0]:
+        pytest.skip(f"the loop could not be pinned here: {placement[0]}")
+    side = [part for part in placement[0].split("; ") if "telemetry side" in part]
+    assert side and "with the loop" not in side[0] and "on CPUs" in side[0], placement[0]
+
+
 def test_a_lockstep_driver_takes_no_sched_fifo_for_its_station() -> None:
     """A lockstep loop never sleeps (it runs as fast as the simulator answers): under SCHED_FIFO the loop, hub and
     simulator would take every CPU from the rest of the machine."""
@@ -364,9 +438,11 @@ def test_a_lockstep_driver_takes_no_sched_fifo_for_its_station() -> None:
     assert "SCHED_FIFO priority" not in out.stderr
 
 
-def test_the_simulator_runs_above_the_telemetry_side_and_both_below_the_loop(tmp_path: Path) -> None:
-    """The stand-in for hardware answers each SYNC before the side's telemetry work on their shared CPU: with the
-    side above, its report writing held the replies and the loop missed 271 periods in 30 s at 1 kHz."""
+def test_the_telemetry_side_waits_just_above_the_simulator_and_both_below_the_hub_and_the_loop(tmp_path: Path) -> None:
+    """The side waits for the loop's joints above the simulator (they go out while the loop computes), below the
+    hub and the loop; its other work runs below the simulator (``Priorities``, tests/apps/telemetry/test_side.py):
+    with all of the side above, its report writing held the replies and the loop missed 271 periods in 30 s at
+    1 kHz."""
     station = _sim_process_station(tmp_path, realtime_priority=50)
     try:
         pids = station.pids
@@ -375,7 +451,10 @@ def test_the_simulator_runs_above_the_telemetry_side_and_both_below_the_loop(tmp
             time.sleep(0.1)
         if os.sched_getscheduler(pids["telemetry"]) != os.SCHED_FIFO:
             pytest.skip("SCHED_FIFO is not permitted here: the processes run SCHED_OTHER")
-        side, sim = (os.sched_getparam(pids[k]).sched_priority for k in ("telemetry", "sim"))
-        assert 50 > sim > side > 0, (side, sim)
+        side, sim, hub = (
+            os.sched_getparam(p).sched_priority if p else 0 for p in map(pids.get, ("telemetry", "sim", "hub"))
+        )
+        assert 50 > side > sim > 0, (side, sim)
+        assert hub == 0 or hub > side, (hub, side)
     finally:
         station.close()

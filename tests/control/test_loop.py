@@ -153,10 +153,3 @@ def test_the_start_up_report_says_when_kernel_code_is_not_preempted(monkeypatch:
     assert "kernel code is not preempted" in loop.preemption_line()
     monkeypatch.setattr(loop, "preemption_model", lambda *args: "full")
     assert loop.preemption_line() == "kernel preemption: full"
-
-
-def test_the_telemetry_side_shares_the_loop_cpu_up_to_500_hz_only() -> None:
-    from titan_driver.control.loop import side_with_the_loop
-
-    assert side_with_the_loop(50.0) and side_with_the_loop(500.0)
-    assert not side_with_the_loop(1000.0)  # half the loop's CPU is busy there: the side stays on the other CPUs

@@ -57,9 +57,14 @@ class DriverService:
         self.settings = settings
         self.report_path = report
         self.fifo_priority: int | None = None
-        """SCHED_FIFO priority of the side (below the loop's): fresh telemetry on a loaded machine."""
+        """SCHED_FIFO priority of the side's work but the joints (below the loop's and the simulator's)."""
+        self.joints_priority: int | None = None
+        """SCHED_FIFO priority at which the side waits and publishes the joints (above the simulator's)."""
         self._every = max(1, round(driver.rate / config.telemetry.telemetry_rate))
         self._count = 0
+        self._ahead: tuple[float, float] | None = None
+        """(SYNC time, stamp) of the last cycle whose joints went ahead (:meth:`on_feedback`): its snapshot
+        carries the same stamp, by which the side knows the joints are out already."""
         self.proc: subprocess.Popen[bytes] | None = None
         self._out = -1  # loop -> side
         self._in = -1  # side -> loop
@@ -74,6 +79,7 @@ class DriverService:
         self.side_lost: str | None = None
         """Why the telemetry side is gone; None while it runs."""
         driver.event_listeners.append(self._forward_event)
+        driver.on_feedback = self.on_feedback
 
     @classmethod
     def start(
@@ -86,6 +92,7 @@ class DriverService:
         control_socket: str | None = None,
         report: str | None = None,
         fifo_priority: int | None = None,
+        joints_priority: int | None = None,
     ) -> DriverService:
         settings = ServiceSettings.from_config(
             config,
@@ -95,6 +102,7 @@ class DriverService:
         )
         service = cls(config, driver, settings, report)
         service.fifo_priority = fifo_priority
+        service.joints_priority = joints_priority
         service._spawn()
         return service
 
@@ -122,6 +130,7 @@ class DriverService:
             "parent": os.getpid(),
             "report": self.report_path,
             "fifo_priority": self.fifo_priority,
+            "joints_priority": self.joints_priority,
         }
         link.write_all(self._out, link.frame_object(link.CONFIG, start))
         # The side answers with one byte once its sessions are open (or dies saying why on stderr).
@@ -216,6 +225,21 @@ class DriverService:
                 self._apply(pickle.loads(body))
 
     # per cycle ---------------------------------------------------------------------------------
+    def on_feedback(self, d: ArmDriver) -> None:
+        """Once a cycle's feedback is read: if the decimation picks this cycle, its joints go to the side now.
+
+        The side (on another CPU) publishes them while the loop computes: measured here at 500 Hz, the SYNC ->
+        joints put median fell from 0.94-1.00 ms (the joints with the rest, after the cycle) to 0.47 ms."""
+        if self._count + 1 >= self._every and self.side_lost is None:
+            stamp = self._cycle_stamp(d)
+            self._ahead = (d.sync_sent, stamp)
+            self._write(link.frame(link.JOINTS, link.JOINTS_BODY.pack(stamp, *d.q, *d.qd, *d.effort)))
+
+    @staticmethod
+    def _cycle_stamp(d: ArmDriver) -> float:
+        """The cycle's stamp: its SYNC went out at d.sync_sent (monotonic), the same instant on the wall clock."""
+        return time.time() - (time.monotonic() - d.sync_sent)
+
     def on_cycle(self, driver: ArmDriver) -> None:
         """At the end of every cycle: apply what came in, and send this cycle if the decimation picks it."""
         if self._in >= 0 and self.side_lost is None:
@@ -227,8 +251,9 @@ class DriverService:
 
     def _send_cycle(self, d: ArmDriver) -> None:
         stats = d.stats
-        # the cycle's SYNC went out at d.sync_sent (monotonic): the same instant on the wall clock
-        stamp = time.time() - (time.monotonic() - d.sync_sent)
+        ahead = self._ahead
+        # the joints went ahead in this cycle (its SYNC): the same stamp; else (no feedback hook ran) one now
+        stamp = ahead[1] if ahead is not None and ahead[0] == d.sync_sent else self._cycle_stamp(d)
         w = d.jr3.wrench
         fma = d.fma_state
         tripped = 0

@@ -62,12 +62,13 @@ def station_bus(
 
 
 # SCHED_FIFO levels under the loop's of the station's other processes. The hub relays while the loop waits for
-# the nodes. The simulator and the telemetry side share a CPU once the loop is pinned, and which goes first is a
-# trade (README, realtime benchmark, 2026-12-20): with the side above, telemetry stamp -> receipt p50 fell from
-# 2.7-3.1 to 1.5-2.1 ms at 50 Hz, but at 1 kHz the loop missed 271 periods in 30 s waiting for feedback (3 with
-# the simulator above): the side's report (a JSON file, 1-10 ms) held the simulator's replies. The simulator
-# stands in for hardware, which answers whatever this machine does, so it stays above.
+# the nodes. The simulator and the telemetry side share a CPU once the loop is pinned. The side waits, and
+# publishes a cycle's joints, just above the simulator (a few hundred us, 50 times a second, right after the
+# simulator has answered the SYNC), and does everything else below it: with all of the side above, its report
+# (a JSON file, 1-10 ms) held the simulator's replies and the loop missed 271 periods in 30 s at 1 kHz (3 with
+# the simulator above). The simulator stands in for hardware, which answers whatever this machine does.
 HUB_BELOW = 5
+TELEMETRY_JOINTS_BELOW = 9
 SIM_BELOW = 10
 TELEMETRY_BELOW = 20
 
@@ -164,7 +165,10 @@ class Station:
                 station._spawn_sim(lockstep, rate, sim_log, sim_report, helper_priority(realtime_priority, SIM_BELOW))
             if zenoh:
                 side_priority = helper_priority(realtime_priority, TELEMETRY_BELOW)
-                station.service = _start_service(station, listen, connect, control_socket, report, side_priority)
+                joints_priority = helper_priority(realtime_priority, TELEMETRY_JOINTS_BELOW)
+                station.service = _start_service(
+                    station, listen, connect, control_socket, report, (side_priority, joints_priority)
+                )
         except BaseException:
             station.close()
             raise
@@ -243,8 +247,9 @@ def _start_service(
     connect: list[str] | None,
     control_socket: str | None,
     report: str | None,
-    fifo_priority: int | None,
+    priorities: tuple[int | None, int | None],
 ) -> Any:
+    """The telemetry side, at SCHED_FIFO ``priorities``: (its work, its wait and the joints)."""
     from titan_driver.apps.driver_service import DriverService
 
     return DriverService.start(
@@ -254,5 +259,6 @@ def _start_service(
         connect=connect,
         control_socket=control_socket,
         report=report,
-        fifo_priority=fifo_priority,
+        fifo_priority=priorities[0],
+        joints_priority=priorities[1],
     )

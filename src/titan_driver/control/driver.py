@@ -164,6 +164,10 @@ class ArmDriver:
         """Monotonic time at which the last cycle's SYNC left (its ``send`` returned): the cycle's stamp."""
         self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
         self.stats = LoopStats(self.period, config.control.deadline_slack)
+        self.on_feedback: Callable[[ArmDriver], None] | None = None
+        """Called in each cycle once the nodes' feedback is read (``q``, ``qd``, ``effort``), before the control
+        computation: what was measured can leave at once (the telemetry side publishes the joints while the loop
+        computes). It must not block; an exception fails the cycle (hold, valves closed, FAULT)."""
         self.events: list[Event] = []
         self.event_listeners: list[Callable[[Event], None]] = []
         geometry, self.limits = from_arm_config(config.arm)
@@ -821,6 +825,8 @@ class ArmDriver:
         self._collect_feedback(fresh_before)
         work_start = time.monotonic()
         self._read_state()
+        if self.on_feedback is not None:
+            self.on_feedback(self)
         self._check_watchdogs()
         self._start_nodes()
         if self.mode == Mode.STARTING and self.devices_healthy() and self._have_feedback:

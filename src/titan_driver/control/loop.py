@@ -391,21 +391,13 @@ def pin_process(pid: int, cpus: set[int]) -> None:
             continue  # a thread that just ended, or not ours to move
 
 
-SIDE_WITH_THE_LOOP_UP_TO_HZ = 500.0
-"""Loop rates at which the telemetry side shares the loop's CPU (the loop leaves it idle 75 % of the time or more).
-
-Elsewhere it shares the other CPU with the simulator, which runs above it (a stand-in for hardware), and waits
-for its physics: 0.4-0.8 ms from a snapshot's arrival to its joints on zenoh, 0.2 ms beside the loop. Measured
-here (realtime benchmark, 20-s rows, three interleaved pairs, 2026-12-20/21): joints stamp -> receipt p50 in the
-two clients at 50 Hz 1.87-2.23 / 2.02-2.38 ms beside against 2.13-2.74 / 2.27-3.06 ms away, at 500 Hz 1.55-1.97 /
-1.68-2.11 against 2.10-2.66 / 2.78-2.85 ms; the loop's SYNC -> feedback median at 500 Hz 30-45 us longer (the
-side's system calls beside the hub), its misses alike. At 1 kHz the loop's CPU is half busy, and two pairs there
-gave the clients' p50 worse beside (2.6-3.0 against 2.0-2.8 ms): the side stays away."""
-
-
-def side_with_the_loop(rate: float) -> bool:
-    """Whether the telemetry side is pinned beside a loop of ``rate`` Hz (see SIDE_WITH_THE_LOOP_UP_TO_HZ)."""
-    return rate <= SIDE_WITH_THE_LOOP_UP_TO_HZ
+# The telemetry side runs on the other CPUs, with the simulator, at every loop rate: it publishes a cycle's joints
+# while the loop computes that cycle (the loop sends them as soon as it has read the feedback), just above the
+# simulator, and does the rest of its work below it (apps.telemetry.side.Priorities). Beside the loop it had to
+# wait for the loop's whole cycle and sleep first. Measured here (realtime benchmark, 20-s rows, two interleaved
+# pairs, 2026-12-21): SYNC -> joints put median at 500 Hz 0.94-1.00 ms -> 0.47 ms; the clients' joints stamp ->
+# receipt p50 in the quiet pair 2.01 / 2.18 -> 1.54 / 1.53 ms at 50 Hz and 1.83 / 1.90 -> 1.30 / 1.66 ms at
+# 500 Hz; the loop's SYNC -> feedback median alike (0.17 / 0.15 ms at 500 Hz).
 
 
 def place_helpers(
@@ -413,9 +405,9 @@ def place_helpers(
 ) -> str:
     """CPUs for the station's other processes, once the loop is pinned to ``loop_cpu``; says what it did.
 
-    ``beside`` (the CAN hub; the telemetry side up to SIDE_WITH_THE_LOOP_UP_TO_HZ) share the loop's CPU: the hub
-    relays while the loop waits for the nodes, so a reply wakes the loop without a wake-up across CPUs. ``away``
-    (the simulator, a recorder, the side at 1 kHz) get the other ``allowed`` CPUs. Measured at 1 kHz here:
+    ``beside`` (the CAN hub) share the loop's CPU: the hub relays while the loop waits for the nodes, so a reply
+    wakes the loop without a wake-up across CPUs. ``away`` (the simulator, the telemetry side, a
+    recorder) get the other ``allowed`` CPUs. Measured at 1 kHz here:
     SYNC -> feedback median 0.39 ms -> 0.11 ms, missed periods 704 -> 13 in 15 s.
     """
     if loop_cpu is None or not hasattr(os, "sched_setaffinity"):

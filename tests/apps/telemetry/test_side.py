@@ -92,3 +92,80 @@ def test_report_waits_for_the_next_cycle_to_be_published_and_is_then_written(tmp
     finally:
         session.close()
         side.service.close()
+
+
+def test_joints_sent_ahead_go_out_once_and_their_snapshot_adds_the_rest(settings) -> None:
+    """The loop's ``Q`` (the measured joints, before its computation) is published at once; the cycle's ``S`` with
+    the same stamp adds the other topics but not the joints again; an ``S`` whose ``Q`` was lost (a full pipe)
+    publishes its joints itself."""
+    config = load_config()
+    start = {
+        "config": config,
+        "settings": settings,
+        "resolved": resolved_dict(config),
+        "modes": ["joint", "cartesian"],
+        "limits": {},
+    }
+    side = TelemetrySide(start, out_fd=-1)
+    side.service.start()
+    joints: list[tuple[float, list[float]]] = []
+    poses: list[float] = []
+    session = open_session(connect=list(settings.listen))
+    try:
+
+        def on_joints(sample) -> None:
+            p = payloads.decode(sample.payload.to_bytes())
+            joints.append((payloads.stamp_seconds(p["header"]), p["position"]))
+
+        def on_pose(sample) -> None:
+            poses.append(payloads.stamp_seconds(payloads.decode(sample.payload.to_bytes())["header"]))
+
+        session.declare_subscriber("titan/arm0/joints", on_joints)
+        session.declare_subscriber("titan/arm0/pose", on_pose)
+        time.sleep(1.0)  # the subscriptions reach the side's session
+        q = [0.1, 0.9, -0.4, 0.2, 0.0, 0.3]
+        stamp = time.time()
+        side.on_message(link.JOINTS, link.JOINTS_BODY.pack(stamp, *q, *([0.0] * 6), *([1.0] * 6)))
+        deadline = time.monotonic() + 5.0
+        while not joints and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert joints and abs(joints[0][0] - stamp) < 1e-6 and joints[0][1] == q
+        assert not poses, "the rest waits for the cycle's snapshot"
+        side.on_message(link.SNAPSHOT, link.CYCLE.pack(*cycle_values(stamp, q)))
+        lost = stamp + 0.02  # this cycle's Q never came
+        side.on_message(link.SNAPSHOT, link.CYCLE.pack(*cycle_values(lost, q)))
+        deadline = time.monotonic() + 5.0
+        while len(poses) < 2 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)  # anything more would have arrived by now
+        assert [round(t - stamp, 6) for t in poses] == [0.0, 0.02]
+        assert [round(t - stamp, 6) for t, _ in joints] == [0.0, 0.02], "each cycle's joints exactly once"
+    finally:
+        session.close()
+        side.service.close()
+
+
+def test_the_side_waits_and_publishes_joints_above_the_simulator_and_works_below_it() -> None:
+    """Two SCHED_FIFO levels of one thread: a switch only when the level changes, none where FIFO was refused."""
+    from titan_driver.apps.telemetry.side import Priorities
+
+    calls: list[int] = []
+    p = Priorities(work=30, joints=41, setter=calls.append)
+    p.enabled, p._current = True, 41  # as after start() where SCHED_FIFO 41 was granted
+    p.for_joints()
+    p.for_work()
+    p.for_work()
+    p.for_joints()
+    assert calls == [30, 41]
+    refused = Priorities(work=30, joints=41, setter=calls.append)  # start() found no SCHED_FIFO: never enabled
+    refused.for_work()
+    refused.for_joints()
+    assert calls == [30, 41]
+
+    def refuse(level: int) -> None:
+        raise PermissionError(1, "Operation not permitted")
+
+    p = Priorities(work=30, joints=41, setter=refuse)
+    p.enabled, p._current = True, 41
+    p.for_work()  # logged once, then left alone: the side goes on at the level it has
+    assert not p.enabled

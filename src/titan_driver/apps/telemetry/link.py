@@ -1,6 +1,7 @@
 """The channel between the control loop's process and its telemetry side: framed messages on two pipes.
 
-Loop -> side (one pipe): ``S`` a cycle's numbers (a fixed :data:`CYCLE` struct, ~350 bytes), ``X`` the
+Loop -> side (one pipe): ``Q`` a cycle's measured joints, as soon as its feedback is read (:data:`JOINTS_BODY`),
+``S`` the whole cycle's numbers at its end (a fixed :data:`CYCLE` struct, ~350 bytes), ``X`` the
 slowly changing text state (mode, nodes, faults, pickled, sent only when it changed), ``E`` an event,
 ``C`` the start-up message (configuration and settings), ``R``/``W`` the status (in ``P`` parts
 before its ``R`` when it is larger than one write: :func:`report_frames`) and JR3 readings for the driver's
@@ -37,6 +38,12 @@ REPORT, WRENCH, REJECTED = b"R"[0], b"W"[0], b"J"[0]
 """The driver's status for its ``--report`` file, and JR3 readings for it (the side writes the JSON)."""
 REPORT_PART = b"P"[0]
 """A part of a status larger than one atomic write; the ``R`` message that follows holds its last part."""
+JOINTS = b"Q"[0]
+"""The measured joints of a cycle the decimation picked, sent as soon as the feedback is read (before the
+control computation); its ``S`` message follows at the end of the cycle with the same stamp."""
+JOINTS_BODY = struct.Struct("<d 6d 6d 6d")
+"""stamp (wall s of the cycle's SYNC), q (rad), qd (rad/s, measured or zero), effort (N m): the first fields of
+:data:`CYCLE` but the cycle number."""
 REPORT_HEAD = struct.Struct("<IH")
 """Each report part begins with the report's number and how many parts it has."""
 REPORT_CHUNK = PIPE_BUF - HEADER.size - REPORT_HEAD.size

@@ -3,8 +3,11 @@
 Started by the driver (:class:`~titan_driver.apps.driver_service.DriverService`) as
 ``python -m titan_driver.apps.telemetry.side IN_FD OUT_FD``: it reads the start-up message (configuration,
 settings), opens the public and control sessions, declares liveliness and the config queryable, answers
-``R``, then publishes each cycle the loop sends as soon as it arrives (joints, wrench, pose, fma; status at
-the status rate, counted in cycles received). Accepted commands go back to the loop on OUT_FD.
+``R``, then publishes each cycle the decimation picks: its joints as soon as the loop has read the feedback
+(``Q``, while the loop still computes), the rest when the cycle's snapshot follows at its end (``S``: wrench,
+pose, fma; status at the status rate, counted in cycles received). Accepted commands go back to the loop on
+OUT_FD. It runs on the simulator's CPU, just above the simulator while it waits and for the joints, below it
+for the rest (:class:`Priorities`).
 
 The ``--report`` file (a few ms of JSON) is written right after a cycle has been published, when the next
 one is a telemetry period away, never while a cycle waits: written on arrival, it delayed one joints sample
@@ -83,6 +86,8 @@ class TelemetrySide:
         self._wrench: collections.deque[dict[str, Any]] = collections.deque(maxlen=link.WRENCH_KEPT)
         self._reports = link.ReportAssembler()
         self._report: dict[str, Any] | None = None
+        self._ahead: tuple[float, list[float], list[float], list[float]] | None = None
+        """The joints of the cycle whose ``Q`` came last, published already; its ``S`` carries the same stamp."""
 
     def _forward(self, command: object) -> None:
         """A zenoh thread: an accepted command goes to the loop (applied at its next cycle boundary)."""
@@ -97,12 +102,23 @@ class TelemetrySide:
         pub = self.service.publisher
         if pub is None:
             return
+        if kind == link.JOINTS:
+            # A cycle's measured joints, sent by the loop as soon as it read the feedback: out at once, while
+            # the loop still computes (the topic whose stamp -> receipt the issue measures, the one a console
+            # draws from). The cycle's whole snapshot follows with the same stamp.
+            v = link.JOINTS_BODY.unpack(body)
+            joints = self._joints(v[0], v[1:7], v[7:13], v[13:19])
+            pub.put_encoded("joints", payloads.encode(payloads.joint_state_payload(*joints)))
+            self._ahead = joints
+            return
         if kind == link.SNAPSHOT:
             values = link.CYCLE.unpack(body)
-            # The joints go out first, before the kinematics of the rest: the topic whose stamp -> receipt
-            # the issue measures, and the one a console draws from.
-            joints = self.joint_state(values)
-            pub.put_encoded("joints", payloads.encode(payloads.joint_state_payload(*joints)))
+            ahead, self._ahead = self._ahead, None
+            if ahead is not None and ahead[0] == values[0]:
+                joints = ahead  # published already
+            else:  # none went ahead (dropped on a full pipe, or an older loop): the joints first, then the rest
+                joints = self.joint_state(values)
+                pub.put_encoded("joints", payloads.encode(payloads.joint_state_payload(*joints)))
             snap = self.snapshot(values, joints)
             self.latest = snap
             pub.publish_fast(snap, skip=("joints",))
@@ -136,19 +152,24 @@ class TelemetrySide:
             link.write_report_file(self.report_path, {**status, "recent_wrench": list(self._wrench)})
 
     def joint_state(self, v: tuple[Any, ...]) -> tuple[float, list[float], list[float], list[float]]:
-        """The cycle's stamp, joint positions, velocities and efforts: cheap, sent first."""
-        stamp = v[0]
-        q = list(v[2:8])
+        """The cycle's stamp, joint positions, velocities and efforts of a :data:`link.CYCLE` message."""
+        return self._joints(v[0], v[2:8], v[8:14], v[14:20])
+
+    def _joints(
+        self, stamp: float, positions: Any, velocities: Any, efforts: Any
+    ) -> tuple[float, list[float], list[float], list[float]]:
+        """(stamp, q, qd, effort) as published: the velocity measured, else differenced from the last cycle."""
+        q = list(positions)
         measured_qd = self._text[6]
         if measured_qd:
-            velocity = list(v[8:14])
+            velocity = list(velocities)
         elif self._last_q is not None and stamp > self._last_stamp:
             dt = stamp - self._last_stamp
             velocity = [(a - b) / dt for a, b in zip(q, self._last_q, strict=True)]
         else:
             velocity = [0.0] * 6
         self._last_q, self._last_stamp = q, stamp
-        return stamp, q, velocity, list(v[14:20])
+        return stamp, q, velocity, list(efforts)
 
     def snapshot(
         self, v: tuple[Any, ...], joints: tuple[float, list[float], list[float], list[float]] | None = None
@@ -195,6 +216,55 @@ class TelemetrySide:
         )
 
 
+class Priorities:
+    """The side's two SCHED_FIFO levels, on the simulator's CPU: ``joints`` (just above the simulator) while it
+    waits and while it publishes a cycle's joints, ``work`` (below the simulator) for everything else.
+
+    A cycle's joints then go out as soon as the loop has them, however busy the simulator's physics is, and
+    the rest (the snapshot's other topics, status, events, the ``--report`` JSON of 1-10 ms) never holds the
+    simulator's answer to a SYNC. Zenoh's threads are started at the ``joints`` level (they only move bytes).
+    One system call per switch, two per published cycle; nothing switches where SCHED_FIFO was not granted.
+    """
+
+    def __init__(self, work: int | None, joints: int | None, setter: Any = None) -> None:
+        self.work_level, self.joints_level = work, joints or work
+        self._set = setter if setter is not None else _set_fifo
+        self.enabled = False
+        self._current: int | None = None
+
+    def start(self) -> str:
+        """Take the joints level (the waiting one) for this thread and those it starts; say what it got."""
+        from titan_driver.control.loop import fifo
+
+        got = fifo(self.joints_level)
+        self.enabled = got.startswith("SCHED_FIFO") and self.work_level is not None
+        self._current = self.joints_level if self.enabled else None
+        if self.enabled and self.work_level != self.joints_level:
+            return f"{got} while waiting and for the joints, {self.work_level} for the rest"
+        return got
+
+    def for_joints(self) -> None:
+        self._switch(self.joints_level)
+
+    def for_work(self) -> None:
+        self._switch(self.work_level)
+
+    def _switch(self, level: int | None) -> None:
+        if self.enabled and level != self._current and level is not None:
+            try:
+                self._set(level)
+            except OSError as exc:  # e.g. the RT limit changed under us: stay where we are, say so once
+                log.warning("telemetry side: SCHED_FIFO %s refused (%s): priorities left as they are", level, exc)
+                self.enabled = False
+                return
+            self._current = level
+
+
+def _set_fifo(level: int) -> None:
+    """SCHED_FIFO ``level`` for the calling thread (Linux: pid 0 of sched_setscheduler is the thread)."""
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(level))
+
+
 def _read_start(fd: int) -> dict[str, Any]:
     reader = link.Reader()
     while True:
@@ -217,9 +287,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP, signal.SIGINT))
     start = _read_start(in_fd)
     reader: link.Reader = start.pop("_reader")
-    from titan_driver.control.loop import fifo
-
-    fifo(start.get("fifo_priority"))
+    priorities = Priorities(start.get("fifo_priority"), start.get("joints_priority"))
+    priorities.start()
     side = TelemetrySide(start, out_fd)
     try:
         side.service.start()
@@ -235,13 +304,19 @@ def main(argv: list[str] | None = None) -> int:
                 if not data:
                     break  # the loop is gone
                 for kind, body in reader.feed(data):
+                    if kind == link.JOINTS:
+                        priorities.for_joints()
+                    else:
+                        priorities.for_work()
                     try:
                         side.on_message(kind, body)
                     except Exception:  # one bad message must not end telemetry
                         log.exception("telemetry message %r failed", chr(kind))
             elif side.service.publisher is not None:  # no cycle for 50 ms: the loop publishes none now
+                priorities.for_work()
                 side.service.publisher.flush_events()
                 side.write_report()
+            priorities.for_joints()  # wait above the simulator: the next joints go out as they arrive
     finally:
         side.service.close()
     return 0

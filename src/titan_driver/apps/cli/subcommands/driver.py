@@ -27,7 +27,6 @@ from titan_driver.control.loop import (
     RealtimeSettings,
     apply_realtime,
     place_helpers,
-    side_with_the_loop,
 )
 from titan_driver.errors import CommandRejected, TitanError
 from titan_driver.stop import StopFlag
@@ -300,8 +299,7 @@ def _run(args: argparse.Namespace) -> int:
         rt_lines.append("lockstep: no SCHED_FIFO for the station and no wake-up latency request (no deadline)")
     if realtime.pin and hasattr(os, "sched_getaffinity") and len(os.sched_getaffinity(0)) == 1:
         pids = station.pids
-        beside, away = {"hub": pids["hub"]}, {"sim": pids["sim"]}
-        (beside if side_with_the_loop(driver.rate) else away)["telemetry side"] = pids["telemetry"]
+        beside, away = {"hub": pids["hub"]}, {"sim": pids["sim"], "telemetry side": pids["telemetry"]}
         away.update({f"recorder {i + 1}": child.process.pid for i, child in enumerate(recorder)})
         rt_lines.append(place_helpers(next(iter(os.sched_getaffinity(0))), allowed, beside, away))
     for line in rt_lines:
