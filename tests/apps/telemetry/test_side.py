@@ -131,12 +131,17 @@ def test_joints_sent_ahead_go_out_once_and_their_snapshot_adds_the_rest(settings
             time.sleep(0.01)
         assert joints and abs(joints[0][0] - stamp) < 1e-6 and joints[0][1] == q
         assert not poses, "the rest waits for the cycle's snapshot"
+
+        def arrived(n: int) -> None:  # one cycle after the other, as the loop sends them (the puts drop, not queue)
+            deadline = time.monotonic() + 5.0
+            while len(poses) < n and time.monotonic() < deadline:
+                time.sleep(0.01)
+
         side.on_message(link.SNAPSHOT, link.CYCLE.pack(*cycle_values(stamp, q)))
+        arrived(1)
         lost = stamp + 0.02  # this cycle's Q never came
         side.on_message(link.SNAPSHOT, link.CYCLE.pack(*cycle_values(lost, q)))
-        deadline = time.monotonic() + 5.0
-        while len(poses) < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        arrived(2)
         time.sleep(0.3)  # anything more would have arrived by now
         assert [round(t - stamp, 6) for t in poses] == [0.0, 0.02]
         assert [round(t - stamp, 6) for t, _ in joints] == [0.0, 0.02], "each cycle's joints exactly once"
