@@ -305,9 +305,9 @@ def test_a_picked_cycle_sends_its_joints_before_its_computation_and_its_snapshot
         n = 0
 
         def computing() -> None:
-            for kind, body in pending():
-                assert kind == link.JOINTS, chr(kind)
-                ahead[n] = (*link.JOINTS_BODY.unpack(body), *driver.q.tolist())
+            for kind, body in pending():  # (events of this cycle may be there too)
+                if kind == link.JOINTS:
+                    ahead[n] = (*link.JOINTS_BODY.unpack(body), *driver.q.tolist())
             compute()
 
         driver._compute_and_send = computing  # type: ignore[method-assign]
