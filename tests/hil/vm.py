@@ -380,7 +380,7 @@ def _boot_and_wait(
                 with contextlib.suppress(subprocess.TimeoutExpired):
                     run.vng_exit = proc.wait(timeout=0.5)
         finally:
-            if proc.poll() is None:  # interrupted (Ctrl-C): never leave a qemu behind
+            if proc.poll() is None:  # timed out, cancelled or interrupted (Ctrl-C): never leave a qemu behind
                 _kill_group(proc)
         reader.join(timeout=10)
     run.wall_s = time.monotonic() - start

@@ -230,10 +230,14 @@ class DriverService:
 
         The side (on another CPU) publishes them while the loop computes: measured here at 500 Hz, the SYNC ->
         joints put median fell from 0.94-1.00 ms (the joints with the rest, after the cycle) to 0.47 ms."""
-        if self._count + 1 >= self._every and self.side_lost is None:
+        if self._picked() and self.side_lost is None:
             stamp = self._cycle_stamp(d)
             self._ahead = (d.sync_sent, stamp)
             self._write(link.frame(link.JOINTS, link.JOINTS_BODY.pack(stamp, *d.q, *d.qd, *d.effort)))
+
+    def _picked(self) -> bool:
+        """Whether the decimation picks the cycle under way (the one :meth:`on_cycle` ends next)."""
+        return self._count + 1 >= self._every
 
     @staticmethod
     def _cycle_stamp(d: ArmDriver) -> float:
@@ -244,8 +248,9 @@ class DriverService:
         """At the end of every cycle: apply what came in, and send this cycle if the decimation picks it."""
         if self._in >= 0 and self.side_lost is None:
             self._read_commands()
-        self._count += 1
-        if self._count >= self._every and self.side_lost is None:
+        if not self._picked():
+            self._count += 1
+        elif self.side_lost is None:
             self._count = 0
             self._send_cycle(driver)
 

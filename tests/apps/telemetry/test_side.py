@@ -15,6 +15,18 @@ from titan_driver.wire import payloads
 from titan_driver.wire.endpoints import open_session
 
 
+def side_start(config, settings, **extra) -> dict:
+    """The start-up message the loop sends its side (``DriverService._spawn``), for a side made in this process."""
+    return {
+        "config": config,
+        "settings": settings,
+        "resolved": resolved_dict(config),
+        "modes": ["joint", "cartesian"],
+        "limits": {},
+        **extra,
+    }
+
+
 def cycle_values(stamp: float, q: list[float]) -> tuple:
     """One cycle message as the loop packs it: stamp, cycle, q, qd (unmeasured), effort, q_command, wrench..."""
     values = [stamp, 7, *q, *([0.0] * 6), 10.0, 20.0, 30.0, 1.0, 2.0, 3.0, *q]
@@ -25,14 +37,7 @@ def cycle_values(stamp: float, q: list[float]) -> tuple:
 
 def test_joints_sent_first_are_the_joints_of_the_whole_snapshot_with_differenced_velocity() -> None:
     config = load_config()
-    start = {
-        "config": config,
-        "settings": ServiceSettings.from_config(config),
-        "resolved": resolved_dict(config),
-        "modes": ["joint", "cartesian"],
-        "limits": {},
-    }
-    side = TelemetrySide(start, out_fd=-1)
+    side = TelemetrySide(side_start(config, ServiceSettings.from_config(config)), out_fd=-1)
     q0 = [0.0, 1.0, -0.5, 0.2, 0.0, 0.1]
     q1 = [v + 0.002 for v in q0]
     side.joint_state(cycle_values(100.0, q0))
@@ -53,15 +58,7 @@ def test_report_waits_for_the_next_cycle_to_be_published_and_is_then_written(tmp
     but right after the next cycle's topics were put; a subscriber sees that cycle's joints."""
     config = load_config()
     report = tmp_path / "driver.json"
-    start = {
-        "config": config,
-        "settings": settings,
-        "resolved": resolved_dict(config),
-        "modes": ["joint", "cartesian"],
-        "limits": {},
-        "report": str(report),
-    }
-    side = TelemetrySide(start, out_fd=-1)
+    side = TelemetrySide(side_start(config, settings, report=str(report)), out_fd=-1)
     side.service.start()
     got: list[float] = []
     arrived = threading.Event()
@@ -99,14 +96,7 @@ def test_joints_sent_ahead_go_out_once_and_their_snapshot_adds_the_rest(settings
     the same stamp adds the other topics but not the joints again; an ``S`` whose ``Q`` was lost (a full pipe)
     publishes its joints itself."""
     config = load_config()
-    start = {
-        "config": config,
-        "settings": settings,
-        "resolved": resolved_dict(config),
-        "modes": ["joint", "cartesian"],
-        "limits": {},
-    }
-    side = TelemetrySide(start, out_fd=-1)
+    side = TelemetrySide(side_start(config, settings), out_fd=-1)
     side.service.start()
     joints: list[tuple[float, list[float]]] = []
     poses: list[float] = []
