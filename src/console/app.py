@@ -57,6 +57,13 @@ class TitanConsole(App[None]):
         return self.post_message(message)
 
     def _main(self) -> MainScreen | None:
+        """The main screen if it can draw: mounted, and the app not shutting down.
+
+        On the way out Textual removes the screen's widgets before the screen's own unmount, while this app
+        still takes the zenoh threads' messages: a redraw then found no ``#link`` and the console died with a
+        traceback at exit (seen once in the HIL VM's hand-controller test)."""
+        if not self.is_running:
+            return None
         for screen in self.screen_stack:
             if isinstance(screen, MainScreen) and screen.ready:
                 return screen

@@ -132,3 +132,21 @@ async def test_help_opens_and_closes_and_lists_rebound_keys():
         assert "ctrl+r" in body and "release the freeze" in body
         await pilot.press("escape")
         assert isinstance(app.screen, MainScreen)
+
+
+async def test_telemetry_that_arrives_while_the_console_closes_is_dropped_not_drawn(monkeypatch):
+    """Closing, Textual removes the main screen's widgets first while zenoh's messages still come in: such a
+    message must not redraw (it raised NoMatches for ``#link`` and the console died at exit). The closing is
+    simulated here: the link line removed, the app no longer running (as in Textual's shutdown)."""
+    from console.app import TitanConsole
+    from console.messages import TelemetryArrived
+
+    app = app_with()
+    async with app.run_test(size=(80, 24)) as pilot:
+        main = app.screen
+        assert isinstance(main, MainScreen) and main.ready
+        await main.query_one("#link").remove()
+        await pilot.pause()
+        monkeypatch.setattr(TitanConsole, "is_running", property(lambda self: False))
+        app.on_telemetry_arrived(TelemetryArrived())  # raised NoMatches before
+        monkeypatch.undo()
