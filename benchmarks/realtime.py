@@ -54,6 +54,7 @@ import numpy as np
 
 from benchmarks.bus_rtt import cpu_seconds
 from titan_driver.control.loop import DurationHistogram
+from titan_driver.wire.endpoints import RECEIVE_PRIORITY
 
 RATES = (50.0, 500.0, 1000.0)
 WARMUP = 3.0
@@ -82,20 +83,21 @@ print(json.dumps({"cycles": stats.cycles, "missed_periods": pacer.missed_periods
 CLIENT = """
 import json, math, sys, time, threading
 from titan_driver.wire import ArmKeys, RateCommand, command_payload
-from titan_driver.wire.endpoints import open_control_client, open_session
+from titan_driver.wire.endpoints import open_control_client, open_session, threads_started_at
 from titan_driver.wire.payloads import stamp_seconds
-mode, where, duration = sys.argv[1], sys.argv[2], float(sys.argv[3])
+mode, where, duration, priority = sys.argv[1], sys.argv[2], float(sys.argv[3]), int(sys.argv[4])
 keys = ArmKeys("arm0")
-s = open_control_client(where) if mode == "console" else open_session(connect=[where])
 lat, measuring = [], threading.Event()
 def joints(sample):
     if measuring.is_set():
         lat.append(time.time() - stamp_seconds(json.loads(sample.payload.to_bytes())["header"]))
-sub = s.declare_subscriber(keys.joints, joints)
-rest = s.declare_subscriber(keys.telemetry_all, lambda sample: json.loads(sample.payload.to_bytes()))
+with threads_started_at(priority) as got:  # as the console's client does (--receive-priority)
+    s = open_control_client(where) if mode == "console" else open_session(connect=[where])
+    sub = s.declare_subscriber(keys.joints, joints)
+    rest = s.declare_subscriber(keys.telemetry_all, lambda sample: json.loads(sample.payload.to_bytes()))
 token = s.liveliness().declare_token(keys.console_alive) if mode == "console" else None
 pub = s.declare_publisher(keys.cmd("rate")) if mode == "console" else None
-print("up", flush=True)
+print("up", got, flush=True)
 sys.stdin.readline()  # the steady state begins
 measuring.set()
 t0 = time.monotonic()
@@ -249,7 +251,9 @@ def _recorder_pid(driver_pid: int) -> int | None:
     return None
 
 
-def station(rate: float, duration: float, record: bool = False) -> dict[str, Any]:
+def station(
+    rate: float, duration: float, record: bool = False, client_priority: int = RECEIVE_PRIORITY
+) -> dict[str, Any]:
     from titan_driver.transport.hub import free_port
 
     work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
@@ -271,11 +275,14 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         _wait(lambda: _read(report).get("mode") == "cartesian", 90, f"the driver at {rate:g} Hz in cartesian mode")
         for name, where in (("console", str(sock)), ("monitor", endpoint)):
             clients[name] = subprocess.Popen(
-                [sys.executable, "-c", CLIENT, name, where, str(duration)],
+                [sys.executable, "-c", CLIENT, name, where, str(duration), str(client_priority)],
                 stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env,
             )  # fmt: skip
-        for c in clients.values():
-            assert c.stdout is not None and c.stdout.readline().strip() == "up"
+        client_scheduling = {}
+        for name, c in clients.items():
+            assert c.stdout is not None
+            up, _, client_scheduling[name] = c.stdout.readline().strip().partition(" ")
+            assert up == "up", up
         time.sleep(WARMUP)
         pids = {k: v for k, v in _read(report)["pids"].items() if v}
         pids.update({name: c.pid for name, c in clients.items()})
@@ -344,6 +351,7 @@ def station(rate: float, duration: float, record: bool = False) -> dict[str, Any
         "cpu": cpu,
         "bus": r["bus_spec"],
         "realtime": r["realtime"],
+        "clients_receive": client_scheduling,
         "record": record,
         "recorded_bytes_per_s": recorded if record else 0.0,
         "steal_s": steal,
@@ -440,7 +448,12 @@ def _load(n: int) -> list[subprocess.Popen[bytes]]:
 
 
 def run(
-    rates: tuple[float, ...], duration: float, loads: tuple[int, ...], record: bool = False, rounds: int = 3
+    rates: tuple[float, ...],
+    duration: float,
+    loads: tuple[int, ...],
+    record: bool = False,
+    rounds: int = 3,
+    client_priority: int = RECEIVE_PRIORITY,
 ) -> list[dict[str, Any]]:
     results = []
     part = duration / rounds
@@ -453,7 +466,10 @@ def run(
                 for k in range(rounds):  # floor, station; station, floor; ...: a burst falls on either alike
                     order = (floors, stations) if k % 2 == 0 else (stations, floors)
                     for parts in order:
-                        parts.append(floor(rate, part) if parts is floors else station(rate, part))
+                        if parts is floors:
+                            parts.append(floor(rate, part))
+                        else:
+                            parts.append(station(rate, part, False, client_priority))
                 f, s = combine(floors), combine(stations)
                 floor_rate = max(f["missed_periods"], 1) / max(f["cycles"], 1)
                 station_rate = s["missed_periods"] / max(s["cycles"], 1)
@@ -462,7 +478,7 @@ def run(
                      "station": s, "miss_ratio": station_rate / floor_rate}
                 )  # fmt: skip
                 if record:
-                    sr = combine([station(rate, part, record=True) for _ in range(rounds)])
+                    sr = combine([station(rate, part, True, client_priority) for _ in range(rounds)])
                     results[-1]["station_record"] = sr
                     results[-1]["record_miss_ratio"] = sr["missed_periods"] / max(sr["cycles"], 1) / floor_rate
                 _print_row(results[-1])
@@ -558,6 +574,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--record", action="store_true", help="each station a second time with --record: the recording's cost"
     )
+    parser.add_argument(
+        "--client-priority", type=int, default=RECEIVE_PRIORITY, metavar="N",
+        help=f"SCHED_FIFO level of the clients' zenoh threads, as the console's --receive-priority "
+        f"(default {RECEIVE_PRIORITY}; 0 = ordinary processes)",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON to FILE")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     rates = tuple(float(r) for r in args.rates.split(","))
@@ -571,11 +592,11 @@ def main(argv: list[str] | None = None) -> None:
     print("|---" * (HEADER.count("|") - 1) + "|")
     if args.rounds < 1:
         parser.error("--rounds must be at least 1")
-    results = run(rates, args.duration, loads, record=args.record, rounds=args.rounds)
+    results = run(rates, args.duration, loads, args.record, args.rounds, args.client_priority)
     if results:
-        print(
-            f"  realtime settings: {'; '.join(results[0]['station']['realtime'])}; bus {results[0]['station']['bus']}"
-        )
+        s = results[0]["station"]
+        receive = ", ".join(f"{k} {v}" for k, v in s.get("clients_receive", {}).items())
+        print(f"  realtime settings: {'; '.join(s['realtime'])}; bus {s['bus']}; clients' zenoh threads: {receive}")
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
         print(f"  JSON in {args.json}")

@@ -18,13 +18,19 @@ from textual.message import Message
 
 from console.messages import DriverLiveliness, EventArrived, TelemetryArrived
 from titan_driver.wire.commands import Command, command_payload
+from titan_driver.wire.endpoints import threads_started_at
 from titan_driver.wire.keys import COMMAND_KINDS, ArmKeys
 
 log = logging.getLogger(__name__)
 
 
 class ConsoleClient:
-    """Subscribes to an arm's telemetry; with ``commanding`` also declares the console token and sends."""
+    """Subscribes to an arm's telemetry; with ``commanding`` also declares the console token and sends.
+
+    With ``receive_priority`` the session is opened and the subscribers declared at that SCHED_FIFO level, so
+    zenoh's threads and the callbacks' run at it: a sample is taken in at once however busy the machine is
+    with ordinary processes (``wire.endpoints.threads_started_at``). ``receive_scheduling`` says what it got.
+    """
 
     def __init__(
         self,
@@ -32,9 +38,12 @@ class ConsoleClient:
         open_session: Callable[[], zenoh.Session],
         sink: Callable[[Message], object],
         commanding: bool = True,
+        receive_priority: int | None = None,
     ) -> None:
         self.keys = keys
         self.commanding = commanding
+        self.receive_priority = receive_priority
+        self.receive_scheduling = ""
         self._open = open_session
         self._sink = sink
         self._lock = threading.Lock()
@@ -47,10 +56,14 @@ class ConsoleClient:
         self.sent: int = 0
 
     def start(self) -> ConsoleClient:
-        self.session = s = self._open()
         k = self.keys
-        self._entities.append(s.declare_subscriber(k.telemetry_all, self._telemetry))
-        self._entities.append(s.liveliness().declare_subscriber(k.alive, self._alive, history=True))
+        with threads_started_at(self.receive_priority) as self.receive_scheduling:
+            self.session = s = self._open()
+            self._entities.append(s.declare_subscriber(k.telemetry_all, self._telemetry))
+            self._entities.append(s.liveliness().declare_subscriber(k.alive, self._alive, history=True))
+        if self.receive_priority:
+            level = logging.INFO if self.receive_scheduling.startswith("SCHED_FIFO") else logging.WARNING
+            log.log(level, "telemetry received at %s", self.receive_scheduling)
         if self.commanding:
             self._entities.append(s.liveliness().declare_token(k.console_alive))
             for kind in COMMAND_KINDS:
@@ -138,19 +151,28 @@ class ConsoleClient:
 
 
 def control_client_factory(
-    arm: str, socket_path: str | None = None
+    arm: str, socket_path: str | None = None, receive_priority: int | None = None
 ) -> Callable[[Callable[[Message], object]], ConsoleClient]:
-    """The operator console: one session on the driver's local control socket, commanding."""
+    """The operator console: one session on the driver's local control socket, commanding.
+
+    ``receive_priority``: the SCHED_FIFO level the telemetry is received at (:class:`ConsoleClient`).
+    """
     from titan_driver.wire.endpoints import control_socket_path, open_control_client
 
     path = socket_path or control_socket_path(arm)
     keys = ArmKeys(arm)
-    return lambda sink: ConsoleClient(keys, lambda: open_control_client(path), sink, commanding=True)
+    return lambda sink: ConsoleClient(
+        keys, lambda: open_control_client(path), sink, commanding=True, receive_priority=receive_priority
+    )
 
 
-def monitor_client_factory(arm: str, connect: list[str]) -> Callable[[Callable[[Message], object]], ConsoleClient]:
+def monitor_client_factory(
+    arm: str, connect: list[str], receive_priority: int | None = None
+) -> Callable[[Callable[[Message], object]], ConsoleClient]:
     """The read-only monitor: a peer connected to the driver's public endpoint (or a router)."""
     from titan_driver.wire.endpoints import open_session
 
     keys = ArmKeys(arm)
-    return lambda sink: ConsoleClient(keys, lambda: open_session(connect=connect), sink, commanding=False)
+    return lambda sink: ConsoleClient(
+        keys, lambda: open_session(connect=connect), sink, commanding=False, receive_priority=receive_priority
+    )

@@ -18,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from tests.station_fixture import alive, free_port, wait_for
+from tests.station_fixture import alive, fifo_permitted, free_port, wait_for
+from titan_driver.wire.endpoints import RECEIVE_PRIORITY
 
 pytestmark = pytest.mark.skipif(shutil.which("tmux") is None, reason="tmux is not installed (./run test installs it)")
 
@@ -74,6 +75,15 @@ def station_pids(reports: Path) -> dict[str, int]:
     return {**own, "telemetry": side}
 
 
+def zenoh_receive_levels(pid: int) -> set[tuple[int, int]]:
+    """(policy, priority) of the process's zenoh receive threads (named rx-N)."""
+    levels = set()
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        if Path(f"/proc/{pid}/task/{tid}/comm").read_text().startswith("rx-"):
+            levels.add((os.sched_getscheduler(int(tid)), os.sched_getparam(int(tid)).sched_priority))
+    return levels
+
+
 @pytest.fixture
 def demo(tmp_path):
     reports = tmp_path / "reports"
@@ -89,6 +99,9 @@ def test_jog_plus_z_with_the_keys_then_freeze(demo) -> None:
     wait_screen(r"mode\s+cartesian")
     pids = station_pids(demo)
     assert len(set(pids.values())) == len(pids) >= 4, f"sim, driver, telemetry side, console: {pids}"
+    if fifo_permitted():  # the console takes telemetry in ahead of ordinary processes, its UI stays one of them
+        assert zenoh_receive_levels(pids["demo"]) == {(os.SCHED_FIFO, RECEIVE_PRIORITY)}
+        assert os.sched_getscheduler(pids["demo"]) == os.SCHED_OTHER
     time.sleep(1.0)
     z0 = tool_z(screen())
     end = time.monotonic() + 3.0

@@ -10,6 +10,10 @@ Two kinds of session:
 
 Multicast scouting and gossip are off in both, so no session discovers, or is discovered by, anything
 it was not told about, and no traffic leaves the endpoints given.
+
+A client that must see telemetry at once whatever else the machine runs (the console, the monitor) opens
+its session and declares its subscribers inside :func:`threads_started_at`: zenoh's threads, and the thread
+zenoh-python starts for each subscriber's callbacks, then run at a SCHED_FIFO level (:data:`RECEIVE_PRIORITY`).
 """
 
 from __future__ import annotations
@@ -20,7 +24,7 @@ import json
 import os
 import socket
 import stat
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import zenoh
@@ -29,6 +33,11 @@ from titan_driver.errors import ConfigError
 
 DEFAULT_LISTEN = ("tcp/127.0.0.1:7447",)
 UNIX_PREFIX = "unixsock-stream/"
+
+RECEIVE_PRIORITY = 1
+"""The console's and monitor's zenoh threads: SCHED_FIFO 1, the lowest real-time level. Ahead of every ordinary
+process (two CPU-bound ones held a sample 2.5 ms at the median, 5.5 ms at p99, on two CPUs), behind every
+real-time one of the station (the loop, the hub, the simulator, the telemetry side), whatever their levels."""
 
 
 def session_config(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zenoh.Config:
@@ -53,6 +62,29 @@ def open_session(listen: Sequence[str] = (), connect: Sequence[str] = ()) -> zen
         raise ConfigError(
             f"cannot open a zenoh session (listen {list(listen)}, connect {list(connect)}): {exc}"
         ) from exc
+
+
+@contextlib.contextmanager
+def threads_started_at(priority: int | None) -> Iterator[str]:
+    """Threads started inside run at SCHED_FIFO ``priority`` (Linux: they inherit it); says what they got.
+
+    Zenoh starts its own threads with a process's first session, and zenoh-python one thread per subscriber
+    for its callbacks when it is declared: open the session and declare the subscribers inside. The calling
+    thread gets its own scheduling back on the way out. A refusal is not an error: the threads are ordinary.
+    """
+    if not priority or not hasattr(os, "sched_setscheduler"):
+        yield "SCHED_OTHER"
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        yield f"SCHED_OTHER (SCHED_FIFO {priority} not permitted: {exc.strerror})"
+        return
+    try:
+        yield f"SCHED_FIFO {priority}"
+    finally:
+        os.sched_setscheduler(0, policy, param)
 
 
 def runtime_dir() -> Path:

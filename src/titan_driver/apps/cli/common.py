@@ -28,6 +28,16 @@ def add_config_argument(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def add_receive_priority_argument(parser: argparse.ArgumentParser) -> None:
+    from titan_driver.wire.endpoints import RECEIVE_PRIORITY
+
+    parser.add_argument(
+        "--receive-priority", type=int, default=RECEIVE_PRIORITY, metavar="N",
+        help=f"SCHED_FIFO level of the zenoh threads that receive telemetry (default {RECEIVE_PRIORITY}, the lowest: "
+        "ahead of ordinary processes, behind the station's real-time ones; 0 = an ordinary process)",
+    )  # fmt: skip
+
+
 def config_from_args(args: argparse.Namespace) -> TitanConfig:
     return load_config(getattr(args, "config", []) or [])
 

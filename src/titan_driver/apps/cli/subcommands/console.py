@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import argparse
 
-from titan_driver.apps.cli.common import add_config_argument, config_from_args
+from titan_driver.apps.cli.common import add_config_argument, add_receive_priority_argument, config_from_args
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -49,6 +49,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="YAML of hand-controller profiles (name: {axes: [{code, dof, sign, deadband, full_scale, rate}], "
         "deadman, freeze, release, dominant, match}); rates with units; default: SpaceMouse and gamepad",
     )
+    add_receive_priority_argument(parser)
     parser.set_defaults(func=_run)  # fmt: skip
 
 
@@ -91,6 +92,6 @@ def _run(args: argparse.Namespace) -> int:
 
     settings = settings_from_args(args)
     hand = hand_from_args(args)
-    app = make_app(settings, control_client_factory(settings.arm, args.socket), hand=hand)
+    app = make_app(settings, control_client_factory(settings.arm, args.socket, args.receive_priority), hand=hand)
     app.run()
     return 0

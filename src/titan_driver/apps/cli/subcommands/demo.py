@@ -22,7 +22,12 @@ import time
 from pathlib import Path
 from typing import Any
 
-from titan_driver.apps.cli.common import add_bus_arguments, add_config_argument, config_from_args
+from titan_driver.apps.cli.common import (
+    add_bus_arguments,
+    add_config_argument,
+    add_receive_priority_argument,
+    config_from_args,
+)
 
 TITAN = [sys.executable, "-m", "titan_driver.apps.cli.main"]
 LOOP_PRIORITY = 50
@@ -48,6 +53,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
         help="keep the driver's and the simulator's status in DIR/driver.json and DIR/sim.json",
     )  # fmt: skip
     parser.add_argument("--record", metavar="DIR", help="record the session into DIR (`titan record`, its own process)")
+    add_receive_priority_argument(parser)
     parser.set_defaults(func=_run)
 
 
@@ -175,7 +181,7 @@ def _run(args: argparse.Namespace) -> int:
         settings = ConsoleSettings(
             arm=config.arm.name, stale_timeout=float(config.telemetry.stale_timeout), imperial=args.imperial
         )
-        app.append(make_app(settings, control_client_factory(settings.arm, str(socket))))
+        app.append(make_app(settings, control_client_factory(settings.arm, str(socket), args.receive_priority)))
         app[0].run()
         return 0
     except KeyboardInterrupt:

@@ -12,7 +12,7 @@ import queue
 import sys
 import time
 
-from titan_driver.apps.cli.common import add_config_argument, config_from_args
+from titan_driver.apps.cli.common import add_config_argument, add_receive_priority_argument, config_from_args
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -32,6 +32,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--interval", type=float, default=0.5, metavar="S", help="--plain: seconds per line")
     parser.add_argument("--duration", type=float, metavar="S", help="--plain: stop after S seconds")
     parser.add_argument("--imperial", action="store_true", help="lbf, in, in-lbf")
+    add_receive_priority_argument(parser)
     parser.set_defaults(func=_run)  # fmt: skip
 
 
@@ -73,12 +74,12 @@ def _run(args: argparse.Namespace) -> int:
 
         settings = ConsoleSettings(arm=arm, stale_timeout=float(config.telemetry.stale_timeout),
                                    imperial=args.imperial)  # fmt: skip
-        make_app(settings, monitor_client_factory(arm, connect), read_only=True).run()
+        make_app(settings, monitor_client_factory(arm, connect, args.receive_priority), read_only=True).run()
         return 0
     from console.messages import DriverLiveliness, EventArrived
 
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    client = monitor_client_factory(arm, connect)(inbox.put).start()
+    client = monitor_client_factory(arm, connect, args.receive_priority)(inbox.put).start()
     end = None if args.duration is None else time.monotonic() + args.duration
     next_line = time.monotonic()
     try:
