@@ -23,11 +23,20 @@ from typing import Any
 import pytest
 import zenoh
 
-from tests.station_fixture import RunningStation, alive, free_port, put_until, station_process, wait_for
+from tests.station_fixture import (
+    RunningStation,
+    alive,
+    fifo_permitted,
+    free_port,
+    put_until,
+    station_process,
+    wait_for,
+)
 from titan_driver.apps.driver_service import DriverService
-from titan_driver.apps.station import Station
+from titan_driver.apps.station import TELEMETRY_BELOW, TELEMETRY_JOINTS_BELOW, Station, helper_priority
 from titan_driver.apps.telemetry import ServiceSettings, link
 from titan_driver.config import load_config
+from titan_driver.control.loop import RealtimeSettings
 from titan_driver.wire import ArmKeys, FreezeCommand, ReleaseCommand
 from titan_driver.wire.commands import command_payload
 from titan_driver.wire.endpoints import open_control_client, open_session
@@ -422,6 +431,14 @@ def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_
         pytest.skip(f"the loop could not be pinned here: {placement[0]}")
     side = [part for part in placement[0].split("; ") if "telemetry side" in part]
     assert side and "with the loop" not in side[0] and "on CPUs" in side[0], placement[0]
+    if fifo_permitted():  # and the side says at which levels it runs there, as the loop does
+        loop = RealtimeSettings().fifo_priority
+        joints, work = helper_priority(loop, TELEMETRY_JOINTS_BELOW), helper_priority(loop, TELEMETRY_BELOW)
+        expected = (
+            f"titan driver: real time: telemetry side: SCHED_FIFO priority {joints} while waiting and for the joints, "
+            f"{work} for the rest"
+        )
+        assert expected in out.stderr.splitlines(), out.stderr
 
 
 def test_a_lockstep_driver_takes_no_sched_fifo_for_its_station() -> None:

@@ -288,7 +288,8 @@ def main(argv: list[str] | None = None) -> int:
     start = _read_start(in_fd)
     reader: link.Reader = start.pop("_reader")
     priorities = Priorities(start.get("fifo_priority"), start.get("joints_priority"))
-    priorities.start()
+    # beside the driver's own start-up report (the side shares its stderr)
+    sys.stderr.write(f"titan driver: real time: telemetry side: {priorities.start()}\n")
     side = TelemetrySide(start, out_fd)
     try:
         side.service.start()
