@@ -60,7 +60,13 @@ RATES = (50.0, 500.0, 1000.0)
 WARMUP = 3.0
 """s in cartesian mode before the steady state is measured."""
 
-FLOOR = """
+DIE_WITH_PARENT = "from titan_driver.stop import die_with_parent; die_with_parent()\n"
+"""First line of every helper process: a benchmark killed outright (SIGKILL, a closed terminal) takes them along;
+two CPU hogs left behind had skewed every later measurement of a session."""
+
+FLOOR = (
+    DIE_WITH_PARENT
+    + """
 import json, os, sys, time
 from titan_driver.control.loop import LoopStats, Pacer, RealtimeSettings, apply_realtime
 rate, duration = float(sys.argv[1]), float(sys.argv[2])
@@ -79,8 +85,11 @@ print(json.dumps({"cycles": stats.cycles, "missed_periods": pacer.missed_periods
                   "lateness": stats.lateness_percentiles(), "lateness_bins": stats.lateness.bins(),
                   "cpu": (time.process_time() - c0) / duration, "realtime": lines}))
 """
+)
 
-CLIENT = """
+CLIENT = (
+    DIE_WITH_PARENT
+    + """
 import json, math, sys, time, threading
 from titan_driver.wire import ArmKeys, RateCommand, command_payload
 from titan_driver.wire.endpoints import open_control_client, open_session, threads_started_at
@@ -109,9 +118,12 @@ while time.monotonic() - t0 < duration:
 measuring.clear()
 print(json.dumps(lat), flush=True)
 """
+)
 
 
-WITNESS = """
+WITNESS = (
+    DIE_WITH_PARENT
+    + """
 import json, os, select, sys, time
 cpu, threshold = int(sys.argv[1]), float(sys.argv[2])
 os.sched_setaffinity(0, {cpu})
@@ -129,6 +141,7 @@ while not select.select([sys.stdin], [], [], 0.001)[0]:
     last, cycles = now, cycles + 1
 print(json.dumps({"cpu": cpu, "policy": policy, "cycles": cycles, "gaps": gaps}), flush=True)
 """
+)
 
 STALL = 0.002
 """s between two wake-ups of a witness (which asks for 1 ms) that count as a stall of its CPU."""
@@ -443,8 +456,12 @@ def _recorded_bytes(directory: Path) -> int:
     return sum(p.stat().st_size for p in directory.glob("*.*") if p.suffix in (".log", ".mcap"))
 
 
+HOG = DIE_WITH_PARENT + "while True: pass"
+
+
 def _load(n: int) -> list[subprocess.Popen[bytes]]:
-    return [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(n)]
+    """``n`` CPU-bound processes, ordinary ones (SCHED_OTHER, nice 0)."""
+    return [subprocess.Popen([sys.executable, "-c", HOG]) for _ in range(n)]
 
 
 def run(
@@ -581,6 +598,8 @@ def main(argv: list[str] | None = None) -> None:
     )  # fmt: skip
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON to FILE")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
+    for sig in (signal.SIGTERM, signal.SIGHUP):  # unwind: every ``finally`` stops the processes it started
+        signal.signal(sig, lambda signum, frame: sys.exit(128 + signum))
     rates = tuple(float(r) for r in args.rates.split(","))
     loads = (2,) if args.load_only else ((0,) if args.no_load else (0, 2))
     print(

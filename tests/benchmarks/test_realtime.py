@@ -51,3 +51,38 @@ def test_a_fault_is_listed_with_each_cpus_longest_stall_in_the_300_ms_before_it(
     (fault,) = _fault_stalls(changes, stalls, t0=5.0, t1=20.0)
     assert fault["reason"] == "node 2: command timeout"
     assert fault["stall_before_s"] == {0: pytest.approx(0.15), 1: 0.0}
+
+
+def test_the_cpu_hogs_die_with_a_benchmark_killed_outright() -> None:
+    """SIGKILL runs no ``finally``: the hogs must not outlive the benchmark and load every later measurement."""
+    import subprocess
+    import sys
+
+    parent = subprocess.Popen(
+        [sys.executable, "-c", "import time; from benchmarks.realtime import _load; "
+         "print(*[h.pid for h in _load(2)], flush=True); time.sleep(60)"],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    assert parent.stdout is not None
+    hogs = [int(p) for p in parent.stdout.readline().split()]
+    assert len(hogs) == 2
+    time.sleep(0.5)  # the hogs are past their first line
+    assert all(_running(h) for h in hogs)
+    parent.kill()
+    parent.wait()
+    deadline = time.monotonic() + 5.0
+    while any(_running(h) for h in hogs) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = [h for h in hogs if _running(h)]
+    for h in left:
+        os.kill(h, signal.SIGKILL)
+    assert not left, f"hogs {left} outlived the benchmark"
+
+
+def _running(pid: int) -> bool:
+    """Alive and not a zombie (an orphan is reaped by init, but not at once)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
