@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 
 import pytest
 
@@ -19,8 +20,6 @@ def scheduling(tid: int = 0) -> tuple[int, int]:
 
 @needs_fifo
 def test_a_thread_started_inside_runs_at_the_level_and_the_caller_gets_its_own_back() -> None:
-    import threading
-
     before, seen = scheduling(), []
     with threads_started_at(2) as got:
         worker = threading.Thread(target=lambda: seen.append(scheduling(threading.get_native_id())))
