@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import os
 import signal
+import subprocess
+import sys
 import time
 
 import pytest
 
 from benchmarks.realtime import StallWitnesses, _fault_stalls, stall_summary
+from tests.station_fixture import alive
 
 
 def test_a_witness_that_does_not_run_for_80_ms_reports_a_stall_of_that_length() -> None:
@@ -55,9 +58,6 @@ def test_a_fault_is_listed_with_each_cpus_longest_stall_in_the_300_ms_before_it(
 
 def test_the_cpu_hogs_die_with_a_benchmark_killed_outright() -> None:
     """SIGKILL runs no ``finally``: the hogs must not outlive the benchmark and load every later measurement."""
-    import subprocess
-    import sys
-
     parent = subprocess.Popen(
         [sys.executable, "-c", "import time; from benchmarks.realtime import _load; "
          "print(*[h.pid for h in _load(2)], flush=True); time.sleep(60)"],
@@ -67,22 +67,13 @@ def test_the_cpu_hogs_die_with_a_benchmark_killed_outright() -> None:
     hogs = [int(p) for p in parent.stdout.readline().split()]
     assert len(hogs) == 2
     time.sleep(0.5)  # the hogs are past their first line
-    assert all(_running(h) for h in hogs)
+    assert all(alive(h) for h in hogs)
     parent.kill()
     parent.wait()
     deadline = time.monotonic() + 5.0
-    while any(_running(h) for h in hogs) and time.monotonic() < deadline:
+    while any(alive(h) for h in hogs) and time.monotonic() < deadline:
         time.sleep(0.05)
-    left = [h for h in hogs if _running(h)]
+    left = [h for h in hogs if alive(h)]
     for h in left:
         os.kill(h, signal.SIGKILL)
     assert not left, f"hogs {left} outlived the benchmark"
-
-
-def _running(pid: int) -> bool:
-    """Alive and not a zombie (an orphan is reaped by init, but not at once)."""
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False

@@ -11,8 +11,7 @@ import time
 
 import pytest
 
-from tests.station_fixture import fifo_permitted
-from titan_driver.transport.hub import free_port
+from tests.station_fixture import fifo_permitted, free_port
 from titan_driver.wire.endpoints import open_session
 from titan_driver.wire.keys import ArmKeys
 
