@@ -1,7 +1,7 @@
 """The layers of DESIGN.md section 3: a module imports only from its own layer and those below.
 
 transport < protocol < devices (titan_driver.devices, jr3) < arm < control < apps (titan_driver.apps,
-console). titan_driver.errors, .units, .clock, .stop and .config sit below all of them. The simulator is a
+console). titan_driver.errors, .units, .clock, .stop, .heap and .config sit below all of them. The simulator is a
 separate program: it may use the driver's lower layers as a library, never its control or apps.
 """
 
@@ -20,6 +20,7 @@ LAYERS = {
     "titan_driver.units": 0,
     "titan_driver.clock": 0,
     "titan_driver.stop": 0,
+    "titan_driver.heap": 0,
     "titan_driver.config": 0,
     "titan_driver.transport": 1,
     "titan_driver.protocol": 2,

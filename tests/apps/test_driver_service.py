@@ -12,6 +12,7 @@ import contextlib
 import itertools
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -436,9 +437,26 @@ def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_
         joints, work = helper_priority(loop, TELEMETRY_JOINTS_BELOW), helper_priority(loop, TELEMETRY_BELOW)
         expected = (
             f"titan driver: real time: telemetry side: SCHED_FIFO priority {joints} while waiting and for the joints, "
-            f"{work} for the rest"
+            f"{work} for the rest; gc: "
         )
-        assert expected in out.stderr.splitlines(), out.stderr
+        assert any(line.startswith(expected) for line in out.stderr.splitlines()), out.stderr
+
+
+def test_the_simulator_and_the_telemetry_side_freeze_their_start_up_heap(tmp_path: Path) -> None:
+    """A full collection pass over the imports' objects held the SYNC answers and the telemetry 15-35 ms."""
+    out = subprocess.run(
+        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", "500", "--duration", "0.5",
+         "--listen", f"tcp/127.0.0.1:{free_port()}", "--control-socket", str(tmp_path / "titan-arm0.sock")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    frozen = {}
+    for line in out.stderr.splitlines():
+        for who, start in (("sim", "titan sim: on "), ("side", "titan driver: real time: telemetry side: ")):
+            if line.startswith(start) and (found := re.search(r"gc: (\d+) objects of start-up frozen", line)):
+                frozen[who] = int(found.group(1))
+    assert set(frozen) == {"sim", "side"}, out.stderr
+    assert min(frozen.values()) > 10_000, frozen  # numpy's, python-can's and zenoh's objects: never scanned again
 
 
 def test_a_lockstep_driver_takes_no_sched_fifo_for_its_station() -> None:

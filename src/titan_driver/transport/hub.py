@@ -36,6 +36,7 @@ import time
 from typing import Any
 
 from titan_driver.errors import BusError
+from titan_driver.heap import freeze_startup_heap
 from titan_driver.stop import StopFlag, die_with_parent
 from titan_driver.transport.unixbus import MAX_MESSAGE
 
@@ -235,6 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         with contextlib.suppress(PermissionError, OSError):
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo_priority))
     stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGINT, signal.SIGHUP))
+    freeze_startup_heap()  # no full collection pass over the imports while it relays the loop's frames
     if args.unix:
         serve_unix(args.unix, stop=stop)
     else:

@@ -34,6 +34,7 @@ from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.service import TelemetryService
 from titan_driver.arm import TitanKinematics, from_arm_config
 from titan_driver.arm.pose import rotation_to_rpy
+from titan_driver.heap import freeze_startup_heap
 from titan_driver.stop import StopFlag, die_with_parent
 from titan_driver.wire import payloads
 from titan_driver.wire.snapshot import StationSnapshot
@@ -288,14 +289,17 @@ def main(argv: list[str] | None = None) -> int:
     start = _read_start(in_fd)
     reader: link.Reader = start.pop("_reader")
     priorities = Priorities(start.get("fifo_priority"), start.get("joints_priority"))
-    # beside the driver's own start-up report (the side shares its stderr)
-    sys.stderr.write(f"titan driver: real time: telemetry side: {priorities.start()}\n")
+    scheduling = priorities.start()
     side = TelemetrySide(start, out_fd)
     try:
         side.service.start()
     except Exception as exc:
         sys.stderr.write(f"telemetry side: cannot start the zenoh service: {exc}\n")
         return 1
+    # a full pass over the imports' objects took 19-24 ms and held every message behind it (titan_driver.heap)
+    heap = freeze_startup_heap()
+    # beside the driver's own start-up report (the side shares its stderr)
+    sys.stderr.write(f"titan driver: real time: telemetry side: {scheduling}; {heap}\n")
     try:
         os.write(out_fd, b"R")
         while not stop.is_set():

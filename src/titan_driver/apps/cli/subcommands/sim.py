@@ -16,6 +16,7 @@ from titan_driver.apps.cli.common import (
     bus_spec_from_args,
     config_from_args,
 )
+from titan_driver.heap import freeze_startup_heap
 from titan_driver.stop import StopFlag
 
 
@@ -64,11 +65,12 @@ def _run(args: argparse.Namespace) -> int:
     spec = bus_spec_from_args(args, config)
     bus = open_bus(spec)
     station = SimulatedStation(config, bus, lockstep=args.lockstep, rate=args.rate, seed=args.seed)
+    heap = freeze_startup_heap()  # a full pass over the imports' objects held the SYNC answers 15-35 ms
     stop = StopFlag().on_signals((signal.SIGTERM, signal.SIGHUP))  # a signal handler must not take a lock
     clock = "lockstep" if args.lockstep else "real time"
     print(
         f"titan sim: on {spec} ({spec.source}), {clock}, {1 / station.period:g} Hz, seed "
-        f"{args.seed if args.seed is not None else config.sim.seed}, {scheduler}",
+        f"{args.seed if args.seed is not None else config.sim.seed}, {scheduler}, {heap}",
         file=sys.stderr,
         flush=True,
     )
