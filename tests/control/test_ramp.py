@@ -43,6 +43,46 @@ def test_retarget_mid_ramp_starts_from_present_value():
     assert abs(first - mid) < 0.01 * 10.0
 
 
+def _reference_step(r: VectorRamp) -> None:
+    """VectorRamp.step as it was written on numpy elements (the float version must match it bit for bit)."""
+    if not r.active:
+        return
+    for i in np.flatnonzero(r._active):
+        r._elapsed[i] += r.period
+        s = r._elapsed[i] / r._duration[i]
+        if s >= 1.0:
+            r.value[i] = r._end[i]
+            r._active[i] = False
+            continue
+        if r.shape == "cosine":
+            f = 0.5 * (1.0 - math.cos(math.pi * s))
+        elif r.shape == "linear":
+            f = s
+        else:
+            f = -math.expm1(-5.0 * s)
+        r.value[i] = r._start[i] + (r._end[i] - r._start[i]) * f
+    r.active = bool(r._active.any())
+
+
+@pytest.mark.parametrize("shape", ["cosine", "linear", "first_order"])
+def test_ramp_steps_bit_for_bit_as_on_numpy_elements(shape):
+    ramps = [VectorRamp([0.1, -2.0, 3.0, 0.0], T, shape=shape) for _ in range(2)]
+    for r in ramps:
+        r.set_target([7.3, -2.0, -1.0 / 3.0, 1e-9], 0.37)
+        r.set_target(2.5, 0.11, index=3)
+    for k in range(40):
+        if k == 9:  # a new target mid-ramp on one element
+            for r in ramps:
+                r.set_target(-4.0, 0.29, index=0)
+        ramps[0].step()
+        _reference_step(ramps[1])
+        assert ramps[0].value.tobytes() == ramps[1].value.tobytes()
+        assert ramps[0]._elapsed.tobytes() == ramps[1]._elapsed.tobytes()
+        assert ramps[0]._active.tolist() == ramps[1]._active.tolist()
+        assert ramps[0].active == ramps[1].active
+    assert not ramps[0].active
+
+
 def test_zero_time_is_immediate_and_bad_input_is_rejected():
     r = VectorRamp([1.0, 2.0], T)
     r.set_target([3.0, 4.0], 0.0)

@@ -85,21 +85,31 @@ class VectorRamp:
         """Advance one period and return the present value (the internal array: copy it to keep it)."""
         if not self.active:
             return self.value
-        for i in np.flatnonzero(self._active):
-            self._elapsed[i] += self.period
-            s = self._elapsed[i] / self._duration[i]
-            if s >= 1.0:
-                self.value[i] = self._end[i]
-                self._active[i] = False
+        # On Python floats, written back once (this runs every cycle of a ramp: numpy scalar indexing per element
+        # cost more than the ramp itself); the same IEEE operations in the same order as on the arrays' elements.
+        active, elapsed, value = self._active.tolist(), self._elapsed.tolist(), self.value.tolist()
+        start, end, duration = self._start.tolist(), self._end.tolist(), self._duration.tolist()
+        period, shape = self.period, self.shape
+        for i, on in enumerate(active):
+            if not on:
                 continue
-            if self.shape == "cosine":
+            elapsed[i] += period
+            s = elapsed[i] / duration[i]
+            if s >= 1.0:
+                value[i] = end[i]
+                active[i] = False
+                continue
+            if shape == "cosine":
                 f = 0.5 * (1.0 - math.cos(math.pi * s))
-            elif self.shape == "linear":
+            elif shape == "linear":
                 f = s
             else:
                 f = -math.expm1(-5.0 * s)
-            self.value[i] = self._start[i] + (self._end[i] - self._start[i]) * f
-        self.active = bool(self._active.any())
+            value[i] = start[i] + (end[i] - start[i]) * f
+        self._elapsed[:] = elapsed
+        self.value[:] = value
+        self._active[:] = active
+        self.active = any(active)
         return self.value
 
 
