@@ -138,6 +138,16 @@ class CartesianController:
         self._rest_needed = max(1, round(ESTIMATE_REST / self.period))
         self.active = False
 
+    @property
+    def r0(self) -> np.ndarray:
+        """The tool rotation on entry (base<-tool): orientations are rotation vectors of ``R R_0^T``."""
+        return self._r0
+
+    @r0.setter
+    def r0(self, rotation: np.ndarray) -> None:
+        self._r0 = rotation
+        self._r0_t = np.ascontiguousarray(rotation.T)  # R_0^T, C-ordered once per entry, not per cycle
+
     # entry -----------------------------------------------------------------------------------
     def start(self, driver: Any, tare: np.ndarray | None = None) -> None:
         """Take the present pose as ``x_v`` (at rest) and the given free-space wrench as the tare."""
@@ -278,7 +288,7 @@ class CartesianController:
         pose, jac = self.kinematics.forward_jacobian(q)
         self.pose = pose
         self.x[:3] = pose.position
-        self.x[3:] = rotation_vector(pose.rotation @ self.r0.T)
+        self.x[3:] = rotation_vector(np.dot(pose.rotation, self._r0_t))  # R R_0^T (np.dot: less overhead than @)
         qd = self._velocities(driver)
         np.dot(jac, qd, out=self.xdot)
         if not self._read_wrench(driver):
