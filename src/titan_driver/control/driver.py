@@ -630,6 +630,7 @@ class ArmDriver:
     def _check_watchdogs(self) -> None:
         """Heartbeats, node states, servo faults and rejected frames (see the module docstring)."""
         now = self.clock.now()
+        limit = self.config.control.rejected_frames_freeze
         for node in self.nodes:
             alive = node.watchdog.check()
             if not alive and node.watchdog.lost_at is not None and node.state is not None:
@@ -662,8 +663,12 @@ class ArmDriver:
             reason = getattr(node, "fault_reason", None)
             if reason:
                 self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
-            self._check_rejected(node, getattr(node, "rejected_in_a_row", 0))
-        self._check_rejected(None, getattr(self.jr3, "rejected_in_a_row", 0))
+            in_a_row = getattr(node, "rejected_in_a_row", 0)
+            if in_a_row > limit:  # tested here: most cycles reject nothing
+                self._check_rejected(node, in_a_row)
+        in_a_row = getattr(self.jr3, "rejected_in_a_row", 0)
+        if in_a_row > limit:
+            self._check_rejected(None, in_a_row)
         jr3_fault = getattr(self.jr3, "fault_reason", None)
         if jr3_fault and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
             self.freeze(f"JR3: {jr3_fault}")
@@ -957,7 +962,11 @@ class ArmDriver:
         if not all(map(math.isfinite, values)):
             raise SetpointError(f"joint torques {np.array(values)!r} refused: not 6 finite values")
         top = self._torque_top
-        clipped = [min(max(v, -m), m) for v, m in zip(values, top, strict=True)]
+        # min(max(v, -m), m) as comparisons (no builtin calls; the same results: v is finite and m > 0)
+        clipped = []
+        for v, m in zip(values, top, strict=True):
+            v = v if v > -m else -m
+            clipped.append(v if v < m else m)
         if clipped != values:
             self.torque_limited += 1
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
