@@ -933,7 +933,7 @@ class ArmDriver:
         if self._have_feedback:
             target = self._guarded(q)
             self._last_sent = np.array(target)
-            self.q_command = np.array(target)
+            self.q_command = self._last_sent.copy()  # a copy of an array costs less than a second list conversion
         else:
             target = self.q_command.tolist()
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
