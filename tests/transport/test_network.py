@@ -181,6 +181,39 @@ def test_poll_until_times_out(buses: tuple[BusNetwork, can.BusABC]) -> None:
     assert network.poll_until(lambda: False, timeout=0.05) is False
 
 
+def test_poll_until_on_a_bus_that_fails_in_recv_turns_silent_instead_of_raising() -> None:
+    """The receive loop of poll_until (its recv inline) marks the bus dead, and waits out its timeout."""
+
+    class FailingBus(can.BusABC):
+        def __init__(self) -> None:
+            super().__init__(channel="failing")
+            self.calls = 0
+
+        def send(self, msg: can.Message, timeout: float | None = None) -> None:
+            pass
+
+        def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+            self.calls += 1
+            raise can.CanOperationError("the interface is gone")
+
+    bus = FailingBus()
+    network = BusNetwork(bus)
+    assert network.poll_until(lambda: False, timeout=0.05) is False
+    assert network.dead is not None and "the interface is gone" in network.dead
+    assert bus.calls == 1  # once dead, never asked again
+    bus.shutdown()
+
+
+def test_a_batch_counts_the_worst_case_bits_of_every_frame(buses: tuple[BusNetwork, can.BusABC]) -> None:
+    network, _ = buses
+    with network.batch():
+        network.send(0x080)
+        network.send(0x201, bytes(8))
+        network.send(0x202, bytes(3))
+    assert network.frames_sent == 3
+    assert network.bits_sent == frame_bits_worst(0) + frame_bits_worst(8) + frame_bits_worst(3)
+
+
 def test_drop_counter_keeps_the_last_few() -> None:
     drops = DropCounter(keep=3)
     for i in range(5):
