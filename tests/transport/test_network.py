@@ -182,7 +182,7 @@ def test_poll_until_times_out(buses: tuple[BusNetwork, can.BusABC]) -> None:
 
 
 def test_poll_until_on_a_bus_that_fails_in_recv_turns_silent_instead_of_raising() -> None:
-    """The receive loop of poll_until (its recv inline) marks the bus dead, and waits out its timeout."""
+    """poll_until on a bus whose recv raises marks the bus dead and waits out its timeout: it never raises."""
 
     class FailingBus(can.BusABC):
         def __init__(self) -> None:
