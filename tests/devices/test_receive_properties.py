@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import can
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from titan_driver.clock import LockstepClock
@@ -87,6 +87,9 @@ def genuine_positions(cycle: int, phase: float) -> list[float]:
 def decoded(positions: list[float]) -> tuple[float, ...]:
     return FRAMES.parse_position_feedback(FRAMES.position_feedback(positions, 0)[1])[0]
 
+
+REPEATED_FORGERY = tuple(p + 0.005 for p in genuine_positions(7, 0.0))
+"""rad: 5 mrad off the genuine joints of cycle 7 (phase 0), within one period's motion of them."""
 
 junk_frame = st.tuples(
     st.one_of(st.sampled_from(NODE_IDS), st.integers(0, 0x7FF)),
@@ -164,6 +167,9 @@ def test_a_single_bit_flip_of_a_genuine_frame_is_rejected_and_counted(
     ),
     phase=st.floats(0, 2 * math.pi),
 )
+# a forgery taken (within one period's motion), then sent again with the counter it was taken with: the second
+# takes nothing new (the held feedback is already the forged value); this once failed the test, not the client
+@example(forged=[(8, *REPEATED_FORGERY, 0), (9, *REPEATED_FORGERY, 1)], phase=0.0)
 def test_forged_frames_with_a_valid_crc_and_a_copied_counter_are_caught(
     receiver: Receiver, forged: list[tuple[int, float, float, int]], phase: float
 ) -> None:
@@ -179,7 +185,9 @@ def test_forged_frames_with_a_valid_crc_and_a_copied_counter_are_caught(
             suspicious, implausible = r.client.suspicious, r.client.rejected[DropReason.IMPLAUSIBLE]
             r.dispatch(*FRAMES.position_feedback([p0, p1], (cycle - back) % 256))
             forged_values = decoded([p0, p1])
-            took_it = tuple(r.client.feedback.positions) == forged_values
+            # taken by this frame: a forgery equal to the feedback already held (one taken in an earlier cycle,
+            # sent again with its counter) takes nothing new
+            took_it = tuple(r.client.feedback.positions) == forged_values != previous
             r.dispatch(*FRAMES.position_feedback(positions, cycle % 256))
             caught = r.client.suspicious > suspicious or r.client.rejected[DropReason.IMPLAUSIBLE] > implausible
             assert caught or forged_values in (decoded(positions), previous)
