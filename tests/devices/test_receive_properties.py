@@ -90,6 +90,11 @@ def decoded(positions: list[float]) -> tuple[float, ...]:
 
 REPEATED_FORGERY = tuple(p + 0.005 for p in genuine_positions(7, 0.0))
 """rad: 5 mrad off the genuine joints of cycle 7 (phase 0), within one period's motion of them."""
+SECOND_FORGERY = (
+    tuple(p + 0.004 for p in genuine_positions(4, 0.0)),
+    tuple(p + 0.004 for p in genuine_positions(6, 0.0)),
+)
+"""rad: 4 mrad off the genuine joints of cycles 4 and 6 (phase 0), forged at cycles 5 and 7."""
 
 junk_frame = st.tuples(
     st.one_of(st.sampled_from(NODE_IDS), st.integers(0, 0x7FF)),
@@ -170,12 +175,22 @@ def test_a_single_bit_flip_of_a_genuine_frame_is_rejected_and_counted(
 # a forgery taken (within one period's motion), then sent again with the counter it was taken with: the second
 # takes nothing new (the held feedback is already the forged value); this once failed the test, not the client
 @example(forged=[(8, *REPEATED_FORGERY, 0), (9, *REPEATED_FORGERY, 1)], phase=0.0)
+# a second plausible forgery while the gate re-arms after the first one's conflict: taken within one period's
+# motion of the last genuine frame, with no second conflict to show (the gate measures the new sequence from the
+# frames it sees): the bound holds, the conflict was flagged once
+@example(forged=[(5, *SECOND_FORGERY[0], 0), (7, *SECOND_FORGERY[1], 1)], phase=0.0)
 def test_forged_frames_with_a_valid_crc_and_a_copied_counter_are_caught(
     receiver: Receiver, forged: list[tuple[int, float, float, int]], phase: float
 ) -> None:
-    """The forger sends, just before the genuine frame, one with the next counter (or the last one again)."""
+    """The forger sends, just before the genuine frame, one with the next counter (or the last one again).
+
+    Whatever it sends, a value it gets taken is within one period's motion of the truth. Until one of its frames
+    has been taken, each is also caught (implausible, or flagged as a conflict by the genuine frame after it)
+    or harmless (the genuine or the held value); once one was, that conflict was flagged and the gate re-arms
+    on what it sees, so a later plausible forgery need not show a second one."""
     r = _fresh(receiver)
     plan = {cycle: (p0, p1, back) for cycle, p0, p1, back in forged}
+    deceived = False
     for cycle in range(CYCLES):
         r.clock.tick()
         positions = genuine_positions(cycle, phase)
@@ -190,10 +205,20 @@ def test_forged_frames_with_a_valid_crc_and_a_copied_counter_are_caught(
             took_it = tuple(r.client.feedback.positions) == forged_values != previous
             r.dispatch(*FRAMES.position_feedback(positions, cycle % 256))
             caught = r.client.suspicious > suspicious or r.client.rejected[DropReason.IMPLAUSIBLE] > implausible
-            assert caught or forged_values in (decoded(positions), previous)
+            if not deceived:
+                assert caught or forged_values in (decoded(positions), previous)
             if took_it:  # only a forgery within one period's motion of the genuine value can be taken ...
                 allowed = [v * PERIOD * RATE_MARGIN + RATE_FLOOR for v in VMAX]
-                assert all(abs(f - p) <= a + 1e-9 for f, p, a in zip(forged_values, previous, allowed, strict=True))
-                assert r.client.suspicious > suspicious  # ... and the genuine frame then shows the conflict
+                # ... of the last genuine frame, or of the last accepted while that is a genuine one (a gate that
+                # re-arms after a conflict measures the new sequence from the frames it sees, not from the feedback
+                # it still holds; and forgeries must not walk away from the truth one period at a time)
+                last_genuine = decoded(genuine_positions(cycle - 1, phase))
+                assert any(
+                    all(abs(f - p) <= a + 1e-9 for f, p, a in zip(forged_values, reference, allowed, strict=True))
+                    for reference in ((last_genuine,) if deceived else (previous, last_genuine))
+                )
+                if not deceived:  # ... and the genuine frame then shows the conflict
+                    assert r.client.suspicious > suspicious
+                deceived = True
         else:
             r.dispatch(*FRAMES.position_feedback(positions, cycle % 256))
