@@ -4,8 +4,8 @@ A full (oldest-generation) collection scans every object the process holds, and 
 what its imports made: modules, functions, classes, numpy's and zenoh's tables. In the simulator that was
 48 000 objects and a pass of 15-35 ms, every 12-15 s at 1 kHz; at SCHED_FIFO 40 it held the simulator's
 answer to the SYNCs (the loop missed a cycle a millisecond, "waiting for feedback") and the telemetry side
-beneath it on that CPU (a cycle's joints reached the clients up to 112 ms late). The telemetry side's own
-passes took 19-24 ms. After ``gc.freeze()`` the same passes scan the 2 000 objects made since: 0.6 ms.
+beneath it on that CPU. The telemetry side's own passes took 19-24 ms, and every message in its pipe waited
+for them. After ``gc.freeze()`` the simulator's passes scan the 2 000 objects made since: 0.6 ms.
 
 Collection stays automatic: what these processes make while they run (a cycle's arrays, a message's
 objects) is still collected, so a reference cycle made at run time cannot grow the heap for good. The
