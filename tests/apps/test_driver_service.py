@@ -415,17 +415,23 @@ def test_the_driver_command_says_it_listens_before_it_says_it_is_on() -> None:
     assert out.returncode == 0 and listening and on and listening[0] < on[0], out.stderr
 
 
-def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_path: Path) -> None:
-    """At every rate the side goes to the CPUs the loop does not use: it publishes a cycle's joints while the loop
-    computes that cycle (beside the loop it waited for the whole cycle and the loop's sleep first)."""
-    if len(os.sched_getaffinity(0)) < 2:
-        pytest.skip("one CPU: every process of the station shares it")
+def _half_a_second_at_500_hz(tmp_path: Path) -> subprocess.CompletedProcess[str]:
+    """``titan driver --sim`` in real time for 0.5 s, as a user starts it; its start-up lines are in ``stderr``."""
     out = subprocess.run(
         [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", "500", "--duration", "0.5",
          "--listen", f"tcp/127.0.0.1:{free_port()}", "--control-socket", str(tmp_path / "titan-arm0.sock")],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
+    return out
+
+
+def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_path: Path) -> None:
+    """At every rate the side goes to the CPUs the loop does not use: it publishes a cycle's joints while the loop
+    computes that cycle (beside the loop it waited for the whole cycle and the loop's sleep first)."""
+    if len(os.sched_getaffinity(0)) < 2:
+        pytest.skip("one CPU: every process of the station shares it")
+    out = _half_a_second_at_500_hz(tmp_path)
     placement = [line for line in out.stderr.splitlines() if "real time: placement:" in line]
     assert placement, out.stderr
     if "not pinned" in placement[0]:
@@ -444,12 +450,7 @@ def test_the_telemetry_side_runs_on_the_simulators_cpus_not_beside_the_loop(tmp_
 
 def test_the_simulator_and_the_telemetry_side_freeze_their_start_up_heap(tmp_path: Path) -> None:
     """A full collection pass over the imports' objects held the SYNC answers and the telemetry 15-35 ms."""
-    out = subprocess.run(
-        [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", "500", "--duration", "0.5",
-         "--listen", f"tcp/127.0.0.1:{free_port()}", "--control-socket", str(tmp_path / "titan-arm0.sock")],
-        capture_output=True, text=True, timeout=120,
-    )  # fmt: skip
-    assert out.returncode == 0, out.stderr
+    out = _half_a_second_at_500_hz(tmp_path)
     frozen = {}
     for line in out.stderr.splitlines():
         for who, start in (("sim", "titan sim: on "), ("side", "titan driver: real time: telemetry side: ")):

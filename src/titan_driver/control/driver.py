@@ -664,19 +664,19 @@ class ArmDriver:
             if reason:
                 self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
             in_a_row = getattr(node, "rejected_in_a_row", 0)
-            if in_a_row > limit:  # tested here: most cycles reject nothing
-                self._check_rejected(node, in_a_row)
+            if in_a_row > limit:
+                self._freeze_for_rejected(node, in_a_row, limit)
         in_a_row = getattr(self.jr3, "rejected_in_a_row", 0)
         if in_a_row > limit:
-            self._check_rejected(None, in_a_row)
+            self._freeze_for_rejected(None, in_a_row, limit)
         jr3_fault = getattr(self.jr3, "fault_reason", None)
         if jr3_fault and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
             self.freeze(f"JR3: {jr3_fault}")
 
-    def _check_rejected(self, node: ServoProcessorClient | None, in_a_row: int) -> None:
-        """FROZEN when a servo node (``None``: the JR3) had more cyclic frames rejected in a row than allowed."""
-        limit = self.config.control.rejected_frames_freeze
-        if in_a_row > limit and self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
+    def _freeze_for_rejected(self, node: ServoProcessorClient | None, in_a_row: int, limit: int) -> None:
+        """FROZEN: a servo node (``None``: the JR3) had ``in_a_row`` cyclic frames rejected in a row, over ``limit``
+        (the caller compares: most cycles reject nothing, and this is not called then)."""
+        if self.mode not in (Mode.STARTING, Mode.FROZEN, Mode.FAULT):
             who = "JR3" if node is None else f"servo node {node.node_id}"  # named only when it is needed
             self.emit("rejected_frames", source=who, in_a_row=in_a_row, limit=limit)
             self.freeze(f"{who}: {in_a_row} cyclic frames rejected in a row (limit {limit})")
