@@ -66,8 +66,49 @@ from titan_driver.control.impedance import (
 from titan_driver.control.tirt import ContactDetector, Tirt, TirtReference
 from titan_driver.errors import ConfigError, KinematicsError
 
+try:  # the gufunc behind np.linalg.solve: the per-cycle solve without the wrapper's checks and conversions
+    from numpy.linalg._umath_linalg import solve1 as _lapack_solve1
+except ImportError:  # pragma: no cover - a numpy without it: the public function (same result)
+    _lapack_solve1 = None
+
 LAWS = ("tirt_tracking", "computed_torque")
 JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
+
+
+def _raise_singular(err: str, flag: int) -> None:
+    raise np.linalg.LinAlgError("Singular matrix")
+
+
+# np.errstate as a decorator may be reused (as a context manager it is one instance per entry); the same error
+# state as np.linalg.solve's: a singular matrix raises LinAlgError.
+@np.errstate(call=_raise_singular, invalid="call", over="ignore", divide="ignore", under="ignore")
+def _solve_float64(jacobian: FloatArray, rhs: FloatArray, out: FloatArray) -> FloatArray:
+    return _lapack_solve1(jacobian, rhs, signature="dd->d", out=out)  # type: ignore[misc]
+
+
+class _JacobianSolver:
+    """``np.linalg.solve(J, rhs)`` for a float64 6x6 ``J`` and 6-vector ``rhs``, into a reused array.
+
+    The same LAPACK gufunc under the same floating-point error state as ``np.linalg.solve``, without its
+    per-call conversions when the arguments are float64 arrays already (the per-cycle case).
+    """
+
+    def __init__(self) -> None:
+        self.out = np.zeros(N_DOF)
+
+    def __call__(self, jacobian: FloatArray, rhs: FloatArray) -> FloatArray:
+        fast = (
+            _lapack_solve1 is not None
+            and type(jacobian) is np.ndarray
+            and jacobian.shape == (N_DOF, N_DOF)
+            and jacobian.dtype == np.float64
+            and type(rhs) is np.ndarray
+            and rhs.shape == (N_DOF,)
+            and rhs.dtype == np.float64
+        )
+        if not fast:
+            return np.linalg.solve(jacobian, rhs)
+        return _solve_float64(jacobian, rhs, self.out)
 
 
 class DynamicsModel(Protocol):
@@ -179,16 +220,23 @@ class TorqueImpedanceController:
         self._period = float(period)
         self._check_law_params(params)
         self._a = np.zeros(N_DOF)
-        self._err = np.zeros(N_DOF)
+        self._jt = np.zeros(N_DOF)  # J^T (beta wrench - f_c)
         self._tmp = np.zeros(N_DOF)
-        self._int = np.zeros(N_DOF)  # tracking integral of x_r - x (free DOFs)
-        self._cint = np.zeros(N_DOF)  # contact integral of x_r - x (DOFs in contact)
-        self._cw = np.zeros(N_DOF)  # contact weight c in [0, 1]
+        # The integrators' state as Python floats (the per-cycle law computes on floats; nothing reads them as arrays).
+        self._int = [0.0] * N_DOF  # tracking integral of x_r - x (free DOFs)
+        self._cint = [0.0] * N_DOF  # contact integral of x_r - x (DOFs in contact)
+        self._cw = [0.0] * N_DOF  # contact weight c in [0, 1]
         self._fc = np.zeros(N_DOF)
         self._tau = np.zeros(N_DOF)
         self._sat = np.zeros(N_DOF, dtype=bool)
+        self._clipped = False  # any(self._sat), kept as a bool for the next cycle's anti-windup
         self._cmd = TorqueCommand(self._tau, self._sat, self._a, None)
+        self._solve = _JacobianSolver()
+        # The gains and limits as floats, once: they are fixed for the controller's life.
+        self._kp, self._kd, self._ki = self.gains.kp.tolist(), self.gains.kd.tolist(), self.gains.ki.tolist()
+        self._limits = lim.tolist()
         c = self.contact
+        self._kpc, self._kic = c.kp.tolist(), c.ki.tolist()
         self._cw_up = 1.0 if c.ramp_time <= 0 else period / c.ramp_time
         self._cw_down = 1.0 if c.release_time <= 0 else period / c.release_time
         self._contact_on = law == "tirt_tracking" and bool(c.kp.any() or c.ki.any())
@@ -225,9 +273,9 @@ class TorqueImpedanceController:
 
     def reset(self) -> None:
         self._tirt.reset()
-        self._int[:] = 0.0
-        self._cint[:] = 0.0
-        self._cw[:] = 0.0
+        self._int = [0.0] * N_DOF
+        self._cint = [0.0] * N_DOF
+        self._cw = [0.0] * N_DOF
         self._fc[:] = 0.0
 
     def _tracking(
@@ -237,14 +285,13 @@ class TorqueImpedanceController:
         6-vectors cost more than the arithmetic); the same operations in the same order as array code."""
         r = self._tirt.step(x_v, v_v, a_v, wrench)
         self._cmd.reference = r
-        g = self.gains
         T = self._period
-        kp, kd, ki = g.kp.tolist(), g.kd.tolist(), g.ki.tolist()
+        kp, kd, ki = self._kp, self._kd, self._ki
         rp, rv, ra = r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist()
         xs, xds = x.tolist(), xdot.tolist()
         flags = r.in_contact.tolist()
-        integral = self._int.tolist()
-        held = any(self._sat.tolist())  # anti-windup: no integration while a joint torque is clipped
+        integral = self._int
+        held = self._clipped  # anti-windup: no integration while a joint torque is clipped
         err = [0.0] * N_DOF
         a = [0.0] * N_DOF
         for i in range(N_DOF):
@@ -254,26 +301,21 @@ class TorqueImpedanceController:
                 # the tracking integral runs on the free DOFs and holds its value on those in contact
                 integral[i] += e * T * (0.0 if flags[i] else 1.0)
             a[i] = e * kp[i] + (rv[i] - xds[i]) * kd[i] + ra[i] + integral[i] * ki[i]
-        self._err[:] = err
         self._a[:] = a
-        if not held:
-            self._int[:] = integral
         if not self._contact_on:
             return
         up, down = self._cw_up, self._cw_down
-        cw = self._cw.tolist()
+        cw = self._cw
         for i in range(N_DOF):
             d = (1.0 if flags[i] else 0.0) - cw[i]
             d = d if d > -down else -down  # np.maximum, then np.minimum (ties give the second, as numpy's)
             d = d if d < up else up
             cw[i] += d
-        self._cw[:] = cw
         if not any(cw):
             return
-        c = self.contact
-        kpc, kic = c.kp.tolist(), c.ki.tolist()
+        kpc, kic = self._kpc, self._kic
         stiffness = self._tirt.params.stiffness.tolist()
-        ci = self._cint.tolist()
+        ci = self._cint
         fc = [0.0] * N_DOF
         for i in range(N_DOF):
             v = ci[i]
@@ -282,7 +324,6 @@ class TorqueImpedanceController:
             v *= 1.0 if flags[i] else 1.0 - down
             ci[i] = v
             fc[i] = (v * kic[i] + err[i] * kpc[i]) * stiffness[i] * cw[i]
-        self._cint[:] = ci
         self._fc[:] = fc
 
     def step(
@@ -316,7 +357,7 @@ class TorqueImpedanceController:
             a += a_v
         rhs = a if jdot_qdot is None else a - jdot_qdot
         try:
-            qdd = np.linalg.solve(jacobian, rhs)
+            qdd = self._solve(jacobian, rhs)
         except np.linalg.LinAlgError as exc:
             raise KinematicsError("torque impedance: the Jacobian is singular; cannot resolve accelerations") from exc
         dyn = self.dynamics
@@ -331,15 +372,19 @@ class TorqueImpedanceController:
         ff = self.wrench_feedforward
         # -J^T (beta wrench - f_c): the wrench feedforward (law-dependent beta) and the in-contact force loop
         tmp[:] = [w * ff - f for w, f in zip(wrench.tolist(), self._fc.tolist(), strict=True)]
-        jt = np.dot(jacobian.T, tmp, out=self._err).tolist()
+        jt = np.dot(jacobian.T, tmp, out=self._jt).tolist()
         tau = [(a + b) - c for a, b, c in zip(hq, g.tolist(), jt, strict=True)]
         if not all(map(math.isfinite, tau)):
             raise KinematicsError("torque impedance: non-finite joint torque (singular Jacobian or bad input)")
-        lims = self.torque_limits.tolist()
-        self._sat[:] = [abs(v) > m for v, m in zip(tau, lims, strict=True)]
-        for i, m in enumerate(lims):  # np.maximum(tau, -lim), then np.minimum(tau, lim) (tau is finite here)
+        # Clipped to the limits as np.clip would (tau is finite here); |v| > m written as two comparisons.
+        sat = [False] * N_DOF
+        for i, m in enumerate(self._limits):
             v = tau[i]
-            v = v if v > -m else -m
-            tau[i] = v if v < m else m
+            if v > m:
+                tau[i], sat[i] = m, True
+            elif v < -m:
+                tau[i], sat[i] = -m, True
+        self._sat[:] = sat
+        self._clipped = any(sat)
         self._tau[:] = tau
         return self._cmd
