@@ -921,10 +921,19 @@ class ArmDriver:
         so that a freeze holds where the arm is but one forged frame moves it by one bounded step at most."""
         cmd, q, top = self.q_command.tolist(), self.q.tolist(), self._step
         lower, upper = self._lower, self._upper
+        isfinite = math.isfinite
+        # min(max(v, lo), hi) written as builtin min and max decide (max keeps the first unless the second is
+        # greater, min unless it is less): the same results, without 18 builtin calls
         for i in range(6):
             d = q[i] - cmd[i]
-            if math.isfinite(d):
-                cmd[i] = min(max(cmd[i] + min(max(d, -top[i]), top[i]), lower[i]), upper[i])
+            if isfinite(d):
+                t = top[i]
+                d = -t if -t > d else d
+                d = t if t < d else d
+                v = cmd[i] + d
+                lo, hi = lower[i], upper[i]
+                v = lo if lo > v else v
+                cmd[i] = hi if hi < v else v
         self.q_command[:] = cmd
         self._last_sent = self.q_command.copy()
 
