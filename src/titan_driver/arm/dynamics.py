@@ -30,7 +30,7 @@ import math
 
 import numpy as np
 
-from titan_driver.arm.kinematics import TitanKinematics
+from titan_driver.arm.kinematics import TitanKinematics, matrix_6x6
 from titan_driver.errors import ConfigError, KinematicsError
 
 GRAVITY = 9.80665
@@ -170,16 +170,14 @@ class TitanDynamics:
         h04 = m4t4 * (y4 * s5 * c234 + pr3 * c5) + m5t5 * (y5 * s5 * c234 + pr4 * c5)
         h44 = m4t4 * t4 + m5t5 * t5
         i0, i1, i2, i3, i4, i5 = self._rotor_t
-        H = np.array(  # from a flat list, reshaped: cheaper than from nested lists (the per-cycle call)
-            [
-                *(h00 + i0, h01, h02, h03, h04, 0.0),
-                *(h01, h11 + i1, h12, h13, h14, 0.0),
-                *(h02, h12, h22 + i2, h23, h24, 0.0),
-                *(h03, h13, h23, h33 + i3, h34, 0.0),
-                *(h04, h14, h24, h34, h44 + i4, 0.0),
-                *(0.0, 0.0, 0.0, 0.0, 0.0, i5),
-            ]
-        ).reshape(6, 6)
+        H = matrix_6x6(
+            *(h00 + i0, h01, h02, h03, h04, 0.0),
+            *(h01, h11 + i1, h12, h13, h14, 0.0),
+            *(h02, h12, h22 + i2, h23, h24, 0.0),
+            *(h03, h13, h23, h33 + i3, h34, 0.0),
+            *(h04, h14, h24, h34, h44 + i4, 0.0),
+            *(0.0, 0.0, 0.0, 0.0, 0.0, i5),
+        )
         g = GRAVITY
         G = np.array(
             [

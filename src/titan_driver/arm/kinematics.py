@@ -60,6 +60,16 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 _TWO_PI = 2.0 * math.pi
 _READY: list[float] = READY_Q.tolist()
 _PACK6 = struct.Struct("<6d").pack
+_PACK36 = struct.Struct("=36d").pack
+
+
+def matrix_6x6(*values: float) -> np.ndarray:
+    """A new (6, 6) float64 array of 36 floats in row order (the per-cycle Jacobian and mass matrix).
+
+    Packed into bytes and copied into an array of its own: about half the cost of ``np.array`` of a list of 36,
+    which first inspects every item for its type and the list for its shape. The same numbers, bit for bit.
+    """
+    return np.frombuffer(_PACK36(*values)).copy().reshape(6, 6)
 
 
 def _wrap(angle: float) -> float:
@@ -218,31 +228,15 @@ class TitanKinematics:
         v5r, v5y, v5z = -l4 * s5 * c234, l4 * c5, -l4 * s5 * s234
         nr, nz = -s234, c234
         ar, ay, az = c5 * c234, s5, c5 * s234
-        # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
-        return np.array(  # flat, reshaped (see _rotation)
-            [
-                *(
-                    -c1 * y6 - s1 * r6,
-                    -c1 * (z6 - z2),
-                    -c1 * (z6 - z3),
-                    -c1 * (z6 - z4),
-                    c1 * v5r - s1 * v5y,
-                    0.0,
-                ),
-                *(
-                    -s1 * y6 + c1 * r6,
-                    -s1 * (z6 - z2),
-                    -s1 * (z6 - z3),
-                    -s1 * (z6 - z4),
-                    s1 * v5r + c1 * v5y,
-                    0.0,
-                ),
-                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
-                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
-                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
-                *(1.0, 0.0, 0.0, 0.0, nz, az),
-            ]
-        ).reshape(6, 6)
+        # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz); rows of six.
+        return matrix_6x6(
+            *(-c1 * y6 - s1 * r6, -c1 * (z6 - z2), -c1 * (z6 - z3), -c1 * (z6 - z4), c1 * v5r - s1 * v5y, 0.0),
+            *(-s1 * y6 + c1 * r6, -s1 * (z6 - z2), -s1 * (z6 - z3), -s1 * (z6 - z4), s1 * v5r + c1 * v5y, 0.0),
+            *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
+            *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
+            *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
+            *(1.0, 0.0, 0.0, 0.0, nz, az),
+        )
 
     # -- singularities --------------------------------------------------------------------------
 
