@@ -26,6 +26,7 @@ from titan_driver.arm.pose import (
     rotation_from_vector,
     rotation_to_rpy,
     rotation_vector,
+    rotation_vector_floats,
     rpy_to_rotation,
 )
 
@@ -49,5 +50,6 @@ __all__ = [
     "rotation_from_vector",
     "rotation_to_rpy",
     "rotation_vector",
+    "rotation_vector_floats",
     "rpy_to_rotation",
 ]

@@ -113,6 +113,12 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     """The rotation vector (axis * angle, angle in [0, pi]) of a rotation matrix (matrix log)."""
     if not (isinstance(R, np.ndarray) and R.shape == (3, 3)):
         return _rotation_vector_array(np.asarray(R))
+    return np.array(rotation_vector_floats(R))
+
+
+def rotation_vector_floats(R: np.ndarray) -> list[float]:
+    """:func:`rotation_vector` of a (3, 3) array as three Python floats (the per-cycle call, which writes them
+    into a longer vector: no array of its own)."""
     # Plain floats: this runs every control cycle, where numpy's per-call overhead dominates a 3x3.
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
     s0, s1, s2 = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
@@ -124,8 +130,8 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
     elif c > -0.9:
         f = angle / sn
     else:
-        return _rotation_vector_array(R)
-    return np.array([s0 * f, s1 * f, s2 * f])
+        return _rotation_vector_array(R).tolist()
+    return [s0 * f, s1 * f, s2 * f]
 
 
 def _rotation_vector_array(R: np.ndarray) -> np.ndarray:

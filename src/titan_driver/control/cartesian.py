@@ -31,7 +31,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from titan_driver.arm import JOINT_NAMES, Pose, TitanDynamics, rotation_from_vector, rotation_vector
+from titan_driver.arm import JOINT_NAMES, Pose, TitanDynamics, rotation_from_vector, rotation_vector_floats
 from titan_driver.control.fma import FmaEvent, FmaState, FmaSupervisor
 from titan_driver.control.force_target import ForceTarget
 from titan_driver.control.impedance import CARTESIAN_DOFS, N_DOF, ImpedanceParams, dof_index
@@ -131,6 +131,9 @@ class CartesianController:
         self.tare = np.zeros(N_DOF)
         self.pose: Pose | None = None
         self._tool_wrench = np.zeros(N_DOF)
+        # the force and moment halves of the two wrenches, as views made once (the per-cycle products write them)
+        self._tool_force, self._tool_moment = self._tool_wrench[:3], self._tool_wrench[3:]
+        self._base_force, self._base_moment = self.wrench[:3], self.wrench[3:]
         self._q_prev: np.ndarray | None = None
         self._q_last = np.zeros(6)
         self._last_counter: int | None = None
@@ -252,19 +255,22 @@ class CartesianController:
             axes = [CARTESIAN_DOFS[i] for i, s in enumerate(w.saturated) if s]
             self._freeze(driver, "jr3_saturated", f"JR3 saturated on {', '.join(axes)}", axes=axes)
             return False
-        tw = self._tool_wrench
-        # reading minus tare on floats, written once (three numpy calls on 6-vectors cost more)
-        tw[:] = [a - b for a, b in zip((*w.force, *w.torque), self.tare.tolist(), strict=True)]
+        reading, tare = (*w.force, *w.torque), self.tare.tolist()
         r = self.pose.rotation  # type: ignore[union-attr]
         tool = getattr(driver, "tool", None)  # the tool's weight in this orientation (control.tool_load)
+        # reading minus tare (minus weight) on floats, written once (numpy calls on 6-vectors cost more)
         if tool is not None and tool.mass:
-            tw -= tool.weight(r)
-        np.dot(r, tw[:3], out=self.wrench[:3])
-        np.dot(r, tw[3:], out=self.wrench[3:])
+            weight = tool.weight(r).tolist()
+            self._tool_wrench[:] = [(a - b) - c for a, b, c in zip(reading, tare, weight, strict=True)]
+        else:
+            self._tool_wrench[:] = [a - b for a, b in zip(reading, tare, strict=True)]
+        np.dot(r, self._tool_force, out=self._base_force)
+        np.dot(r, self._tool_moment, out=self._base_moment)
         return True
 
     def _velocities(self, driver: Any) -> np.ndarray:
-        """Joint velocities: the nodes' own in torque mode, else a backward difference of q."""
+        """Joint velocities: the nodes' own in torque mode (the driver's array itself), else a backward
+        difference of q."""
         q = driver.q
         since = driver.clock.now() - 1e-9  # read once: every stamp was set before this cycle's computation
         fresh = True
@@ -274,7 +280,7 @@ class CartesianController:
                 fresh = False
                 break
         if fresh:
-            qd = np.array(driver.qd, dtype=float)
+            qd = driver.qd  # read once, by the product that follows: no copy
         elif self._q_prev is None:
             qd = np.zeros(6)
         else:
@@ -287,8 +293,8 @@ class CartesianController:
         q = driver.q
         pose, jac = self.kinematics.forward_jacobian(q)
         self.pose = pose
-        self.x[:3] = pose.position
-        self.x[3:] = rotation_vector(np.dot(pose.rotation, self._r0_t))  # R R_0^T (np.dot: less overhead than @)
+        # [p, r] with r of R R_0^T (np.dot: less overhead than @), written once
+        self.x[:] = [*pose.position.tolist(), *rotation_vector_floats(np.dot(pose.rotation, self._r0_t))]
         qd = self._velocities(driver)
         np.dot(jac, qd, out=self.xdot)
         if not self._read_wrench(driver):

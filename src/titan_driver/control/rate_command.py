@@ -67,7 +67,8 @@ class RateCommand:
         for i in range(N_DOF):
             if self.max_accel is not None and self.max_accel[i] == 0.0:
                 raise ConfigError(f"maximum acceleration of DOF {CARTESIAN_DOFS[i]} must be > 0")
-        self._rate = np.zeros(N_DOF)
+        self._max_rate = self.max_rate.tolist()  # the per-command check on floats
+        self._rate = [0.0] * N_DOF  # the accepted command (floats: the per-cycle step computes on them)
         self._t_cmd = -math.inf
         self.frozen = np.zeros(N_DOF, dtype=bool)
         self.lower = np.full(N_DOF, -math.inf)
@@ -90,7 +91,7 @@ class RateCommand:
         self._traj.position[:] = as_dof_vector(position, "virtual trajectory position", allow_negative=True)
         self._traj.velocity[:] = 0.0
         self._traj.acceleration[:] = 0.0
-        self._rate[:] = 0.0
+        self._rate = [0.0] * N_DOF
         self._t_cmd = -math.inf
 
     def command(self, t: float, rate: VectorLike) -> None:
@@ -105,15 +106,16 @@ class RateCommand:
             raise CommandRejected(f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got shape {r.shape}")
         if not math.isfinite(t):
             raise CommandRejected(f"rate command time must be finite, got {t!r}")
-        for i in range(N_DOF):
-            if not math.isfinite(r[i]):
+        values = r.tolist()  # checked on floats (indexing the array gives numpy scalars, at a cost each)
+        for i, (v, top) in enumerate(zip(values, self._max_rate, strict=True)):
+            if not math.isfinite(v):
                 raise CommandRejected(f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}")
-            if abs(r[i]) > self.max_rate[i]:
+            if abs(v) > top:
                 raise CommandRejected(
-                    f"rate command for DOF {CARTESIAN_DOFS[i]}: {r[i]:g} {RATE_UNITS[i]} exceeds the limit "
-                    f"{self.max_rate[i]:g} {RATE_UNITS[i]}"
+                    f"rate command for DOF {CARTESIAN_DOFS[i]}: {v:g} {RATE_UNITS[i]} exceeds the limit "
+                    f"{top:g} {RATE_UNITS[i]}"
                 )
-        self._rate[:] = r
+        self._rate = values
         self._t_cmd = float(t)
 
     def freeze(self, dof: int | str | None = None) -> None:
@@ -149,7 +151,7 @@ class RateCommand:
         approach); the same operations in the same order, clips written as numpy's (``x if x > lo else lo``)."""
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
-        rate = self._rate.tolist()
+        rate = self._rate
         frozen = self.frozen.tolist()
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
         lower, upper = self.lower.tolist(), self.upper.tolist()
@@ -184,7 +186,7 @@ class RateCommand:
         numpy calls on 6-vectors cost more than the arithmetic); the same operations in the same order."""
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
-        want = [0.0] * N_DOF if expired else self._rate.tolist()
+        want = [0.0] * N_DOF if expired else self._rate.copy()  # a copy: the loop writes it
         frozen = self.frozen.tolist()
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
         lower, upper = self.lower.tolist(), self.upper.tolist()

@@ -72,8 +72,9 @@ class ContactDetector:
         if not exit_hold >= 0.0:
             raise ConfigError(f"contact exit hold time must be >= 0 s, got {exit_hold!r}")
         self._hold_steps = round(exit_hold / period)
+        self._enter, self._exit = self.enter.tolist(), self.exit.tolist()  # the per-cycle update's floats
         self.in_contact = np.zeros(N_DOF, dtype=bool)
-        self._quiet = np.zeros(N_DOF, dtype=np.int64)
+        self._quiet = [0] * N_DOF  # consecutive quiet samples in contact, per DOF
 
     @property
     def any_contact(self) -> bool:
@@ -81,16 +82,16 @@ class ContactDetector:
 
     def reset(self) -> None:
         self.in_contact[:] = False
-        self._quiet[:] = 0
+        self._quiet = [0] * N_DOF
 
     def update(self, wrench: FloatArray) -> FloatArray:
         """Update and return the per-DOF contact flags (the internal bool array).
 
         On Python floats and ints (the per-cycle call: a dozen numpy calls on 6-vectors cost more)."""
-        enter, exit_, hold = self.enter.tolist(), self.exit.tolist(), self._hold_steps
-        contact, quiet = self.in_contact.tolist(), self._quiet.tolist()
+        enter, exit_, hold = self._enter, self._exit, self._hold_steps
+        contact, quiet = self.in_contact.tolist(), self._quiet
         for i, w in enumerate(wrench.tolist()):
-            mag = abs(w)
+            mag = w if w >= 0.0 else -w  # abs(w) for what the comparisons below see (NaN compares false)
             c = contact[i]
             # count consecutive quiet samples while in contact; a non-quiet sample restarts the count
             n = quiet[i] + 1 if mag < exit_[i] and c else 0
@@ -98,7 +99,6 @@ class ContactDetector:
             contact[i] = c
             quiet[i] = n if c else 0
         self.in_contact[:] = contact
-        self._quiet[:] = quiet
         return self.in_contact
 
 
