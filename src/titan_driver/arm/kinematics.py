@@ -388,7 +388,12 @@ class TitanKinematics:
                 if not lo_i - tol <= v <= hi_i + tol:
                     break
             else:
-                valid.append([min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)])
+                # min(max(v, lo), hi) as the builtins decide it, without 12 builtin calls per solution
+                for i, v in enumerate(q):
+                    lo_i, hi_i = lo[i], hi[i]
+                    v = lo_i if lo_i > v else v
+                    q[i] = hi_i if hi_i < v else v
+                valid.append(q)
         if valid:
             return valid
         if prune:

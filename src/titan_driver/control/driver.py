@@ -896,10 +896,12 @@ class ArmDriver:
         last = None if self._last_sent is None else self._last_sent.tolist()
         worst, worst_ratio = -1, 0.0
         for i in range(6):
-            v = min(max(values[i], lower[i]), upper[i])
+            v, lo, hi = values[i], lower[i], upper[i]
+            v = lo if lo > v else v  # min(max(v, lo), hi) as the builtins decide it, without calling them
+            v = hi if hi < v else v
             if last is not None:
                 step = v - last[i]
-                ratio = abs(step) / top[i]
+                ratio = (step if step >= 0.0 else -step) / top[i]  # abs(step): v and last are finite
                 if ratio > 1.0 + STEP_TOLERANCE:
                     v = last[i] + (top[i] if step > 0 else -top[i])
                     if ratio > worst_ratio:

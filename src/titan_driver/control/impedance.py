@@ -221,6 +221,7 @@ class ImpedanceFilter:
         self.v = self._state[N_DOF : 2 * N_DOF]
         self.a = self._out[2 * N_DOF :]
         self._u = self._state[2 * N_DOF :]
+        self._state_ev, self._out_ev = self._state[: 2 * N_DOF], self._out[: 2 * N_DOF]  # [e, v] of each, once
         self._mbk = np.zeros((3, N_DOF))
         self._params: ImpedanceParams | None = params
         self.set_params(params)
@@ -264,4 +265,4 @@ class ImpedanceFilter:
         """Advance one period with input ``u`` (6-vector, held); updates ``e``, ``v``, ``a`` in place."""
         self._u[:] = u
         np.dot(self._matrix, self._state, out=self._out)
-        self._state[: 2 * N_DOF] = self._out[: 2 * N_DOF]
+        self._state_ev[:] = self._out_ev

@@ -53,10 +53,11 @@ class DurationHistogram:
             index = 0
         else:
             mantissa, exponent = math.frexp(us)  # us = mantissa * 2**exponent, 0.5 <= mantissa < 1
-            index = min(
-                (exponent - 1) * self.BINS_PER_OCTAVE + int((mantissa - 0.5) * 2 * self.BINS_PER_OCTAVE) + 1,
-                len(self.counts) - 1,
-            )
+            per = self.BINS_PER_OCTAVE
+            index = (exponent - 1) * per + int((mantissa - 0.5) * 2 * per) + 1
+            top = len(self.counts) - 1
+            if index > top:  # min(index, top), twice per cycle: no builtin call
+                index = top
         self.counts[index] += 1
         self.n += 1
         if seconds > self.max:
@@ -156,10 +157,12 @@ class LoopStats:
         self.last_end = end
         self.work.add(work)
         self.feedback_wait.add(end - start - work)
-        self.worst_work = max(self.worst_work, work)
+        if work > self.worst_work:  # max(), as the builtin decides it (the per-cycle call: no builtin calls)
+            self.worst_work = work
         if self._last_start is not None:
             interval = start - self._last_start
-            self.worst_cycle = max(self.worst_cycle, interval)
+            if interval > self.worst_cycle:
+                self.worst_cycle = interval
             self._rate_window.append(interval)
         self._last_start = start
         limit = self.period * (1.0 + self.slack)

@@ -195,7 +195,10 @@ class RateCommand:
         for i in range(N_DOF):
             w = 0.0 if frozen[i] else want[i]
             # trapezoidal position update with the velocity at both ends of the period
-            p = min(max(pos[i] + (vel[i] + w) * half, lower[i]), upper[i])
+            p = pos[i] + (vel[i] + w) * half
+            lo, hi = lower[i], upper[i]
+            p = lo if lo > p else p  # min(max(p, lo), hi) as the builtins decide it, without calling them
+            p = hi if hi < p else p
             pos[i] = p
             if p == lower[i] or p == upper[i]:  # a bound stopped the motion
                 want[i] = 0.0
