@@ -123,25 +123,27 @@ class TitanDynamics:
         # In-plane points (r, z) of upper arm, forearm, wrist, tool mid-point and payload.
         pr0, pr1, pr2, pr3, pr4 = 0.5 * (r2 + r3), 0.5 * (r3 + r4), 0.5 * (r4 + r5), 0.5 * (r5 + r6), r6
         pz0, pz1, pz2, pz3, pz4 = 0.5 * (z2 + z3), 0.5 * (z3 + z4), 0.5 * (z4 + z5), 0.5 * (z5 + z6), z6
-        # Suffix sums over points k..4 for k = 2 (wrist on), 1 (forearm on), 0 (upper arm on).
+        # Suffix sums over points k..4 for k = 2 (wrist on), 1 (forearm on), 0 (upper arm on). The products m pr
+        # are kept: h00 below is a sum of (m pr) pr, the same products (a common subexpression, bit for bit).
+        mpr0, mpr1, mpr2, mpr3, mpr4 = m1 * pr0, m2 * pr1, m3 * pr2, m4 * pr3, m5 * pr4
         a0 = m5
-        a_r = m5 * pr4
+        a_r = mpr4
         a_z = m5 * pz4
         a2 = m5 * (pr4 * pr4 + pz4 * pz4)
         a0 += m4
-        a_r += m4 * pr3
+        a_r += mpr3
         a_z += m4 * pz3
         a2 += m4 * (pr3 * pr3 + pz3 * pz3)
         s0_2 = a0 = a0 + m3
-        sr_2 = a_r = a_r + m3 * pr2
+        sr_2 = a_r = a_r + mpr2
         sz_2 = a_z = a_z + m3 * pz2
         s2_2 = a2 = a2 + m3 * (pr2 * pr2 + pz2 * pz2)
         s0_1 = a0 = a0 + m2
-        sr_1 = a_r = a_r + m2 * pr1
+        sr_1 = a_r = a_r + mpr1
         sz_1 = a_z = a_z + m2 * pz1
         s2_1 = a2 = a2 + m2 * (pr1 * pr1 + pz1 * pz1)
         s0_0 = a0 + m1
-        sr_0 = a_r + m1 * pr0
+        sr_0 = a_r + mpr0
         sz_0 = a_z + m1 * pz0
         s2_0 = a2 + m1 * (pr0 * pr0 + pz0 * pz0)
         # Pitch-pitch block (joints a, b = 1..3 at (r2, z2), (r3, z3), (r4, z4)); sums over points >= b.
@@ -153,20 +155,22 @@ class TitanDynamics:
         h33 = s2_2 - (r4 + r4) * sr_2 - (z4 + z4) * sz_2 + s0_2 * (r4 * r4 + z4 * z4)
         # Out-of-plane points (tool mid-point at t = l4/2, payload at t = l4): waist and wrist yaw terms.
         y4, y5, t4, t5 = 0.5 * y6, y6, 0.5 * l4, l4
-        h00 = m0 * (0.5 * r2) ** 2
-        h00 += m1 * pr0 * pr0
-        h00 += m2 * pr1 * pr1
-        h00 += m3 * pr2 * pr2
-        h00 += m4 * pr3 * pr3
-        h00 += m5 * pr4 * pr4
-        h00 += m4 * y4 * y4 + m5 * y5 * y5
         m4y4, m5y5, m4t4, m5t5 = m4 * y4, m5 * y5, m4 * t4, m5 * t5
-        h01 = m4y4 * (pz3 - z2) + m5y5 * (pz4 - z2)
-        h02 = m4y4 * (pz3 - z3) + m5y5 * (pz4 - z3)
-        h03 = m4y4 * (pz3 - z4) + m5y5 * (pz4 - z4)
-        h14 = s5 * (m4t4 * ((pz3 - z2) * c234 - (pr3 - r2) * s234) + m5t5 * ((pz4 - z2) * c234 - (pr4 - r2) * s234))
-        h24 = s5 * (m4t4 * ((pz3 - z3) * c234 - (pr3 - r3) * s234) + m5t5 * ((pz4 - z3) * c234 - (pr4 - r3) * s234))
-        h34 = s5 * (m4t4 * ((pz3 - z4) * c234 - (pr3 - r4) * s234) + m5t5 * ((pz4 - z4) * c234 - (pr4 - r4) * s234))
+        h00 = m0 * (0.5 * r2) ** 2
+        h00 += mpr0 * pr0
+        h00 += mpr1 * pr1
+        h00 += mpr2 * pr2
+        h00 += mpr3 * pr3
+        h00 += mpr4 * pr4
+        h00 += m4y4 * y4 + m5y5 * y5
+        # heights of the tool mid-point (3) and the payload (4) above the pitch axes 1..3, each used twice
+        dz32, dz42, dz33, dz43, dz34, dz44 = pz3 - z2, pz4 - z2, pz3 - z3, pz4 - z3, pz3 - z4, pz4 - z4
+        h01 = m4y4 * dz32 + m5y5 * dz42
+        h02 = m4y4 * dz33 + m5y5 * dz43
+        h03 = m4y4 * dz34 + m5y5 * dz44
+        h14 = s5 * (m4t4 * (dz32 * c234 - (pr3 - r2) * s234) + m5t5 * (dz42 * c234 - (pr4 - r2) * s234))
+        h24 = s5 * (m4t4 * (dz33 * c234 - (pr3 - r3) * s234) + m5t5 * (dz43 * c234 - (pr4 - r3) * s234))
+        h34 = s5 * (m4t4 * (dz34 * c234 - (pr3 - r4) * s234) + m5t5 * (dz44 * c234 - (pr4 - r4) * s234))
         h04 = m4t4 * (y4 * s5 * c234 + pr3 * c5) + m5t5 * (y5 * s5 * c234 + pr4 * c5)
         h44 = m4t4 * t4 + m5t5 * t5
         i0, i1, i2, i3, i4, i5 = self._rotor_t

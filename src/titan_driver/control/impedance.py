@@ -220,7 +220,8 @@ class ImpedanceFilter:
         self.e = self._state[:N_DOF]
         self.v = self._state[N_DOF : 2 * N_DOF]
         self.a = self._out[2 * N_DOF :]
-        self._u = self._state[2 * N_DOF :]
+        self.u = self._state[2 * N_DOF :]
+        """The input held over the coming period (:meth:`step` writes it, or the caller before ``step()``)."""
         self._state_ev, self._out_ev = self._state[: 2 * N_DOF], self._out[: 2 * N_DOF]  # [e, v] of each, once
         self._mbk = np.zeros((3, N_DOF))
         self._params: ImpedanceParams | None = params
@@ -261,8 +262,10 @@ class ImpedanceFilter:
         self.v[:] = as_dof_vector(v, "filter velocity", allow_negative=True)
         self.a[:] = 0.0
 
-    def step(self, u: FloatArray) -> None:
-        """Advance one period with input ``u`` (6-vector, held); updates ``e``, ``v``, ``a`` in place."""
-        self._u[:] = u
+    def step(self, u: FloatArray | None = None) -> None:
+        """Advance one period with input ``u`` (6-vector, held; None: the one already written into :attr:`u`);
+        updates ``e``, ``v``, ``a`` in place."""
+        if u is not None:
+            self.u[:] = u
         np.dot(self._matrix, self._state, out=self._out)
         self._state_ev[:] = self._out_ev

@@ -129,7 +129,6 @@ class Tirt:
         self._filter = ImpedanceFilter(params, period)
         self._ramp = ImpedanceRamp(self._filter, default_time=ramp_time)
         self.detector = detector if detector is not None else ContactDetector(period=period)
-        self._u = np.zeros(N_DOF)
         self._ref = TirtReference(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF), self.detector.in_contact)
         self._small = np.zeros(N_DOF, dtype=bool)
         self._small2 = np.zeros(N_DOF, dtype=bool)
@@ -163,11 +162,10 @@ class Tirt:
     def step(self, x_v: FloatArray, v_v: FloatArray, a_v: FloatArray, wrench: FloatArray) -> TirtReference:
         """Advance one period with the virtual trajectory at its end and the wrench measured now."""
         contact = self.detector.update(wrench)
-        u = self._u
-        np.multiply(wrench, contact, out=u)
-        self._ramp.step()
         f = self._filter
-        f.step(u)
+        np.multiply(wrench, contact, out=f.u)  # the input: the wrench on the DOFs in contact, written in place
+        self._ramp.step()
+        f.step()
         self._count += 1
         if self._tail and self._count % 16 == 0:  # now and then, clear a finished contact's negligible tail
             small, buf = self._small, self._buf
