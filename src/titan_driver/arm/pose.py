@@ -169,13 +169,13 @@ def rotation_from_vector(w: object) -> np.ndarray:
         a, b = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
     bxy, bxz, byz = b * (x * y), b * (x * z), b * (y * z)
     ax, ay, az = a * x, a * y, a * z
-    return np.array(
+    return np.array(  # from a flat list, reshaped: cheaper than from nested lists
         [
-            [1.0 - b * (yy + zz), bxy - az, bxz + ay],
-            [bxy + az, 1.0 - b * (xx + zz), byz - ax],
-            [bxz - ay, byz + ax, 1.0 - b * (xx + yy)],
+            *(1.0 - b * (yy + zz), bxy - az, bxz + ay),
+            *(bxy + az, 1.0 - b * (xx + zz), byz - ax),
+            *(bxz - ay, byz + ax, 1.0 - b * (xx + yy)),
         ]
-    )
+    ).reshape(3, 3)
 
 
 def _rotation_from_vector_array(w: np.ndarray) -> np.ndarray:

@@ -359,7 +359,8 @@ class CartesianController:
             return
         # Each joint's step within its max_velocity x period, on floats (the per-cycle call).
         for a, b, t in zip(q_c.tolist(), self._q_last.tolist(), self._max_step, strict=True):
-            if not abs(a - b) / t <= 1.0 + 1e-9:  # NaN counts as over
+            d = a - b
+            if not (d if d >= 0.0 else -d) / t <= 1.0 + 1e-9:  # |d| / t; NaN counts as over
                 break
         else:
             self._q_last = q_c
@@ -388,8 +389,9 @@ class CartesianController:
             return
         ref = cmd.reference
         self.x_c[:] = ref.position if ref is not None else self.x_v
-        if any(cmd.saturated.tolist()):
-            driver.emit("torque_saturated", joints=[int(i) for i in np.flatnonzero(cmd.saturated)])
+        saturated = cmd.saturated.tolist()
+        if any(saturated):
+            driver.emit("torque_saturated", joints=[i for i, s in enumerate(saturated) if s])
         driver.track_measured()
         driver.send_torques(cmd.torque)
 

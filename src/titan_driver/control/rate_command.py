@@ -110,7 +110,7 @@ class RateCommand:
         for i, (v, top) in enumerate(zip(values, self._max_rate, strict=True)):
             if not math.isfinite(v):
                 raise CommandRejected(f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}")
-            if abs(v) > top:
+            if v > top or v < -top:  # |v| > top (v is finite)
                 raise CommandRejected(
                     f"rate command for DOF {CARTESIAN_DOFS[i]}: {v:g} {RATE_UNITS[i]} exceeds the limit "
                     f"{top:g} {RATE_UNITS[i]}"
