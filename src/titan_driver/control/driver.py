@@ -953,7 +953,7 @@ class ArmDriver:
             for node in self.nodes:
                 # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
                 if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                    node.send_positions([target[i] for i in node.joint_indices], enable)
+                    node.send_positions(list(map(target.__getitem__, node.joint_indices)), enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
         """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
@@ -984,8 +984,8 @@ class ArmDriver:
             enable = False
         with self.network.batch():
             for node in self.nodes:
-                if node.state == NodeState.OPERATIONAL:
-                    node.send_torques([clipped[i] for i in node.joint_indices], enable)
+                if node.state == NodeState.OPERATIONAL:  # the node's joints picked by map: no comprehension frame
+                    node.send_torques(list(map(clipped.__getitem__, node.joint_indices)), enable)
 
     # running ---------------------------------------------------------------------------------
     def run(

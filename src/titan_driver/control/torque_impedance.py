@@ -86,29 +86,27 @@ def _solve_float64(jacobian: FloatArray, rhs: FloatArray, out: FloatArray) -> Fl
     return _lapack_solve1(jacobian, rhs, signature="dd->d", out=out)  # type: ignore[misc]
 
 
-class _JacobianSolver:
-    """``np.linalg.solve(J, rhs)`` for a float64 6x6 ``J`` and 6-vector ``rhs``, into a reused array.
+_FLOAT64 = np.dtype(np.float64)  # the dtype object of float64 arrays (compared by identity: a cheap test)
+_SQUARE, _VECTOR = (N_DOF, N_DOF), (N_DOF,)
 
-    The same LAPACK gufunc under the same floating-point error state as ``np.linalg.solve``, without its
-    per-call conversions when the arguments are float64 arrays already (the per-cycle case).
+
+def _solve_jacobian(jacobian: FloatArray, rhs: FloatArray, out: FloatArray) -> FloatArray:
+    """``np.linalg.solve(jacobian, rhs)``, into ``out`` for the per-cycle case (float64 arrays, 6x6 and 6).
+
+    The same LAPACK gufunc under the same floating-point error state as ``np.linalg.solve`` (a singular
+    Jacobian raises LinAlgError), without the wrapper's conversions and checks of arguments that need none.
     """
-
-    def __init__(self) -> None:
-        self.out = np.zeros(N_DOF)
-
-    def __call__(self, jacobian: FloatArray, rhs: FloatArray) -> FloatArray:
-        fast = (
-            _lapack_solve1 is not None
-            and type(jacobian) is np.ndarray
-            and jacobian.shape == (N_DOF, N_DOF)
-            and jacobian.dtype == np.float64
-            and type(rhs) is np.ndarray
-            and rhs.shape == (N_DOF,)
-            and rhs.dtype == np.float64
-        )
-        if not fast:
-            return np.linalg.solve(jacobian, rhs)
-        return _solve_float64(jacobian, rhs, self.out)
+    if (
+        _lapack_solve1 is not None
+        and type(jacobian) is np.ndarray
+        and type(rhs) is np.ndarray
+        and jacobian.dtype is _FLOAT64
+        and rhs.dtype is _FLOAT64
+        and jacobian.shape == _SQUARE
+        and rhs.shape == _VECTOR
+    ):
+        return _solve_float64(jacobian, rhs, out)
+    return np.linalg.solve(jacobian, rhs)
 
 
 class DynamicsModel(Protocol):
@@ -231,7 +229,7 @@ class TorqueImpedanceController:
         self._sat = np.zeros(N_DOF, dtype=bool)
         self._clipped = False  # any(self._sat), kept as a bool for the next cycle's anti-windup
         self._cmd = TorqueCommand(self._tau, self._sat, self._a, None)
-        self._solve = _JacobianSolver()
+        self._qdd = np.zeros(N_DOF)  # the joint accelerations J^-1 (a* - J' q')
         # The gains and limits as floats, once: they are fixed for the controller's life.
         self._kp, self._kd, self._ki = self.gains.kp.tolist(), self.gains.kd.tolist(), self.gains.ki.tolist()
         self._limits = lim.tolist()
@@ -357,7 +355,7 @@ class TorqueImpedanceController:
             a += a_v
         rhs = a if jdot_qdot is None else a - jdot_qdot
         try:
-            qdd = self._solve(jacobian, rhs)
+            qdd = _solve_jacobian(jacobian, rhs, self._qdd)
         except np.linalg.LinAlgError as exc:
             raise KinematicsError("torque impedance: the Jacobian is singular; cannot resolve accelerations") from exc
         dyn = self.dynamics
