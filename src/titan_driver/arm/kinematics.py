@@ -59,7 +59,8 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 
 _TWO_PI = 2.0 * math.pi
 _READY: list[float] = READY_Q.tolist()
-_PACK6 = struct.Struct("<6d").pack
+_PACK6 = struct.Struct("=6d").pack  # native order: the bytes of a float64 array of the same six numbers
+_FLOAT64 = np.dtype(np.float64)
 _PACK36 = struct.Struct("=36d").pack
 
 
@@ -109,12 +110,22 @@ class TitanKinematics:
 
     def _chain(self, q: object) -> tuple[float, ...]:
         """Trig terms and arm-plane coordinates shared by forward, jacobian and joint_origins."""
+        if type(q) is np.ndarray and q.dtype is _FLOAT64 and q.shape == (6,):
+            # a float64 array's own bytes are the cache key: the second evaluation in a cycle (the dynamics
+            # model's) is found without converting and checking the angles again (they were, for the first)
+            key = q.tobytes()
+            last = self._last_chain
+            if last is not None and last[0] == key:
+                return last[1]
+            return self._chain_of(self._angles(q), key)
         return self._chain_of(self._angles(q))
 
-    def _chain_of(self, angles: list[float]) -> tuple[float, ...]:
+    def _chain_of(self, angles: list[float], key: bytes | None = None) -> tuple[float, ...]:
         # The cycle evaluates the chain of the same q twice (kinematics, then the dynamics model): the last one
-        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ).
-        key = _PACK6(*angles)
+        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ). ``key``: those
+        # bytes, when the caller has them.
+        if key is None:
+            key = _PACK6(*angles)
         last = self._last_chain
         if last is not None and last[0] == key:
             return last[1]

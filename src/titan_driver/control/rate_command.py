@@ -73,6 +73,10 @@ class RateCommand:
         self.frozen = np.zeros(N_DOF, dtype=bool)
         self.lower = np.full(N_DOF, -math.inf)
         self.upper = np.full(N_DOF, math.inf)
+        # The three as Python lists for the per-cycle step, kept equal by their only writers (freeze, release,
+        # set_bounds), which are rare: converting them every cycle cost more than keeping them.
+        self._frozen = self.frozen.tolist()
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
         self._traj = VirtualTrajectory(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
         self.expired = True
         self.reset(initial_position)
@@ -124,6 +128,7 @@ class RateCommand:
             self.frozen[:] = True
         else:
             self.frozen[dof_index(dof)] = True
+        self._frozen = self.frozen.tolist()
         self._traj.velocity[self.frozen] = 0.0  # hold x_v from now: no half-step of the old rate
 
     def release(self, dof: int | str | None = None) -> None:
@@ -131,6 +136,7 @@ class RateCommand:
             self.frozen[:] = False
         else:
             self.frozen[dof_index(dof)] = False
+        self._frozen = self.frozen.tolist()
 
     def set_bounds(self, dof: int | str, lower: float = -math.inf, upper: float = math.inf) -> None:
         """Keep ``x_v`` of a DOF within [lower, upper]; integration stops at a bound (no wind-up)."""
@@ -139,6 +145,7 @@ class RateCommand:
             raise ConfigError(f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}")
         self.lower[i] = lower
         self.upper[i] = upper
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
 
     def step(self, t: float) -> VirtualTrajectory:
         """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
@@ -152,9 +159,8 @@ class RateCommand:
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
         rate = self._rate
-        frozen = self.frozen.tolist()
+        frozen, lower, upper = self._frozen, self._lower, self._upper
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
-        lower, upper = self.lower.tolist(), self.upper.tolist()
         half, period = 0.5 * self.period, self.period
         acc = [0.0] * N_DOF
         for i in range(N_DOF):
@@ -187,9 +193,8 @@ class RateCommand:
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
         want = [0.0] * N_DOF if expired else self._rate.copy()  # a copy: the loop writes it
-        frozen = self.frozen.tolist()
+        frozen, lower, upper = self._frozen, self._lower, self._upper
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
-        lower, upper = self.lower.tolist(), self.upper.tolist()
         half, period = 0.5 * self.period, self.period
         acc = [0.0] * N_DOF
         for i in range(N_DOF):

@@ -235,6 +235,8 @@ class TorqueImpedanceController:
         self._limits = lim.tolist()
         c = self.contact
         self._kpc, self._kic = c.kp.tolist(), c.ki.tolist()
+        self._stiffness_of: ImpedanceParams | None = None  # the parameters whose stiffness _stiffness holds
+        self._stiffness: list[float] = []
         self._cw_up = 1.0 if c.ramp_time <= 0 else period / c.ramp_time
         self._cw_down = 1.0 if c.release_time <= 0 else period / c.release_time
         self._contact_on = law == "tirt_tracking" and bool(c.kp.any() or c.ki.any())
@@ -312,7 +314,10 @@ class TorqueImpedanceController:
         if not any(cw):
             return
         kpc, kic = self._kpc, self._kic
-        stiffness = self._tirt.params.stiffness.tolist()
+        params = self._tirt.params
+        if params is not self._stiffness_of:  # a new parameter set (or a ramp's step): its K as floats, once
+            self._stiffness_of, self._stiffness = params, params.stiffness.tolist()
+        stiffness = self._stiffness
         ci = self._cint
         fc = [0.0] * N_DOF
         for i in range(N_DOF):
