@@ -59,7 +59,18 @@ JOINT_AXIS_ROWS: tuple[int, ...] = (1, 2, 3, 4, 5, 5)
 
 _TWO_PI = 2.0 * math.pi
 _READY: list[float] = READY_Q.tolist()
-_PACK6 = struct.Struct("<6d").pack
+_PACK6 = struct.Struct("=6d").pack  # native order: the bytes of a float64 array of the same six numbers
+_FLOAT64 = np.dtype(np.float64)
+_PACK36 = struct.Struct("=36d").pack
+
+
+def matrix_6x6(*values: float) -> np.ndarray:
+    """A new (6, 6) float64 array of 36 floats in row order (the per-cycle Jacobian and mass matrix).
+
+    Packed into bytes and copied into an array of its own: about half the cost of ``np.array`` of a list of 36,
+    which first inspects every item for its type and the list for its shape. The same numbers, bit for bit.
+    """
+    return np.frombuffer(_PACK36(*values)).copy().reshape(6, 6)
 
 
 def _wrap(angle: float) -> float:
@@ -99,12 +110,22 @@ class TitanKinematics:
 
     def _chain(self, q: object) -> tuple[float, ...]:
         """Trig terms and arm-plane coordinates shared by forward, jacobian and joint_origins."""
+        if type(q) is np.ndarray and q.dtype is _FLOAT64 and q.shape == (6,):
+            # a float64 array's own bytes are the cache key: the second evaluation in a cycle (the dynamics
+            # model's) is found without converting and checking the angles again (they were, for the first)
+            key = q.tobytes()
+            last = self._last_chain
+            if last is not None and last[0] == key:
+                return last[1]
+            return self._chain_of(self._angles(q), key)
         return self._chain_of(self._angles(q))
 
-    def _chain_of(self, angles: list[float]) -> tuple[float, ...]:
+    def _chain_of(self, angles: list[float], key: bytes | None = None) -> tuple[float, ...]:
         # The cycle evaluates the chain of the same q twice (kinematics, then the dynamics model): the last one
-        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ).
-        key = _PACK6(*angles)
+        # is kept, keyed by the angles' bytes (bit for bit: 0.0 == -0.0, but their sines differ). ``key``: those
+        # bytes, when the caller has them.
+        if key is None:
+            key = _PACK6(*angles)
         last = self._last_chain
         if last is not None and last[0] == key:
             return last[1]
@@ -218,31 +239,15 @@ class TitanKinematics:
         v5r, v5y, v5z = -l4 * s5 * c234, l4 * c5, -l4 * s5 * s234
         nr, nz = -s234, c234
         ar, ay, az = c5 * c234, s5, c5 * s234
-        # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz).
-        return np.array(  # flat, reshaped (see _rotation)
-            [
-                *(
-                    -c1 * y6 - s1 * r6,
-                    -c1 * (z6 - z2),
-                    -c1 * (z6 - z3),
-                    -c1 * (z6 - z4),
-                    c1 * v5r - s1 * v5y,
-                    0.0,
-                ),
-                *(
-                    -s1 * y6 + c1 * r6,
-                    -s1 * (z6 - z2),
-                    -s1 * (z6 - z3),
-                    -s1 * (z6 - z4),
-                    s1 * v5r + c1 * v5y,
-                    0.0,
-                ),
-                *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
-                *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
-                *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
-                *(1.0, 0.0, 0.0, 0.0, nz, az),
-            ]
-        ).reshape(6, 6)
+        # Base frame: (vr, vy, vz) -> (c1 vr - s1 vy, s1 vr + c1 vy, vz); rows of six.
+        return matrix_6x6(
+            *(-c1 * y6 - s1 * r6, -c1 * (z6 - z2), -c1 * (z6 - z3), -c1 * (z6 - z4), c1 * v5r - s1 * v5y, 0.0),
+            *(-s1 * y6 + c1 * r6, -s1 * (z6 - z2), -s1 * (z6 - z3), -s1 * (z6 - z4), s1 * v5r + c1 * v5y, 0.0),
+            *(0.0, r6 - r2, r6 - r3, r6 - r4, v5z, 0.0),
+            *(0.0, s1, s1, s1, c1 * nr, c1 * ar - s1 * ay),
+            *(0.0, -c1, -c1, -c1, s1 * nr, s1 * ar + c1 * ay),
+            *(1.0, 0.0, 0.0, 0.0, nz, az),
+        )
 
     # -- singularities --------------------------------------------------------------------------
 
@@ -394,7 +399,12 @@ class TitanKinematics:
                 if not lo_i - tol <= v <= hi_i + tol:
                     break
             else:
-                valid.append([min(max(v, lo_i), hi_i) for v, lo_i, hi_i in zip(q, lo, hi, strict=True)])
+                # min(max(v, lo), hi) as the builtins decide it, without 12 builtin calls per solution
+                for i, v in enumerate(q):
+                    lo_i, hi_i = lo[i], hi[i]
+                    v = lo_i if lo_i > v else v
+                    q[i] = hi_i if hi_i < v else v
+                valid.append(q)
         if valid:
             return valid
         if prune:

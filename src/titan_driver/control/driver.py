@@ -896,10 +896,12 @@ class ArmDriver:
         last = None if self._last_sent is None else self._last_sent.tolist()
         worst, worst_ratio = -1, 0.0
         for i in range(6):
-            v = min(max(values[i], lower[i]), upper[i])
+            v, lo, hi = values[i], lower[i], upper[i]
+            v = lo if lo > v else v  # min(max(v, lo), hi) as the builtins decide it, without calling them
+            v = hi if hi < v else v
             if last is not None:
                 step = v - last[i]
-                ratio = abs(step) / top[i]
+                ratio = (step if step >= 0.0 else -step) / top[i]  # abs(step): v and last are finite
                 if ratio > 1.0 + STEP_TOLERANCE:
                     v = last[i] + (top[i] if step > 0 else -top[i])
                     if ratio > worst_ratio:
@@ -921,10 +923,19 @@ class ArmDriver:
         so that a freeze holds where the arm is but one forged frame moves it by one bounded step at most."""
         cmd, q, top = self.q_command.tolist(), self.q.tolist(), self._step
         lower, upper = self._lower, self._upper
+        isfinite = math.isfinite
+        # min(max(v, lo), hi) written as builtin min and max decide (max keeps the first unless the second is
+        # greater, min unless it is less): the same results, without 18 builtin calls
         for i in range(6):
             d = q[i] - cmd[i]
-            if math.isfinite(d):
-                cmd[i] = min(max(cmd[i] + min(max(d, -top[i]), top[i]), lower[i]), upper[i])
+            if isfinite(d):
+                t = top[i]
+                d = -t if -t > d else d
+                d = t if t < d else d
+                v = cmd[i] + d
+                lo, hi = lower[i], upper[i]
+                v = lo if lo > v else v
+                cmd[i] = hi if hi < v else v
         self.q_command[:] = cmd
         self._last_sent = self.q_command.copy()
 
@@ -942,7 +953,7 @@ class ArmDriver:
             for node in self.nodes:
                 # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
                 if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                    node.send_positions([target[i] for i in node.joint_indices], enable)
+                    node.send_positions(list(map(target.__getitem__, node.joint_indices)), enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
         """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
@@ -973,8 +984,8 @@ class ArmDriver:
             enable = False
         with self.network.batch():
             for node in self.nodes:
-                if node.state == NodeState.OPERATIONAL:
-                    node.send_torques([clipped[i] for i in node.joint_indices], enable)
+                if node.state == NodeState.OPERATIONAL:  # the node's joints picked by map: no comprehension frame
+                    node.send_torques(list(map(clipped.__getitem__, node.joint_indices)), enable)
 
     # running ---------------------------------------------------------------------------------
     def run(

@@ -67,11 +67,16 @@ class RateCommand:
         for i in range(N_DOF):
             if self.max_accel is not None and self.max_accel[i] == 0.0:
                 raise ConfigError(f"maximum acceleration of DOF {CARTESIAN_DOFS[i]} must be > 0")
-        self._rate = np.zeros(N_DOF)
+        self._max_rate = self.max_rate.tolist()  # the per-command check on floats
+        self._rate = [0.0] * N_DOF  # the accepted command (floats: the per-cycle step computes on them)
         self._t_cmd = -math.inf
         self.frozen = np.zeros(N_DOF, dtype=bool)
         self.lower = np.full(N_DOF, -math.inf)
         self.upper = np.full(N_DOF, math.inf)
+        # The three as Python lists for the per-cycle step, kept equal by their only writers (freeze, release,
+        # set_bounds), which are rare: converting them every cycle cost more than keeping them.
+        self._frozen = self.frozen.tolist()
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
         self._traj = VirtualTrajectory(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
         self.expired = True
         self.reset(initial_position)
@@ -90,7 +95,7 @@ class RateCommand:
         self._traj.position[:] = as_dof_vector(position, "virtual trajectory position", allow_negative=True)
         self._traj.velocity[:] = 0.0
         self._traj.acceleration[:] = 0.0
-        self._rate[:] = 0.0
+        self._rate = [0.0] * N_DOF
         self._t_cmd = -math.inf
 
     def command(self, t: float, rate: VectorLike) -> None:
@@ -105,15 +110,16 @@ class RateCommand:
             raise CommandRejected(f"rate command must be 6 numbers ({', '.join(CARTESIAN_DOFS)}), got shape {r.shape}")
         if not math.isfinite(t):
             raise CommandRejected(f"rate command time must be finite, got {t!r}")
-        for i in range(N_DOF):
-            if not math.isfinite(r[i]):
+        values = r.tolist()  # checked on floats (indexing the array gives numpy scalars, at a cost each)
+        for i, (v, top) in enumerate(zip(values, self._max_rate, strict=True)):
+            if not math.isfinite(v):
                 raise CommandRejected(f"rate command for DOF {CARTESIAN_DOFS[i]} is not a finite number: {r[i]!r}")
-            if abs(r[i]) > self.max_rate[i]:
+            if v > top or v < -top:  # |v| > top (v is finite)
                 raise CommandRejected(
-                    f"rate command for DOF {CARTESIAN_DOFS[i]}: {r[i]:g} {RATE_UNITS[i]} exceeds the limit "
-                    f"{self.max_rate[i]:g} {RATE_UNITS[i]}"
+                    f"rate command for DOF {CARTESIAN_DOFS[i]}: {v:g} {RATE_UNITS[i]} exceeds the limit "
+                    f"{top:g} {RATE_UNITS[i]}"
                 )
-        self._rate[:] = r
+        self._rate = values
         self._t_cmd = float(t)
 
     def freeze(self, dof: int | str | None = None) -> None:
@@ -122,6 +128,7 @@ class RateCommand:
             self.frozen[:] = True
         else:
             self.frozen[dof_index(dof)] = True
+        self._frozen = self.frozen.tolist()
         self._traj.velocity[self.frozen] = 0.0  # hold x_v from now: no half-step of the old rate
 
     def release(self, dof: int | str | None = None) -> None:
@@ -129,6 +136,7 @@ class RateCommand:
             self.frozen[:] = False
         else:
             self.frozen[dof_index(dof)] = False
+        self._frozen = self.frozen.tolist()
 
     def set_bounds(self, dof: int | str, lower: float = -math.inf, upper: float = math.inf) -> None:
         """Keep ``x_v`` of a DOF within [lower, upper]; integration stops at a bound (no wind-up)."""
@@ -137,6 +145,7 @@ class RateCommand:
             raise ConfigError(f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}")
         self.lower[i] = lower
         self.upper[i] = upper
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
 
     def step(self, t: float) -> VirtualTrajectory:
         """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
@@ -149,10 +158,9 @@ class RateCommand:
         approach); the same operations in the same order, clips written as numpy's (``x if x > lo else lo``)."""
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
-        rate = self._rate.tolist()
-        frozen = self.frozen.tolist()
+        rate = self._rate
+        frozen, lower, upper = self._frozen, self._lower, self._upper
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
-        lower, upper = self.lower.tolist(), self.upper.tolist()
         half, period = 0.5 * self.period, self.period
         acc = [0.0] * N_DOF
         for i in range(N_DOF):
@@ -184,16 +192,18 @@ class RateCommand:
         numpy calls on 6-vectors cost more than the arithmetic); the same operations in the same order."""
         tr = self._traj
         self.expired = expired = (t - self._t_cmd) > self.expiry
-        want = [0.0] * N_DOF if expired else self._rate.tolist()
-        frozen = self.frozen.tolist()
+        want = [0.0] * N_DOF if expired else self._rate.copy()  # a copy: the loop writes it
+        frozen, lower, upper = self._frozen, self._lower, self._upper
         pos, vel = tr.position.tolist(), tr.velocity.tolist()
-        lower, upper = self.lower.tolist(), self.upper.tolist()
         half, period = 0.5 * self.period, self.period
         acc = [0.0] * N_DOF
         for i in range(N_DOF):
             w = 0.0 if frozen[i] else want[i]
             # trapezoidal position update with the velocity at both ends of the period
-            p = min(max(pos[i] + (vel[i] + w) * half, lower[i]), upper[i])
+            p = pos[i] + (vel[i] + w) * half
+            lo, hi = lower[i], upper[i]
+            p = lo if lo > p else p  # min(max(p, lo), hi) as the builtins decide it, without calling them
+            p = hi if hi < p else p
             pos[i] = p
             if p == lower[i] or p == upper[i]:  # a bound stopped the motion
                 want[i] = 0.0

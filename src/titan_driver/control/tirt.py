@@ -72,8 +72,9 @@ class ContactDetector:
         if not exit_hold >= 0.0:
             raise ConfigError(f"contact exit hold time must be >= 0 s, got {exit_hold!r}")
         self._hold_steps = round(exit_hold / period)
+        self._enter, self._exit = self.enter.tolist(), self.exit.tolist()  # the per-cycle update's floats
         self.in_contact = np.zeros(N_DOF, dtype=bool)
-        self._quiet = np.zeros(N_DOF, dtype=np.int64)
+        self._quiet = [0] * N_DOF  # consecutive quiet samples in contact, per DOF
 
     @property
     def any_contact(self) -> bool:
@@ -81,16 +82,16 @@ class ContactDetector:
 
     def reset(self) -> None:
         self.in_contact[:] = False
-        self._quiet[:] = 0
+        self._quiet = [0] * N_DOF
 
     def update(self, wrench: FloatArray) -> FloatArray:
         """Update and return the per-DOF contact flags (the internal bool array).
 
         On Python floats and ints (the per-cycle call: a dozen numpy calls on 6-vectors cost more)."""
-        enter, exit_, hold = self.enter.tolist(), self.exit.tolist(), self._hold_steps
-        contact, quiet = self.in_contact.tolist(), self._quiet.tolist()
+        enter, exit_, hold = self._enter, self._exit, self._hold_steps
+        contact, quiet = self.in_contact.tolist(), self._quiet
         for i, w in enumerate(wrench.tolist()):
-            mag = abs(w)
+            mag = w if w >= 0.0 else -w  # abs(w) for what the comparisons below see (NaN compares false)
             c = contact[i]
             # count consecutive quiet samples while in contact; a non-quiet sample restarts the count
             n = quiet[i] + 1 if mag < exit_[i] and c else 0
@@ -98,7 +99,6 @@ class ContactDetector:
             contact[i] = c
             quiet[i] = n if c else 0
         self.in_contact[:] = contact
-        self._quiet[:] = quiet
         return self.in_contact
 
 
@@ -129,7 +129,6 @@ class Tirt:
         self._filter = ImpedanceFilter(params, period)
         self._ramp = ImpedanceRamp(self._filter, default_time=ramp_time)
         self.detector = detector if detector is not None else ContactDetector(period=period)
-        self._u = np.zeros(N_DOF)
         self._ref = TirtReference(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF), self.detector.in_contact)
         self._small = np.zeros(N_DOF, dtype=bool)
         self._small2 = np.zeros(N_DOF, dtype=bool)
@@ -163,11 +162,10 @@ class Tirt:
     def step(self, x_v: FloatArray, v_v: FloatArray, a_v: FloatArray, wrench: FloatArray) -> TirtReference:
         """Advance one period with the virtual trajectory at its end and the wrench measured now."""
         contact = self.detector.update(wrench)
-        u = self._u
-        np.multiply(wrench, contact, out=u)
-        self._ramp.step()
         f = self._filter
-        f.step(u)
+        np.multiply(wrench, contact, out=f.u)  # the input: the wrench on the DOFs in contact, written in place
+        self._ramp.step()
+        f.step()
         self._count += 1
         if self._tail and self._count % 16 == 0:  # now and then, clear a finished contact's negligible tail
             small, buf = self._small, self._buf
