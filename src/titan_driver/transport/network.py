@@ -36,13 +36,17 @@ def frame_bits_worst(dlc: int) -> int:
     return 47 + 8 * dlc + (34 + 8 * dlc - 1) // 4
 
 
-_BITS = tuple(frame_bits_worst(n) for n in range(9))
-"""frame_bits_worst of 0..8 data bytes (the per-frame lookup)."""
+class _FrameBitsTable(dict[int, int]):
+    """:func:`frame_bits_worst` by data length: a classic frame's from the table, anything else computed.
+
+    Indexed (``_FRAME_BITS[n]``) once per frame sent or received: a dict lookup runs in C, where a
+    function of the length cost a Python call per frame."""
+
+    def __missing__(self, n: int) -> int:
+        return frame_bits_worst(n)
 
 
-def _frame_bits(n: int) -> int:
-    """:func:`frame_bits_worst` from the table for a classic frame, computed for anything else."""
-    return _BITS[n] if 0 <= n <= 8 else frame_bits_worst(n)
+_FRAME_BITS = _FrameBitsTable((n, frame_bits_worst(n)) for n in range(9))
 
 
 def send_many_virtual(bus: VirtualBus, frames: list[can.Message]) -> bool:
@@ -131,7 +135,7 @@ class BusNetwork:
             self._died(exc)
             return
         self.frames_sent += 1
-        self.bits_sent += _frame_bits(len(data))
+        self.bits_sent += _FRAME_BITS[len(data)]
 
     def batch(self) -> _Batch:
         """``with network.batch():`` the frames sent inside go out together when it ends, in order.
@@ -177,7 +181,7 @@ class BusNetwork:
             self._died(exc)
             return
         self.frames_sent += len(frames)
-        self.bits_sent += sum(_frame_bits(len(m.data)) for m in frames)
+        self.bits_sent += sum([_FRAME_BITS[len(m.data)] for m in frames])
 
     # receiving ------------------------------------------------------------------------------
     def dispatch(self, msg: can.Message) -> None:
@@ -186,26 +190,27 @@ class BusNetwork:
             self.health.on_error_frame(msg)
             return
         self.frames_received += 1
-        self.bits_received += _frame_bits(msg.dlc)
+        self.bits_received += _FRAME_BITS[msg.dlc]
+        can_id = msg.arbitration_id
         if msg.is_extended_id:
-            self.drops.drop(msg.arbitration_id, DropReason.EXTENDED_ID)
+            self.drops.drop(can_id, DropReason.EXTENDED_ID)
             return
         if msg.is_remote_frame:
-            self.drops.drop(msg.arbitration_id, DropReason.REMOTE_FRAME)
+            self.drops.drop(can_id, DropReason.REMOTE_FRAME)
             return
-        handlers = self._handlers.get(msg.arbitration_id)
+        handlers = self._handlers.get(can_id)
         if not handlers:
-            self.drops.drop(msg.arbitration_id, DropReason.UNKNOWN_ID, f"0x{msg.arbitration_id:03X}")
+            self.drops.drop(can_id, DropReason.UNKNOWN_ID, f"0x{can_id:03X}")
             return
         for handler in handlers:
             try:
                 handler(msg)
             except ProtocolError as exc:
                 reason = DropReason.WRONG_LENGTH if "bytes" in str(exc) else DropReason.OUT_OF_RANGE
-                self.drops.drop(msg.arbitration_id, reason, str(exc))
+                self.drops.drop(can_id, reason, str(exc))
             except Exception as exc:  # a handler bug must not stop the receive path
-                log.exception("handler for 0x%03X failed", msg.arbitration_id)
-                self.drops.drop(msg.arbitration_id, DropReason.HANDLER_ERROR, repr(exc))
+                log.exception("handler for 0x%03X failed", can_id)
+                self.drops.drop(can_id, DropReason.HANDLER_ERROR, repr(exc))
 
     def _died(self, exc: BaseException) -> None:
         if self.dead is None:
@@ -237,14 +242,15 @@ class BusNetwork:
 
     def poll_until(self, done: Callable[[], bool], timeout: float) -> bool:
         """Dispatch frames until ``done()`` is true or ``timeout`` passes; return ``done()``."""
-        deadline = time.monotonic() + timeout
+        clock, recv, dispatch = time.monotonic, self._recv, self.dispatch  # looked up once, not per frame
+        deadline = clock() + timeout
         while not done():
-            remaining = deadline - time.monotonic()
+            remaining = deadline - clock()
             if remaining <= 0:
                 return done()
-            msg = self._recv(remaining)
+            msg = recv(remaining)
             if msg is not None:
-                self.dispatch(msg)
+                dispatch(msg)
         return True
 
     def shutdown(self) -> None:
