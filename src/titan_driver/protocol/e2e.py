@@ -100,6 +100,14 @@ class Verdict(enum.Enum):
     ARMING = "arming"  # the gate is not armed: the frame counts towards re-arming only
 
 
+# The verdicts as module names: an enum member read through its class costs a metaclass attribute lookup
+# (about 1 us on the control host), and classify() returns one per frame received.
+_NEXT = Verdict.NEXT
+_REPEAT = Verdict.REPEAT
+_CONFLICT = Verdict.CONFLICT
+_OUT_OF_SEQUENCE = Verdict.OUT_OF_SEQUENCE
+_ARMING = Verdict.ARMING
+
 Consistency = Callable[[Sequence[float], Sequence[float], int, float], bool]
 """(previous values, values, frames apart, seconds apart) -> whether the change is physically possible."""
 
@@ -166,13 +174,13 @@ class ReceiveGate:
             self.reset()  # lost: whatever comes next must prove itself over several frames
             last = None
         if last is None:
-            return Verdict.ARMING
+            return _ARMING
         ahead = (counter - last) % self.modulo
         if ahead == 0:
-            return Verdict.REPEAT if payload == self.last_payload else Verdict.CONFLICT
+            return _REPEAT if payload == self.last_payload else _CONFLICT
         if ahead <= self.window:
-            return Verdict.NEXT
-        return Verdict.OUT_OF_SEQUENCE
+            return _NEXT
+        return _OUT_OF_SEQUENCE
 
     def elapsed_frames(self, counter: int) -> int:
         """Frames since the last accepted one (1 = the very next)."""
