@@ -65,8 +65,11 @@ def _build_decoder(codec: MessageCodec) -> Callable[[bytes | bytearray], tuple[f
     lines.append("    raw = _from(data, 'little')")
     names = []
     for i, s in enumerate(codec.signals):
-        mask = (1 << s.length) - 1
-        lines.append(f"    v{i} = (raw >> {s.start}) & {mask}")
+        # No shift for a signal at bit 0, no mask for one that ends at the top bit (the length is checked).
+        bits = f"(raw >> {s.start})" if s.start else "raw"
+        if s.start + s.length < 8 * codec.length:
+            bits = f"{bits} & {(1 << s.length) - 1}"
+        lines.append(f"    v{i} = {bits}")
         if s.signed:
             lines.append(f"    if v{i} & {1 << (s.length - 1)}: v{i} -= {1 << s.length}")
         if s.is_integer:
@@ -82,27 +85,35 @@ def _build_decoder(codec: MessageCodec) -> Callable[[bytes | bytearray], tuple[f
 
 
 def _build_encoder(codec: MessageCodec) -> Callable[[Sequence[float]], bytes]:
-    lines = ["def encode(values, _round=round, _isfinite=isfinite):", "    raw = 0"]
+    """The encoder of ``codec``: it takes exactly one value per signal (``encode`` checks the count)."""
+    lines = ["def encode(values, _round=round, _isfinite=isfinite):"]
+    if not codec.signals:
+        lines.append(f"    return bytes({codec.length})")
+    else:
+        lines.append(f"    {', '.join(f'x{i}' for i in range(len(codec.signals)))}, = values")
+    terms = []
     for i, s in enumerate(codec.signals):
         lo = -(1 << (s.length - 1)) if s.signed else 0
         hi = (1 << (s.length - 1)) - 1 if s.signed else (1 << s.length) - 1
-        mask = (1 << s.length) - 1
-        lines.append(f"    x = values[{i}]")
-        lines.append("    if not _isfinite(x):")
-        lines.append(f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is not finite\' % (x,))')
+        x, n = f"x{i}", f"n{i}"
+        lines.append(f"    if not _isfinite({x}):")
+        lines.append(f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is not finite\' % ({x},))')
         if s.is_integer:
-            lines.append("    n = _round(x)")
+            lines.append(f"    {n} = _round({x})")
         elif s.offset == 0:
-            lines.append(f"    n = _round(x / {s.scale!r})")
+            lines.append(f"    {n} = _round({x} / {s.scale!r})")
         else:
-            lines.append(f"    n = _round((x - {s.offset!r}) / {s.scale!r})")
-        lines.append(f"    if n < {lo} or n > {hi}:")
+            lines.append(f"    {n} = _round(({x} - {s.offset!r}) / {s.scale!r})")
+        lines.append(f"    if {n} < {lo} or {n} > {hi}:")
         lines.append(
             f'        raise ProtocolError(\'signal "{s.name}" of "{codec.name}": %r is out of range '
-            f"[{lo * s.scale + s.offset!r}, {hi * s.scale + s.offset!r}] {s.unit}' % (x,))"
+            f"[{lo * s.scale + s.offset!r}, {hi * s.scale + s.offset!r}] {s.unit}' % ({x},))"
         )
-        lines.append(f"    raw |= (n & {mask}) << {s.start}")
-    lines.append(f"    return raw.to_bytes({codec.length}, 'little')")
+        # In range, an unsigned value is its own bit pattern; a signed one is masked to two's complement.
+        bits = f"({n} & {(1 << s.length) - 1})" if s.signed else n
+        terms.append(f"({bits} << {s.start})" if s.start else bits)
+    if terms:
+        lines.append(f"    return ({' | '.join(terms)}).to_bytes({codec.length}, 'little')")
     namespace: dict[str, object] = {"ProtocolError": ProtocolError, "isfinite": math.isfinite}
     exec("\n".join(lines), namespace)
     return namespace["encode"]  # type: ignore[return-value]

@@ -156,8 +156,8 @@ class ServoFrames:
         return self._protect(self.position_id, self._pos.encode((p[0], p[1], counter, 0)))
 
     def parse_position_feedback(self, data: bytes) -> tuple[tuple[float, ...], int]:
-        p0, p1, counter, _crc = self._pos.decode(data)
-        return (p0, p1)[: self.n_joints], int(counter)
+        p0, p1, counter, _crc = self._pos.decode(data)  # integer signals decode to ints
+        return (p0, p1)[: self.n_joints], counter
 
     def velocity_feedback(self, velocities: Sequence[float], counter: int) -> tuple[int, bytes]:
         v = self._pad(velocities)
@@ -165,7 +165,7 @@ class ServoFrames:
 
     def parse_velocity_feedback(self, data: bytes) -> tuple[tuple[float, ...], int]:
         v0, v1, counter, _crc = self._vel.decode(data)
-        return (v0, v1)[: self.n_joints], int(counter)
+        return (v0, v1)[: self.n_joints], counter
 
     def status(
         self, efforts: Sequence[float], mode: ServoMode, fault: bool, hold: bool, at_limit: int, counter: int
