@@ -82,6 +82,11 @@ class Jr3Phase(enum.Enum):
     RUNNING = "running"
 
 
+_RUNNING = Jr3Phase.RUNNING
+# Enum members read through their class cost a metaclass lookup each (~1 us here): module names for the per-pair path.
+_NEXT, _REPEAT, _CONFLICT, _OUT_OF_SEQUENCE = Verdict.NEXT, Verdict.REPEAT, Verdict.CONFLICT, Verdict.OUT_OF_SEQUENCE
+
+
 _NEXT_COMMAND = {
     Jr3Phase.PING: Jr3Op.GET_STATE,
     Jr3Phase.FORCE_SCALES: Jr3Op.GET_FORCE_SCALES,
@@ -174,7 +179,7 @@ class Jr3Client:
     # state machine --------------------------------------------------------------------------
     @property
     def ready(self) -> bool:
-        return self.phase == Jr3Phase.RUNNING
+        return self.phase is _RUNNING
 
     def restart(self) -> None:
         self.phase = Jr3Phase.PING
@@ -186,9 +191,9 @@ class Jr3Client:
 
     def step(self) -> None:
         """Advance the start-up sequence: send the next command, or resend one that got no reply."""
-        now = self.clock.now()
-        if self.phase == Jr3Phase.RUNNING:
+        if self.phase is _RUNNING:  # every cycle once running: no clock read for it
             return
+        now = self.clock.now()
         if self.phase == Jr3Phase.SETTLE:
             if now < self._settle_until:
                 return
@@ -282,14 +287,14 @@ class Jr3Client:
         return False
 
     def _on_forces(self, msg: can.Message) -> None:
-        half = self.frames.parse_data(bytes(msg.data))
+        half = self.frames.parse_data(msg.data)  # unpacked at once: no copy of the bytes needed
         if self._forces is not None:
             self._unpaired(msg.arbitration_id, self._forces[1])
         self._forces = half
         self._pair(msg)
 
     def _on_moments(self, msg: can.Message) -> None:
-        half = self.frames.parse_data(bytes(msg.data))
+        half = self.frames.parse_data(msg.data)
         if self._moments is not None:
             self._unpaired(msg.arbitration_id, self._moments[1])
         self._moments = half
@@ -312,8 +317,9 @@ class Jr3Client:
             self.network.drops.drop(msg.arbitration_id, DropReason.STALE_NODE, "JR3 data before start-up finished")
             return
         counts = (*f, *m)
-        if self._admit(msg.arbitration_id, fc, counts):
-            self._use(f, m, fc)
+        now = self.clock.now()  # the pair's time of arrival: the gate's and the wrench's stamp
+        if self._admit(msg.arbitration_id, fc, counts, now):
+            self._use(f, m, fc, now)
 
     def _reject(self, can_id: int, reason: DropReason, detail: str) -> None:
         self.rejected_in_a_row += 1
@@ -335,24 +341,23 @@ class Jr3Client:
                 return False
         return True
 
-    def _admit(self, can_id: int, counter: int, counts: tuple[int, ...]) -> bool:
-        now = self.clock.now()
+    def _admit(self, can_id: int, counter: int, counts: tuple[int, ...], now: float) -> bool:
         gate = self._gate
         payload = _PAYLOAD.pack(*counts)  # what the gate compares to tell a repeat from a conflict
         verdict = gate.classify(counter, payload, now)
-        if verdict is Verdict.REPEAT:
+        if verdict is _REPEAT:
             self._reject(can_id, DropReason.COUNTER, f"frame counter {counter} repeated")
             return False
-        if verdict is Verdict.CONFLICT:
+        if verdict is _CONFLICT:
             self._reject(can_id, DropReason.SUSPICIOUS, f"frame counter {counter} again with other data")
             return False
-        if verdict is not Verdict.NEXT:
+        if verdict is not _NEXT:
             if gate.offer(counter, payload, counts, now, self._filter_allows):
                 self.rejected_in_a_row = 0
                 return True
             if gate.competing:
                 self._reject(can_id, DropReason.SUSPICIOUS, "a second consistent sequence beside the accepted one")
-            elif verdict is Verdict.OUT_OF_SEQUENCE:
+            elif verdict is _OUT_OF_SEQUENCE:
                 self._reject(can_id, DropReason.COUNTER, f"frame counter {counter} out of sequence")
             return False
         last = gate.last_values
@@ -381,7 +386,7 @@ class Jr3Client:
         self.rejected_in_a_row = 0
         return True
 
-    def _use(self, f: tuple[int, int, int], m: tuple[int, int, int], counter: int) -> None:
+    def _use(self, f: tuple[int, int, int], m: tuple[int, int, int], counter: int, now: float) -> None:
         assert self.force_full_scales is not None and self.moment_full_scales is not None
         limit = _SATURATED
         f0, f1, f2 = f
@@ -398,7 +403,7 @@ class Jr3Client:
             counts_to_forces(f, self.force_full_scales),
             counts_to_moments(m, self.moment_full_scales),
             counter,
-            self.clock.now(),
+            now,
             saturated,
         )
         if any(saturated):
