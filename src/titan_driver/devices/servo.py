@@ -63,7 +63,13 @@ SUSPICIOUS_EVENT_INTERVAL = 1.0
 """s: at most one "suspicious_frame" event per node per second (the count is exact)."""
 
 _CYCLIC_KINDS = ("position", "velocity", "status")
+# Enum members as module names: one read through its class costs a metaclass lookup (~1 us here), and the
+# heartbeat and cycle paths compare states several times per frame.
 _NEXT = Verdict.NEXT
+_OPERATIONAL = NodeState.OPERATIONAL
+_BOOT_UP = NodeState.BOOT_UP
+_NODE_STATES = {int(state): state for state in NodeState}
+"""NodeState by heartbeat state byte: a dict lookup where ``NodeState(byte)`` goes through the enum's call."""
 
 
 @dataclass
@@ -160,7 +166,7 @@ class ServoProcessorClient:
 
     @property
     def operational(self) -> bool:
-        return self.state == NodeState.OPERATIONAL and self.watchdog.check()
+        return self.state == _OPERATIONAL and self.watchdog.check()
 
     def clear_fault(self) -> None:
         """Forget a latched EMCY / status fault (the operator acknowledged it)."""
@@ -196,14 +202,13 @@ class ServoProcessorClient:
     # state frames ----------------------------------------------------------------------------
     def _on_heartbeat(self, msg: can.Message) -> None:
         state_byte = self.frames.parse_heartbeat(bytes(msg.data))
-        try:
-            state = NodeState(state_byte)
-        except ValueError:
+        state = _NODE_STATES.get(state_byte)
+        if state is None:
             self._suspect(msg.arbitration_id, f"heartbeat state 0x{state_byte:02X} does not exist")
             return
         now = self.clock.now()
         previous, self._last_heartbeat_state = self._last_heartbeat_state, state
-        if state == NodeState.OPERATIONAL and previous == NodeState.OPERATIONAL:
+        if state is _OPERATIONAL and previous is _OPERATIONAL:
             last = self._last_position_frame
             if last is not None and now - last > self.heartbeat_timeout:
                 # An operational node answers every SYNC: a heartbeat alone does not prove it alive. The
@@ -215,7 +220,7 @@ class ServoProcessorClient:
         self._unconfirmed_heartbeats = 0
         self.watchdog.feed()
         self.heartbeats += 1
-        if state == NodeState.BOOT_UP:
+        if state is _BOOT_UP:
             self.boot_count += 1
             position_gate = self._gates[self.frames.position_id]
             if position_gate.armed:
@@ -223,7 +228,7 @@ class ServoProcessorClient:
             for gate in self._gates.values():
                 gate.reset()
             self._on_event("node_boot", {"node": self.node_id, "boots": self.boot_count})
-        elif state != NodeState.OPERATIONAL and previous == NodeState.OPERATIONAL:
+        elif state is not _OPERATIONAL and previous is _OPERATIONAL:
             self._stopped_after = (state, self.feedback.position_stamp)
         if state != self.state:
             self._on_event("node_state", {"node": self.node_id, "state": state.name.lower()})
