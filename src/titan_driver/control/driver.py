@@ -938,11 +938,12 @@ class ArmDriver:
             target = self.q_command.tolist()
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
+        operational = NodeState.OPERATIONAL
         with self.network.batch():  # the cycle's commands leave together (one hub message)
             for node in self.nodes:
                 # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
-                if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                    node.send_positions([target[i] for i in node.joint_indices], enable)
+                if node.state == operational or (not enable and self._have_feedback):
+                    node.send_positions(node.joint_values(target), enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
         """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
@@ -971,10 +972,11 @@ class ArmDriver:
             self.torque_limited += 1
         if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
             enable = False
+        operational = NodeState.OPERATIONAL
         with self.network.batch():
             for node in self.nodes:
-                if node.state == NodeState.OPERATIONAL:
-                    node.send_torques([clipped[i] for i in node.joint_indices], enable)
+                if node.state == operational:
+                    node.send_torques(node.joint_values(clipped), enable)
 
     # running ---------------------------------------------------------------------------------
     def run(

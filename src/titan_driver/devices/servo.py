@@ -25,6 +25,7 @@ import logging
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from operator import itemgetter
 
 import can
 
@@ -72,6 +73,14 @@ _NODE_STATES = {int(state): state for state in NodeState}
 """NodeState by heartbeat state byte: a dict lookup where ``NodeState(byte)`` goes through the enum's call."""
 
 
+def _joint_picker(indices: tuple[int, ...]) -> Callable[[Sequence[float]], tuple[float, ...]]:
+    """``values -> tuple(values[i] for i in indices)``: an itemgetter (no Python frame) for two joints or more."""
+    if len(indices) > 1:
+        return itemgetter(*indices)
+    (index,) = indices
+    return lambda values: (values[index],)
+
+
 @dataclass
 class ServoFeedback:
     """The latest accepted feedback of one node, in the node's joint order."""
@@ -106,6 +115,8 @@ class ServoProcessorClient:
         self.joint_indices = tuple(joint_indices)
         n = len(self.joint_indices)
         self.frames = ServoFrames(node_id, n)
+        self.joint_values = _joint_picker(self.joint_indices)
+        """This node's entries of a six-joint sequence (setpoints, torques), in its joint order."""
         self.clock = clock
         self.period = period
         self.heartbeat_timeout = heartbeat_timeout
