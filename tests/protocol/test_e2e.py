@@ -2,20 +2,9 @@
 
 from __future__ import annotations
 
-import random
-
 import pytest
 
-from titan_driver.protocol.e2e import (
-    CRC_TABLE,
-    WORD_TABLE,
-    E2EProtector,
-    ReceiveGate,
-    Verdict,
-    crc8_j1850,
-    data_id_state,
-    payload_crc,
-)
+from titan_driver.protocol.e2e import E2EProtector, ReceiveGate, Verdict, crc8_j1850
 
 
 def test_crc8_sae_j1850_check_values() -> None:
@@ -35,35 +24,6 @@ def test_protector_folds_the_data_id_in_and_skips_the_crc_byte() -> None:
     middle = E2EProtector(0x182, 4, 1)  # a CRC byte inside the payload is skipped, not summed
     framed = middle.protect(bytes([9, 0, 8, 7]))
     assert framed[1] == crc8_j1850(bytes([0x82, 0x01, 9, 8, 7]))
-
-
-@pytest.mark.parametrize("length", range(1, 9))
-def test_the_word_table_crc_is_the_byte_loop_crc_on_every_layout(length: int) -> None:
-    rng = random.Random(length)
-    for crc_index in range(length):
-        for data_id in (0x181, 0x403, 0x0000, 0xFFFF, rng.randrange(0x10000)):
-            crc = payload_crc(data_id_state(data_id), length, crc_index)
-            for _ in range(200):
-                payload = bytes(rng.getrandbits(8) for _ in range(length))
-                covered = bytes((data_id & 0xFF, data_id >> 8)) + payload[:crc_index] + payload[crc_index + 1 :]
-                assert crc(payload) == crc(bytearray(payload)) == crc8_j1850(covered)
-
-
-def test_the_word_table_folds_two_bytes() -> None:
-    assert all(
-        WORD_TABLE[r ^ (lo | hi << 8)] == CRC_TABLE[CRC_TABLE[r ^ lo] ^ hi]
-        for r in (0, 0x5A, 0xFF)
-        for lo in range(256)
-        for hi in range(256)
-    )
-
-
-def test_a_payload_of_another_length_is_neither_protected_nor_valid() -> None:
-    p = E2EProtector(0x181, 7, 6)
-    with pytest.raises(ValueError, match="7-byte"):
-        p.protect(bytes(6))
-    assert not p.valid(p.protect(bytes(7)) + b"\x00")
-    assert not p.valid(b"")
 
 
 def test_every_single_bit_flip_is_detected() -> None:

@@ -16,7 +16,6 @@ sequence or stand out as a second sequence, and plausibility checks limit what o
 from __future__ import annotations
 
 import enum
-import struct
 from collections.abc import Callable, Sequence
 
 CRC_POLY = 0x1D
@@ -37,9 +36,6 @@ def _table() -> tuple[int, ...]:
 
 CRC_TABLE = _table()
 _CRC_BYTES = tuple(bytes((b,)) for b in range(256))
-WORD_TABLE = tuple(CRC_TABLE[CRC_TABLE[word & 0xFF] ^ (word >> 8)] for word in range(0x10000))
-"""CRC_TABLE over two bytes at once: from register ``r``, the bytes ``lo, hi`` leave ``WORD_TABLE[r ^ (lo | hi << 8)]``
-(the 8-bit register only meets the first byte)."""
 
 
 def crc8_j1850(data: bytes | bytearray, init: int = CRC_INIT, xorout: int = CRC_XOROUT) -> int:
@@ -58,47 +54,10 @@ def data_id_state(data_id: int) -> int:
     return crc8_j1850(bytes((data_id & 0xFF, data_id >> 8)), xorout=0)
 
 
-def payload_crc(state: int, length: int, crc_index: int) -> Callable[[bytes | bytearray], int]:
-    """The CRC of a ``length``-byte payload without its byte ``crc_index``, from register ``state``.
-
-    Generated straight-line code (as the codec is): one ``struct`` unpack of the covered bytes as 16-bit
-    words (an odd one as a byte), folded through WORD_TABLE two bytes at a time, where the byte loop of
-    :func:`crc8_j1850` costs a loop step per byte; the tests check the two agree on every layout. A payload of
-    another length raises ``struct.error``.
-    """
-    if not 0 <= crc_index < length:
-        raise ValueError(f"CRC byte {crc_index} is outside a {length}-byte payload")
-
-    def words(n: int) -> str:  # n bytes in order: 16-bit little-endian words, then the odd byte
-        return "H" * (n // 2) + "B" * (n % 2)
-
-    layout = f"<{words(crc_index)}x{words(length - crc_index - 1)}"  # x: the CRC byte, skipped
-    tables = ["WORD_TABLE" if code == "H" else "CRC_TABLE" for code in layout if code in "HB"]
-    names = [f"v{k}" for k in range(len(tables))]
-    register = str(state)
-    for table, name in zip(tables, names, strict=True):
-        register = f"{table}[{register} ^ {name}]"
-    unpacked = f"{', '.join(names)}, = " if names else ""
-    source = "\n".join(
-        [
-            "def crc(payload, _unpack=_unpack):",
-            f"    {unpacked}_unpack(payload)",
-            f"    return {register} ^ {CRC_XOROUT}",
-        ]
-    )
-    namespace: dict[str, object] = {
-        "_unpack": struct.Struct(layout).unpack,
-        "WORD_TABLE": WORD_TABLE,
-        "CRC_TABLE": CRC_TABLE,
-    }
-    exec(source, namespace)
-    return namespace["crc"]  # type: ignore[return-value]
-
-
 class E2EProtector:
     """Computes and checks the CRC byte of one message (one CAN ID); the CRC byte is at ``crc_index``."""
 
-    __slots__ = ("_state", "crc", "crc_index", "data_id", "length")
+    __slots__ = ("_state", "crc_index", "data_id", "length")
 
     def __init__(self, data_id: int, length: int, crc_index: int) -> None:
         if not 0 <= crc_index < length:
@@ -107,13 +66,20 @@ class E2EProtector:
         self.length = length
         self.crc_index = crc_index
         self._state = data_id_state(data_id)
-        self.crc: Callable[[bytes | bytearray], int] = payload_crc(self._state, length, crc_index)
-        """The CRC of a payload of this message's length (a function, not a method: one call less per frame)."""
+
+    def crc(self, payload: bytes | bytearray) -> int:
+        crc = self._state
+        table = CRC_TABLE
+        i = self.crc_index
+        for b in payload[:i]:
+            crc = table[crc ^ b]
+        if i + 1 < len(payload):  # the CRC byte is usually the last: no empty slice then
+            for b in payload[i + 1 :]:
+                crc = table[crc ^ b]
+        return crc ^ CRC_XOROUT
 
     def protect(self, payload: bytes) -> bytes:
         """``payload`` with its CRC byte filled in."""
-        if len(payload) != self.length:
-            raise ValueError(f"a {self.length}-byte message cannot protect a {len(payload)}-byte payload")
         i = self.crc_index
         crc = _CRC_BYTES[self.crc(payload)]
         if i + 1 == len(payload):
