@@ -111,6 +111,11 @@ class Mode(Enum):
     FAULT = "fault"  # valves closed until released
 
 
+VALVES_SHUT_MODES = (Mode.FAULT, Mode.STARTING)
+"""Modes whose commands go out with the valves disabled (a module name: an enum member read through its class
+costs a metaclass lookup, and the send paths test this every cycle)."""
+
+
 @dataclass
 class Event:
     stamp: float
@@ -947,13 +952,14 @@ class ArmDriver:
             self.q_command = self._last_sent.copy()  # a copy of an array costs less than a second list conversion
         else:
             target = self.q_command.tolist()
-        if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
+        if self._valves_closed or self.mode in VALVES_SHUT_MODES:
             enable = False
+        operational = NodeState.OPERATIONAL
         with self.network.batch():  # the cycle's commands leave together (one hub message)
             for node in self.nodes:
                 # A hold with valves closed goes to every node, lost ones included: it can only stop motion.
-                if node.state == NodeState.OPERATIONAL or (not enable and self._have_feedback):
-                    node.send_positions(list(map(target.__getitem__, node.joint_indices)), enable)
+                if node.state == operational or (not enable and self._have_feedback):
+                    node.send_positions(node.joint_values(target), enable)
 
     def send_torques(self, tau: np.ndarray, enable: bool = True) -> None:
         """Send joint torques (N m): finite, clipped to each joint's ``max_torque`` (counted).
@@ -980,12 +986,13 @@ class ArmDriver:
             clipped.append(v if v < m else m)
         if clipped != values:
             self.torque_limited += 1
-        if self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING):
+        if self._valves_closed or self.mode in VALVES_SHUT_MODES:
             enable = False
+        operational = NodeState.OPERATIONAL
         with self.network.batch():
             for node in self.nodes:
-                if node.state == NodeState.OPERATIONAL:  # the node's joints picked by map: no comprehension frame
-                    node.send_torques(list(map(clipped.__getitem__, node.joint_indices)), enable)
+                if node.state == operational:
+                    node.send_torques(node.joint_values(clipped), enable)
 
     # running ---------------------------------------------------------------------------------
     def run(
@@ -1017,7 +1024,7 @@ class ArmDriver:
     @property
     def status_valves_held(self) -> bool:
         """Whether the hold goes out with the valves closed (enable = 0)."""
-        return self._valves_closed or self.mode in (Mode.FAULT, Mode.STARTING)
+        return self._valves_closed or self.mode in VALVES_SHUT_MODES
 
     def rejected_counts(self) -> dict[str, int]:
         """Frames rejected by CRC, by counter, by plausibility, and suspicious state frames (since start)."""
