@@ -214,3 +214,18 @@ def test_computed_torque_needs_a_large_target_mass_on_the_plate():
     # with the 100 kg target that TIRT tracking handles, the computed-torque loop diverges at 50 Hz
     forces, *_ = _press(_controller("computed_torque", m_z=100.0, b_z=8e4))
     assert len(forces) < 700 or forces[-50:].std() > 100.0
+
+
+def test_after_the_contact_ends_the_contact_force_loop_gives_exactly_nothing():
+    """Once every contact weight has ramped down to 0 the contact loop's output is zero, not its last value.
+
+    It used to keep the f_c of the last cycle with a weight above 0 in the torque of every free-space cycle
+    until the next contact: with a release time of 12.5 periods that weight is 0.04, 4 % of the loop's force."""
+    contact = ContactGains.uniform(1.5, 20.0, release_time=12.5 * T)
+    c = TorqueImpedanceController(_params(100.0, 8e4), T, PointMassDynamics(), LIMITS, contact=contact)
+    forces, *_ = _press(c, steps=700)
+    assert forces[-1] > 0.0 and abs(c.contact_force[2]) > 1.0  # N: pressing, the contact loop works
+    z = np.zeros(6)
+    for _ in range(2 * round(contact.release_time / T)):  # lifted off: no wrench, at the reference
+        c.step(z, z, z, np.eye(6), z, z, z, z)
+    np.testing.assert_array_equal(c.contact_force, np.zeros(6))  # what enters the torque as J^T (beta w - f_c)

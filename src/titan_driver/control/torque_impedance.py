@@ -312,6 +312,9 @@ class TorqueImpedanceController:
             d = d if d < up else up
             cw[i] += d
         if not any(cw):
+            # Every weight down: the loop's output is 0 (the last f_c would otherwise stay in every free-space
+            # torque). Its integral is kept, decayed, for a contact that comes back (a bounce).
+            self._fc[:] = 0.0
             return
         kpc, kic = self._kpc, self._kic
         params = self._tirt.params
