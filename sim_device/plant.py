@@ -195,6 +195,8 @@ class ArmPlant:
         self._k_stop_list, self._c_stop_list = self._k_stop.tolist(), self._c_stop.tolist()
         self._sensor_offset = np.asarray(cfg.sensor_offset, dtype=float)
         self._has_sensor_offset = bool(np.any(self._sensor_offset != 0.0))
+        self._rotation_at: tuple[bytes, np.ndarray] | None = None
+        self._sensor_wrench_at: tuple[Contact, bytes, np.ndarray] | None = None
         self.time = 0.0
         self._steps = 0
         self._debt = 0.0
@@ -273,31 +275,49 @@ class ArmPlant:
         """Wrench the plate applies on the tool at the tool point, base frame [F; M]."""
         return np.array(self._contact.wrench)
 
+    def tool_rotation(self) -> np.ndarray:
+        """Base<-tool rotation at the current q (exact), kept until q changes: do not modify it.
+
+        The station reads it for the tool's weight and the contact wrench in tool axes at every JR3 update
+        and SYNC, on the same q; one forward kinematics serves them all."""
+        key = self.q.tobytes()
+        if self._rotation_at is None or self._rotation_at[0] != key:
+            self._rotation_at = (key, self.kinematics.forward(self.q).rotation)
+        return self._rotation_at[1]
+
     @property
     def contact_wrench_tool(self) -> np.ndarray:
         """The same wrench in tool axes (what a sensor at the tool point reads)."""
         c = self._contact
         if c.normal_force == 0.0:
             return np.zeros(6)
-        rt = self.kinematics.forward(self.q).rotation.T
+        rt = self.tool_rotation().T
         wb = c.wrench
         return np.concatenate((rt @ wb[:3], rt @ wb[3:]))
 
     def sensor_wrench(self) -> np.ndarray:
         """Wrench at the JR3 sensing point (``sensor_offset`` from the tool point), tool axes.
 
-        Called every inner step by the station, so it avoids numpy's slow ``cross``.
+        Read at every JR3 update and again at the SYNC on the same state, so the last one is kept (per
+        contact and q; a fresh copy is returned). Avoids numpy's slow ``cross``.
         """
+        c = self._contact
+        if c.normal_force == 0.0:
+            return np.zeros(6)
+        key = self.q.tobytes()
+        kept = self._sensor_wrench_at
+        if kept is not None and kept[0] is c and kept[1] == key:
+            return kept[2].copy()
         wt = self.contact_wrench_tool
-        if not self._has_sensor_offset or self._contact.normal_force == 0.0:
-            return wt
-        # Moment about the sensor point: M + (p_tool - p_sensor) x F, with p_tool - p_sensor = -offset.
-        rx, ry, rz = (-self._sensor_offset).tolist()
-        fx, fy, fz = wt[:3].tolist()
-        wt[3] += ry * fz - rz * fy
-        wt[4] += rz * fx - rx * fz
-        wt[5] += rx * fy - ry * fx
-        return wt
+        if self._has_sensor_offset:
+            # Moment about the sensor point: M + (p_tool - p_sensor) x F, with p_tool - p_sensor = -offset.
+            rx, ry, rz = (-self._sensor_offset).tolist()
+            fx, fy, fz = wt[:3].tolist()
+            wt[3] += ry * fz - rz * fy
+            wt[4] += rz * fx - rx * fz
+            wt[5] += rx * fy - ry * fx
+        self._sensor_wrench_at = (c, key, wt)
+        return wt.copy()
 
     # -- stepping ----------------------------------------------------------------------------------
 

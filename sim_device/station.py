@@ -180,7 +180,7 @@ class SimulatedStation:
             self.plant.advance(n * chunk, commands)
             wrench = self.plant.sensor_wrench()
             if self.tool.mass:
-                wrench = wrench + self.tool.wrench(self.plant.tool_pose().rotation)
+                wrench = wrench + self.tool.wrench(self.plant.tool_rotation())
             self.sensor.update(n * chunk, wrench)
             done += n
         self.time += steps * chunk
