@@ -111,6 +111,14 @@ class Jr3Reading:
     """16-bit frame counter, incremented by every read."""
 
 
+def _rint(x: float) -> float:
+    """``np.rint`` of a Python float: the nearest integer, halves to even, a zero keeping the sign of ``x``."""
+    if not math.isfinite(x):
+        return x
+    r = float(round(x))
+    return r if r else math.copysign(0.0, x)
+
+
 def _white_gain(a: np.ndarray | float, n: float) -> np.ndarray | float:
     """Std of the state of x+ = a x + (1 - a) e after n steps of unit white e, from zero."""
     return (1.0 - a) * np.sqrt((1.0 - a ** (2.0 * n)) / (1.0 - a * a))
@@ -129,26 +137,29 @@ class Jr3SensorModel:
         res = np.array([p.force_resolution] * 3 + [p.moment_resolution] * 3)
         self._res_counts = res / self._unit
         self._sigma = self._res_counts * math.sqrt(11.0 / 12.0)
+        self._res_counts_list, self._sigma_list = self._res_counts.tolist(), self._sigma.tolist()
         lo, hi = p.cross_coupling
         mag = self._rng.uniform(lo, hi, size=(6, 6))
         sign = self._rng.choice((-1.0, 1.0), size=(6, 6))
         self.coupling = np.eye(6) + (mag * sign) * (1.0 - np.eye(6))
         """Cross-coupling matrix in the normalised (counts) space."""
-        self._offset = self._rng.normal(0.0, p.initial_offset * FULL_SCALE_COUNTS, 6)
-        self._ramp = self._rng.normal(0.0, p.drift_rate * FULL_SCALE_COUNTS, 6)
+        # The per-axis state is kept in Python floats: :meth:`update` runs at every JR3 update (each SYNC at
+        # 1 kHz) and numpy's call overhead on 6-vectors was most of its cost.
+        self._offset: list[float] = self._rng.normal(0.0, p.initial_offset * FULL_SCALE_COUNTS, 6).tolist()
+        self._ramp: list[float] = self._rng.normal(0.0, p.drift_rate * FULL_SCALE_COUNTS, 6).tolist()
         self._walk = p.drift_walk * FULL_SCALE_COUNTS
-        self._zero = np.zeros(6)
-        self._raw = np.zeros(6)
-        self._clean = np.zeros(6)
+        self._zero = [0.0] * 6
+        self._raw = [0.0] * 6
+        self._clean = [0.0] * 6
         self._dsp = np.zeros((len(DSP_CUTOFFS_HZ), 6))
         self._dsp_a = np.exp(-2.0 * math.pi * np.array(DSP_CUTOFFS_HZ) / INTERNAL_RATE_HZ)
-        self._iir = np.zeros(6)
+        self._iir = [0.0] * 6
         self._inv_unit = 1.0 / self._unit
         self._coef_key: tuple[float, float] | None = None
         self._coef: tuple = ()
         self._alpha = 1.0
         self.cutoff_hz = 0.0
-        self._sat = np.zeros(6, dtype=bool)
+        self._sat = [False] * 6
         self._counter = 0
         self.time = 0.0
 
@@ -176,7 +187,7 @@ class Jr3SensorModel:
         so a filtered output settles to the new zero with the filter's own time constant.
         """
         noise = self._sigma / math.sqrt(ZERO_SAMPLES) * self._rng.standard_normal(6)
-        self._zero = self._clean + noise
+        self._zero = np.add(self._clean, noise).tolist()
 
     def _coefficients(self, dt: float) -> tuple:
         """Per-update constants for a given dt and cutoff (cached: dt rarely changes)."""
@@ -201,39 +212,60 @@ class Jr3SensorModel:
         return self._coef
 
     def update(self, dt: float, wrench_tool_true: Sequence[float]) -> None:
-        """Advance the sensor by ``dt`` seconds under the true wrench at the sensor (tool frame, SI)."""
+        """Advance the sensor by ``dt`` seconds under the true wrench at the sensor (tool frame, SI).
+
+        Element-wise on Python floats, the matrix products in numpy: the same IEEE operations in the same order as
+        the array expressions in the comments, so the same numbers to the bit.
+        """
         if not (dt > 0 and math.isfinite(dt)):
             raise ConfigError(f"JR3: update dt must be > 0, got {dt!r}")
         w = np.asarray(wrench_tool_true, dtype=float)
-        if w.shape != (6,) or not math.isfinite(float(w.sum())):
+        if w.shape != (6,) or not math.isfinite(sum(w.tolist())):
             raise ConfigError(f"JR3: wrench must be 6 finite numbers, got {wrench_tool_true!r}")
         an_iir, g_iir, dsp_m, dsp_col, dsp_b, g_dsp, sqrt_dt = self._coefficients(dt)
-        e = self._rng.standard_normal(24)
+        e = self._rng.standard_normal(24).tolist()
         self.time += dt
-        self._offset += self._ramp * dt + (self._walk * sqrt_dt) * e[0:6]
-        signal = self.coupling @ (w * self._inv_unit) + self._offset
-        # The raw sample at the end of the interval: noise, quantisation, then the transducer's range.
-        res = self._res_counts
-        raw = np.rint((signal + self._sigma * e[6:12]) / res) * res
-        fs = FULL_SCALE_COUNTS
-        self._sat |= (np.abs(raw) > fs) | (np.abs(signal) > fs)
-        self._raw = np.minimum(np.maximum(raw, -fs), fs)
-        clean = np.minimum(np.maximum(signal, -fs), fs)
-        self._clean = clean
+        # offset += ramp * dt + (walk * sqrt(dt)) * e[0:6]
+        walk = self._walk * sqrt_dt
+        offset = [o + (r * dt + walk * n) for o, r, n in zip(self._offset, self._ramp, e[0:6], strict=True)]
+        self._offset = offset
+        # signal = coupling @ (w / unit) + offset
+        coupled = (self.coupling @ (w * self._inv_unit)).tolist()
+        signal = [c + o for c, o in zip(coupled, offset, strict=True)]
+        # The raw sample at the end of the interval: noise, quantisation, then the transducer's range:
+        # raw = rint((signal + sigma * e[6:12]) / res) * res, saturated where |raw| or |signal| > fs, clipped.
+        res_counts = self._res_counts_list
+        fs = float(FULL_SCALE_COUNTS)
+        raw, clean, sat = [], [], self._sat
+        for i, (sg, sigma, n, res) in enumerate(zip(signal, self._sigma_list, e[6:12], res_counts, strict=True)):
+            r = _rint((sg + sigma * n) / res) * res
+            if abs(r) > fs or abs(sg) > fs:
+                sat[i] = True
+            raw.append(min(max(r, -fs), fs))
+            clean.append(min(max(sg, -fs), fs))
+        self._raw, self._clean = raw, clean
         # Noise + quantisation act as white noise of variance res^2 on the filtered paths.
+        zero = self._zero
         if g_iir == 0.0:
-            self._iir = self._raw - self._zero
+            self._iir = [r - z for r, z in zip(raw, zero, strict=True)]
         else:
-            self._iir = an_iir * self._iir + (1.0 - an_iir) * (clean - self._zero) + (g_iir * res) * e[12:18]
-        self._dsp = dsp_m @ self._dsp + dsp_col * (dsp_b * clean + (g_dsp * res) * e[18:24])
+            # iir = an_iir * iir + (1 - an_iir) * (clean - zero) + (g_iir * res) * e[12:18]
+            keep = 1.0 - an_iir
+            self._iir = [
+                an_iir * y + keep * (c - z) + (g_iir * res) * n
+                for y, c, z, res, n in zip(self._iir, clean, zero, res_counts, e[12:18], strict=True)
+            ]
+        # dsp = dsp_m @ dsp + dsp_col * (dsp_b * clean + (g_dsp * res) * e[18:24])
+        stage_in = [dsp_b * c + (g_dsp * res) * n for c, res, n in zip(clean, res_counts, e[18:24], strict=True)]
+        self._dsp = dsp_m @ self._dsp + dsp_col * np.array(stage_in)
 
     def read(self) -> Jr3Reading:
         """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
         fs = FULL_SCALE_COUNTS
         # round() is numpy's rint (halves to even) on Python floats: read at every SYNC, numpy costs 4x more here
-        counts = tuple(min(max(round(v), -fs), fs) for v in self._iir.tolist())
-        sat = tuple(self._sat.tolist())
-        self._sat[:] = False
+        counts = tuple(min(max(round(v), -fs), fs) for v in self._iir)
+        sat = tuple(self._sat)
+        self._sat = [False] * 6
         self._counter = (self._counter + 1) & 0xFFFF
         return Jr3Reading(counts, sat, self._counter)  # type: ignore[arg-type]
 
