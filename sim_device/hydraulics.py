@@ -253,6 +253,10 @@ class HydraulicJoints:
         ~50 numpy calls of :meth:`step_vectorised`, with the same IEEE operations in the same order, so the same
         numbers to the bit (``tests/sim_device/test_hydraulics.py`` checks that). The simulator runs
         this a thousand times per simulated second.
+
+        Only the two metering edges the spool opens are evaluated: a closed edge's flow is a zero and its slope
+        +0.0, so leaving them out of the sums changes no pressure (at most the sign of a zero flow, which a
+        chamber's ``p + k q / (...)`` does not see).
         """
         n = self.n
         spool, spool_rate, p = self.spool.tolist(), self.spool_rate.tolist(), self.p.tolist()
@@ -268,21 +272,27 @@ class HydraulicJoints:
             elif x_new < -1.0:
                 x_new, v_new = -1.0, 0.0
             spool[i], spool_rate[i] = x_new, v_new
-            # Metering edges: for x > 0, P->A and B->T open; for x < 0, P->B and A->T.
-            so_a = x_new if x_new > 0.0 else 0.0
-            so_b = -x_new if -x_new > 0.0 else 0.0
             pa, pb = p[i], p[n + i]
-            f_pa, s_pa = _edge(so_a * cv, ps - pa, dpt)
-            f_pb, s_pb = _edge(so_b * cv, ps - pb, dpt)
-            f_at, s_at = _edge((so_a - x_new) * cv, pa - pt, dpt)
-            f_bt, s_bt = _edge((so_b + x_new) * cv, pb - pt, dpt)
             # Actuator flow and cross-port leakage: chamber A loses D w, B gains it.
             leak = leak_c * (pa - pb)
-            q_a = f_pa - f_at + wi * -d - leak
-            q_b = f_pb - f_bt + wi * d + leak
-            # Linearly implicit Euler on each chamber's own pressure (slope is -dQ/dp >= 0).
-            pa_new = pa + k * q_a / (1.0 + k * (s_pa + s_at + leak_c))
-            pb_new = pb + k * q_b / (1.0 + k * (s_pb + s_bt + leak_c))
+            # Metering edges: for x > 0, P->A and B->T open; for x < 0, P->B and A->T. Each chamber's flow and its
+            # slope -dQ/dp >= 0 (for the linearly implicit Euler on its own pressure).
+            if x_new > 0.0:
+                f_a, s_a = _edge(x_new * cv, ps - pa, dpt)  # P->A
+                f_b, s_b = _edge(x_new * cv, pb - pt, dpt)  # B->T
+                q_a = f_a + wi * -d - leak
+                q_b = -f_b + wi * d + leak
+            elif x_new < 0.0:
+                f_b, s_b = _edge(-x_new * cv, ps - pb, dpt)  # P->B
+                f_a, s_a = _edge(-x_new * cv, pa - pt, dpt)  # A->T
+                q_a = -f_a + wi * -d - leak
+                q_b = f_b + wi * d + leak
+            else:
+                s_a = s_b = 0.0
+                q_a = wi * -d - leak
+                q_b = wi * d + leak
+            pa_new = pa + k * q_a / (1.0 + k * (s_a + leak_c))
+            pb_new = pb + k * q_b / (1.0 + k * (s_b + leak_c))
             p_new[i] = min(max(pa_new, 0.0), p_max)
             p_new[n + i] = min(max(pb_new, 0.0), p_max)
         self.spool, self.spool_rate, self.p = np.array(spool), np.array(spool_rate), np.array(p_new)
