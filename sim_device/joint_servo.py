@@ -146,18 +146,36 @@ class JointServo:
         self._kpf, self._kt, self._kti, self._kw = col("kpf"), col("kt"), col("kti"), col("kw")
         self._ilim = col("integral_limit")
         self._hp_b = 1.0 - np.exp(-2.0 * math.pi * col("pf_corner_hz") * self.dt)
-        self._int_pos = np.zeros(n)
-        self._int_tau = np.zeros(n)
-        self._tau_lp = np.zeros(n)
+        # The loop state in Python floats: update runs every inner step and numpy's call overhead on 6-vectors
+        # was most of its cost.
+        self._int_pos = [0.0] * n
+        self._int_tau = [0.0] * n
+        self._tau_lp = [0.0] * n
         if hydraulics is not None and len(hydraulics) != n:
             raise ConfigError(f"servo: {n} joints of gains but {len(hydraulics)} of hydraulics")
         # Load-pressure correction of the flow compensation needs D and the supply (None: off).
-        self._inv_d = None if hydraulics is None else np.array([1.0 / h.displacement for h in hydraulics])
-        self._ps = None if hydraulics is None else np.array([h.supply_pressure for h in hydraulics])
+        self._load_correction = hydraulics is not None
+        inv_d = [1.0 / h.displacement for h in hydraulics] if hydraulics is not None else [1.0] * n
+        ps = [h.supply_pressure for h in hydraulics] if hydraulics is not None else [1.0] * n
+        self._hp_b_list = self._hp_b.tolist()
+        # Per joint: hp_b, kp, kv, kpf, kt, kw, 1 / D, p_s, 0.05 p_s, ki dt, kti dt, integral limit.
+        self._joint_constants = list(
+            zip(
+                self._hp_b_list,
+                *(a.tolist() for a in (self._kp, self._kv, self._kpf, self._kt, self._kw)),
+                inv_d,
+                ps,
+                [0.05 * p for p in ps],
+                (self._ki * self.dt).tolist(),
+                (self._kti * self.dt).tolist(),
+                self._ilim.tolist(),
+                strict=True,
+            )
+        )
         self._mode = np.zeros(n, dtype=int)
         self._mode_ref: np.ndarray | None = None
-        self._pos_f = np.zeros(n)
-        self._trq_f = np.zeros(n)
+        self._pos_f = [0.0] * n
+        self._trq_f = [0.0] * n
         self._any_pos = self._any_trq = self._any_active = False
         self._has_ki = bool(self._ki.any())
         self._has_kti = bool(self._kti.any())
@@ -166,59 +184,97 @@ class JointServo:
 
     def reset(self, tau: np.ndarray | None = None) -> None:
         """Clear the integrators; seed the pressure-feedback filter with the current torque."""
-        self._int_pos[:] = 0.0
-        self._int_tau[:] = 0.0
-        self._tau_lp[:] = 0.0 if tau is None else tau
+        self._int_pos = [0.0] * self.n
+        self._int_tau = [0.0] * self.n
+        self._tau_lp = [0.0] * self.n if tau is None else np.broadcast_to(np.asarray(tau, dtype=float), self.n).tolist()
         self.command[:] = 0.0
 
     def update(
         self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray
     ) -> np.ndarray:
-        """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m)."""
+        """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m).
+
+        Joint by joint on Python floats, with the same IEEE operations in the same order as the former numpy form
+        over all joints (``u = 0 + pos_f u_pos + trq_f u_trq``, the inactive mode's term multiplied by 0.0 as there),
+        so the same numbers to the bit; for six joints numpy's call overhead was most of the cost.
+        """
+        n = self.n
         if mode is not self._mode_ref and not np.array_equal(mode, self._mode):
-            changed = mode != self._mode
-            self._int_pos[changed] = 0.0
-            self._int_tau[changed] = 0.0
+            changed = (mode != self._mode).tolist()
+            self._int_pos = [0.0 if c else v for c, v in zip(changed, self._int_pos, strict=True)]
+            self._int_tau = [0.0 if c else v for c, v in zip(changed, self._int_tau, strict=True)]
             self._mode = np.array(mode, dtype=int)
-            self._pos_f = (self._mode == ServoMode.POSITION).astype(float)
-            self._trq_f = (self._mode == ServoMode.TORQUE).astype(float)
-            self._any_pos = bool(self._pos_f.any())
-            self._any_trq = bool(self._trq_f.any())
+            self._pos_f = (self._mode == ServoMode.POSITION).astype(float).tolist()
+            self._trq_f = (self._mode == ServoMode.TORQUE).astype(float).tolist()
+            self._any_pos = any(self._pos_f)
+            self._any_trq = any(self._trq_f)
             self._any_active = self._any_pos or self._any_trq
         self._mode_ref = mode
-        # Dynamic pressure feedback: high-pass of the actuator torque (tracked in hold too, so that
-        # leaving hold gives no kick).
-        self._tau_lp += self._hp_b * (tau - self._tau_lp)
+        tau_l = np.asarray(tau, dtype=float).tolist()
         if not self._any_active:
-            self.command = np.zeros(self.n)
+            # Dynamic pressure feedback's high-pass, tracked in hold too (so that leaving hold gives no kick).
+            self._tau_lp = [lp + b * (t - lp) for lp, b, t in zip(self._tau_lp, self._hp_b_list, tau_l, strict=True)]
+            self.command = np.zeros(n)
             return self.command
-        dt = self.dt
-        u = np.zeros(self.n)
-        if self._any_pos:
-            e = setpoint - q
-            u_pos = self._kp * e + self._int_pos - self._kv * w - self._kpf * (tau - self._tau_lp)
-            u = u + self._pos_f * u_pos
-        if self._any_trq:
-            et = setpoint - tau
-            ff = self._kw * w
-            if self._inv_d is not None:
-                # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
-                p_load = tau * self._inv_d
-                edge = np.maximum(self._ps - np.where(w >= 0.0, p_load, -p_load), 0.05 * self._ps)
-                ff = ff * np.sqrt(self._ps / edge)
-            u = u + self._trq_f * (self._kt * et + self._int_tau + ff)
-        # Integrate only where the joint is in that mode and the valve is not saturated.
-        lim = self._ilim
-        if self._any_pos and self._has_ki:
-            free = np.abs(u) < 1.0
-            self._int_pos = np.minimum(
-                np.maximum(self._int_pos + (self._ki * dt) * e * (self._pos_f * free), -lim), lim
-            )
-        if self._any_trq and self._has_kti:
-            free = np.abs(u) < 1.0
-            self._int_tau = np.minimum(
-                np.maximum(self._int_tau + (self._kti * dt) * et * (self._trq_f * free), -lim), lim
-            )
-        u = np.minimum(np.maximum(u, -1.0), 1.0)
-        self.command = u
-        return u
+        any_pos, any_trq = self._any_pos, self._any_trq
+        integrate_pos, integrate_trq = any_pos and self._has_ki, any_trq and self._has_kti
+        correct = self._load_correction
+        tau_lp, int_pos, int_tau, command = [], [], [], []
+        for (
+            b,
+            kp,
+            kv,
+            kpf,
+            kt,
+            kw,
+            inv_d,
+            ps,
+            ps_min,
+            ki_dt,
+            kti_dt,
+            lim,
+        ), pf, tf, s_i, q_i, w_i, t, lp, ip, it in zip(
+            self._joint_constants,
+            self._pos_f,
+            self._trq_f,
+            np.asarray(setpoint, dtype=float).tolist(),
+            np.asarray(q, dtype=float).tolist(),
+            np.asarray(w, dtype=float).tolist(),
+            tau_l,
+            self._tau_lp,
+            self._int_pos,
+            self._int_tau,
+            strict=True,
+        ):
+            # Dynamic pressure feedback: high-pass of the actuator torque, tau_lp += hp_b (tau - tau_lp).
+            lp = lp + b * (t - lp)
+            u = 0.0
+            if any_pos:
+                e = s_i - q_i
+                u = u + pf * (kp * e + ip - kv * w_i - kpf * (t - lp))
+            if any_trq:
+                et = s_i - t
+                ff = kw * w_i
+                if correct:
+                    # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
+                    p_load = t * inv_d
+                    ff = ff * math.sqrt(ps / max(ps - (p_load if w_i >= 0.0 else -p_load), ps_min))
+                u = u + tf * (kt * et + it + ff)
+            # Integrate only where the joint is in that mode and the valve is not saturated; the clips are
+            # min(max(x, -limit), limit) written out (two builtin calls cost more than the comparisons).
+            if integrate_pos:
+                ip = ip + ki_dt * e * (pf * (abs(u) < 1.0))
+                ip = -lim if -lim > ip else ip
+                ip = lim if lim < ip else ip
+            if integrate_trq:
+                it = it + kti_dt * et * (tf * (abs(u) < 1.0))
+                it = -lim if -lim > it else it
+                it = lim if lim < it else it
+            tau_lp.append(lp)
+            int_pos.append(ip)
+            int_tau.append(it)
+            u = -1.0 if u < -1.0 else u
+            command.append(1.0 if u > 1.0 else u)
+        self._tau_lp, self._int_pos, self._int_tau = tau_lp, int_pos, int_tau
+        self.command = np.array(command)
+        return self.command
