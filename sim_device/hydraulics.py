@@ -293,8 +293,11 @@ class HydraulicJoints:
                 q_b = wi * d + leak
             pa_new = pa + k * q_a / (1.0 + k * (s_a + leak_c))
             pb_new = pb + k * q_b / (1.0 + k * (s_b + leak_c))
-            p_new[i] = min(max(pa_new, 0.0), p_max)
-            p_new[n + i] = min(max(pb_new, 0.0), p_max)
+            # The clamps min(max(p, 0), p_max), written out: two builtin calls cost more than the comparisons.
+            pa_new = 0.0 if pa_new < 0.0 else pa_new
+            pb_new = 0.0 if pb_new < 0.0 else pb_new
+            p_new[i] = p_max if pa_new > p_max else pa_new
+            p_new[n + i] = p_max if pb_new > p_max else pb_new
         self.spool, self.spool_rate, self.p = np.array(spool), np.array(spool_rate), np.array(p_new)
 
     def step_vectorised(self, command: np.ndarray, w: np.ndarray) -> None:
