@@ -189,6 +189,7 @@ class HydraulicJoints:
             return np.array([getattr(p, field) for p in self.params], dtype=float)
 
         self.displacement = col("displacement")
+        self._displacement_list = self.displacement.tolist()
         self.ps = col("supply_pressure")
         self.pt = col("tank_pressure")
         self.p_max = self.ps + col("pressure_margin")
@@ -238,6 +239,12 @@ class HydraulicJoints:
     def torque(self) -> np.ndarray:
         """Actuator torque D * (p_A - p_B) of every joint, N m."""
         return self.displacement * (self.p[: self.n] - self.p[self.n :])
+
+    def torque_values(self) -> list[float]:
+        """:meth:`torque` as Python floats (the same operations), for the per-step code."""
+        n = self.n
+        p = self.p.tolist()
+        return [d * (pa - pb) for d, pa, pb in zip(self._displacement_list, p[:n], p[n:], strict=True)]
 
     def set_balanced_pressures(self, torque: np.ndarray) -> None:
         """Set chamber pressures that produce ``torque`` around half supply (a warmed-up hold)."""

@@ -190,7 +190,7 @@ class JointServo:
         self.command[:] = 0.0
 
     def update(
-        self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray
+        self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray | Sequence[float]
     ) -> np.ndarray:
         """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m).
 
@@ -210,7 +210,7 @@ class JointServo:
             self._any_trq = any(self._trq_f)
             self._any_active = self._any_pos or self._any_trq
         self._mode_ref = mode
-        tau_l = np.asarray(tau, dtype=float).tolist()
+        tau_l = tau.tolist() if isinstance(tau, np.ndarray) else [float(t) for t in tau]
         if not self._any_active:
             # Dynamic pressure feedback's high-pass, tracked in hold too (so that leaving hold gives no kick).
             self._tau_lp = [lp + b * (t - lp) for lp, b, t in zip(self._tau_lp, self._hp_b_list, tau_l, strict=True)]

@@ -232,6 +232,7 @@ class ArmPlant:
         self._jvt = np.ascontiguousarray(jac[:3].T)
         self._x_ref = pose.position
         self._q_ref = self.q.copy()
+        self._q_ref_list = self._q_ref.tolist()
 
     @property
     def actuator_torque(self) -> np.ndarray:
@@ -343,14 +344,14 @@ class ArmPlant:
         if self._steps % cfg.model_update_every == 0:
             self._refresh_model()
             self._refresh_pose()
-        elif np.abs(self.q - self._q_ref).max() > POSE_RELINEARISE:
+        elif any(abs(a - b) > POSE_RELINEARISE for a, b in zip(self.q.tolist(), self._q_ref_list, strict=True)):
             self._refresh_pose()
         self._steps += 1
         hyd = self.hydraulics
         q_meas = self.q
         if cfg.joint_sensor_noise > 0:
             q_meas = q_meas + cfg.joint_sensor_noise * self._rng.standard_normal(6)
-        u = self.servo.update(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque())
+        u = self.servo.update(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque_values())
         self._substeps(u)
         self.time += self.inner_dt
 
@@ -370,10 +371,14 @@ class ArmPlant:
             q, w = self.q, self.w
             hyd.step(u, w)
             ql, wl = q.tolist(), w.tolist()
-            tau = [t - gi for t, gi in zip(hyd.torque().tolist(), g, strict=True)]
+            tau = [t - gi for t, gi in zip(hyd.torque_values(), g, strict=True)]
             damp = [v + c / math.sqrt(wi * wi + ws2) for v, c, wi in zip(visc, coul, wl, strict=True)]
-            # End stops: stiff springs beyond the limits, damped while inside them.
-            beyond = [max(qi - hi, 0.0) - max(lo - qi, 0.0) for qi, lo, hi in zip(ql, lower, upper, strict=True)]
+            # End stops: stiff springs beyond the limits, damped while inside them. (Within them the vectorised
+            # max(q - upper, 0) - max(lower - q, 0) is 0.0 - 0.0: the builtin max calls only beyond.)
+            beyond = [
+                0.0 if lo <= qi <= hi else max(qi - hi, 0.0) - max(lo - qi, 0.0)
+                for qi, lo, hi in zip(ql, lower, upper, strict=True)
+            ]
             if any(beyond):
                 k_stop, c_stop = self._k_stop_list, self._c_stop_list
                 for i, b in enumerate(beyond):
