@@ -241,8 +241,11 @@ class Jr3SensorModel:
             r = _rint((sg + sigma * n) / res) * res
             if abs(r) > fs or abs(sg) > fs:
                 sat[i] = True
-            raw.append(min(max(r, -fs), fs))
-            clean.append(min(max(sg, -fs), fs))
+            # min(max(x, -fs), fs) written out (two builtin calls cost more than the comparisons)
+            r = -fs if r < -fs else r
+            raw.append(fs if r > fs else r)
+            c = -fs if sg < -fs else sg
+            clean.append(fs if c > fs else c)
         self._raw, self._clean = raw, clean
         # Noise + quantisation act as white noise of variance res^2 on the filtered paths.
         zero = self._zero
@@ -263,7 +266,8 @@ class Jr3SensorModel:
         """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
         fs = FULL_SCALE_COUNTS
         # round() is numpy's rint (halves to even) on Python floats: read at every SYNC, numpy costs 4x more here
-        counts = tuple(min(max(round(v), -fs), fs) for v in self._iir)
+        rounded = [round(v) for v in self._iir]
+        counts = tuple(-fs if c < -fs else fs if c > fs else c for c in rounded)  # min(max(c, -fs), fs)
         sat = tuple(self._sat)
         self._sat = [False] * 6
         self._counter = (self._counter + 1) & 0xFFFF
