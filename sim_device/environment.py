@@ -112,7 +112,8 @@ class Plate:
         vt = (velocity[0] - vn * n[0], velocity[1] - vn * n[1], velocity[2] - vn * n[2])
         speed = math.sqrt(vt[0] * vt[0] + vt[1] * vt[1] + vt[2] * vt[2])
         # Friction mu * F_n against the slip, ramped linearly to zero below slip_speed.
-        scale = -self._mu * fn / max(speed, self._vs)
+        vs = self._vs
+        scale = -self._mu * fn / (vs if vs > speed else speed)  # max(speed, vs), without the builtin call
         force = (
             fn * n[0] + scale * vt[0],
             fn * n[1] + scale * vt[1],

@@ -258,7 +258,8 @@ class JointServo:
                 if correct:
                     # The metering edges see (p_s - sign(w) p_L) / 2 instead of p_s / 2 at load pressure p_L.
                     p_load = t * inv_d
-                    ff = ff * math.sqrt(ps / max(ps - (p_load if w_i >= 0.0 else -p_load), ps_min))
+                    edge = ps - (p_load if w_i >= 0.0 else -p_load)
+                    ff = ff * math.sqrt(ps / (ps_min if ps_min > edge else edge))  # max(edge, 0.05 p_s)
                 u = u + tf * (kt * et + it + ff)
             # Integrate only where the joint is in that mode and the valve is not saturated; the clips are
             # min(max(x, -limit), limit) written out (two builtin calls cost more than the comparisons).

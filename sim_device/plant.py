@@ -334,7 +334,8 @@ class ArmPlant:
             self.commands = commands
         self._debt += duration
         n = int(self._debt / self.inner_dt + 1e-9)
-        self._debt = max(0.0, self._debt - n * self.inner_dt)
+        debt = self._debt - n * self.inner_dt
+        self._debt = debt if debt > 0.0 else 0.0  # max(0.0, debt), without the builtin call
         for _ in range(n):
             self._inner_step()
         return n

@@ -168,7 +168,8 @@ class SimulatedStation:
         """Advance the physics (and the JR3's electronics) by ``duration`` in inner-rate chunks."""
         commands = self._commands()
         chunk = self.plant.inner_dt
-        steps = max(1, round(duration / chunk))
+        steps = round(duration / chunk)
+        steps = steps if steps > 1 else 1  # max(1, steps), without the builtin call
         # The JR3's electronics see the wrench every JR3_EVERY inner steps (250 Hz at 1 kHz), well
         # above its 31 Hz filter; its model integrates the 8 kHz internal sampling exactly over dt. In real
         # time that is after every chunk, so that a SYNC's reply never waits for the sensor model: run only
@@ -176,7 +177,7 @@ class SimulatedStation:
         # feedback p99 at 1 kHz from 0.27-0.28 ms to 0.54-0.83 ms (two interleaved pairs of 20-s runs).
         done = 0
         while done < steps:
-            n = min(JR3_EVERY, steps - done)
+            n = steps - done if steps - done < JR3_EVERY else JR3_EVERY
             self.plant.advance(n * chunk, commands)
             wrench = self.plant.sensor_wrench()
             if self.tool.mass:
