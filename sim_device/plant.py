@@ -292,9 +292,11 @@ class ArmPlant:
         c = self._contact
         if c.normal_force == 0.0:
             return np.zeros(6)
-        rt = self.tool_rotation().T
-        wb = c.wrench
-        return np.concatenate((rt @ wb[:3], rt @ wb[3:]))
+        # The moments of the point contact are zero at the tool point, and R^T 0 is +0.0 exactly: only the force
+        # is turned (one matrix product, not two and a concatenation, every JR3 update in contact).
+        wt = np.zeros(6)
+        wt[:3] = self.tool_rotation().T @ np.array(c.force)
+        return wt
 
     def sensor_wrench(self) -> np.ndarray:
         """Wrench at the JR3 sensing point (``sensor_offset`` from the tool point), tool axes.

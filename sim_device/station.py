@@ -94,8 +94,8 @@ class SimulatedStation:
         lower = [j.lower for j in config.arm.joints]
         upper = [j.upper for j in config.arm.joints]
         # A joint within 1 mrad of a hard limit is reported at it (TPDO3); fixed, so computed once.
-        self._limit_low = np.array(lower) + 1e-3
-        self._limit_high = np.array(upper) - 1e-3
+        self._limit_low = [lo + 1e-3 for lo in lower]
+        self._limit_high = [hi - 1e-3 for hi in upper]
         self.nodes = [
             SimServoNode(
                 n.node_id,
@@ -198,10 +198,9 @@ class SimulatedStation:
             if self.lockstep:
                 self.advance(self.period)
             self.stats.syncs += 1
-            q, w = self.plant.q, self.plant.w
-            effort = self.plant.actuator_torque
-            at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
-            ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
+            # Python floats for the frame builders (numpy's call overhead on 6-vectors cost more than the work)
+            ql, wl, el = self.plant.q.tolist(), self.plant.w.tolist(), self.plant.hydraulics.torque_values()
+            at_limit = [a <= lo or a >= hi for a, lo, hi in zip(ql, self._limit_low, self._limit_high, strict=True)]
             for node in self.nodes:
                 node.on_sync(ql, wl, el, at_limit)
             self.jr3.on_sync()
