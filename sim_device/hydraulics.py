@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_device.float_state import FloatState
 from titan_driver.errors import ConfigError
 
 JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
@@ -176,6 +177,13 @@ def _edge(opening: float, dp: float, dp_t: float) -> tuple[float, float]:
 class HydraulicJoints:
     """Six (or n) valve-controlled actuators advanced together in fixed sub-steps of ``dt``."""
 
+    spool = FloatState()
+    """Normalised spool positions, [-1, 1] (read-only array; assign a new one to change them)."""
+    spool_rate = FloatState()
+    """Spool velocities, 1/s (read-only array)."""
+    p = FloatState()
+    """Chamber pressures, Pa: [p_A of every joint, then p_B of every joint] (read-only array)."""
+
     def __init__(self, params: Sequence[HydraulicParams], dt: float) -> None:
         if not params:
             raise ConfigError("hydraulics: at least one joint is needed")
@@ -222,10 +230,7 @@ class HydraulicJoints:
         )
         self._joint_constants = list(zip(*(a.tolist() for a in per_joint), strict=True))
         self.spool = np.zeros(n)
-        """Normalised spool positions, [-1, 1]."""
         self.spool_rate = np.zeros(n)
-        self.p = np.empty(2 * n)
-        """Chamber pressures, Pa: [p_A of every joint, then p_B of every joint]."""
         self.set_balanced_pressures(np.zeros(n))
 
     @property
@@ -243,17 +248,16 @@ class HydraulicJoints:
     def torque_values(self) -> list[float]:
         """:meth:`torque` as Python floats (the same operations), for the per-step code."""
         n = self.n
-        p = self.p.tolist()
+        p = self._p_values
         return [d * (pa - pb) for d, pa, pb in zip(self._displacement_list, p[:n], p[n:], strict=True)]
 
     def set_balanced_pressures(self, torque: np.ndarray) -> None:
         """Set chamber pressures that produce ``torque`` around half supply (a warmed-up hold)."""
         dp = np.asarray(torque, dtype=float) / self.displacement
         mid = 0.5 * (self.ps + self.pt)
-        self.p[: self.n] = np.clip(mid + 0.5 * dp, 0.0, self.p_max)
-        self.p[self.n :] = np.clip(mid - 0.5 * dp, 0.0, self.p_max)
+        self.p = np.concatenate((np.clip(mid + 0.5 * dp, 0.0, self.p_max), np.clip(mid - 0.5 * dp, 0.0, self.p_max)))
 
-    def step(self, command: np.ndarray, w: np.ndarray) -> None:
+    def step(self, command: np.ndarray | list[float], w: np.ndarray | list[float]) -> None:
         """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``.
 
         Joint by joint on Python floats: for six joints that costs about 24 us here against 42 us for the
@@ -266,9 +270,10 @@ class HydraulicJoints:
         chamber's ``p + k q / (...)`` does not see).
         """
         n = self.n
-        spool, spool_rate, p = self.spool.tolist(), self.spool_rate.tolist(), self.p.tolist()
+        spool, spool_rate, p = self._spool_values, self._spool_rate_values, self._p_values  # spool: in place
         p_new = p[:]
-        commands, speeds = np.asarray(command, dtype=float).tolist(), np.asarray(w, dtype=float).tolist()
+        commands = command if type(command) is list else np.asarray(command, dtype=float).tolist()
+        speeds = w if type(w) is list else np.asarray(w, dtype=float).tolist()
         for i, (c, wi, consts) in enumerate(zip(commands, speeds, self._joint_constants, strict=True)):
             a11, a12, a21, a22, b1, b2, cv, dpt, ps, pt, d, leak_c, k, p_max = consts
             x, v = spool[i], spool_rate[i]
@@ -305,7 +310,8 @@ class HydraulicJoints:
             pb_new = 0.0 if pb_new < 0.0 else pb_new
             p_new[i] = p_max if pa_new > p_max else pa_new
             p_new[n + i] = p_max if pb_new > p_max else pb_new
-        self.spool, self.spool_rate, self.p = np.array(spool), np.array(spool_rate), np.array(p_new)
+        self._spool_values, self._spool_rate_values, self._p_values = spool, spool_rate, p_new
+        self._spool_array = self._spool_rate_array = self._p_array = None
 
     def step_vectorised(self, command: np.ndarray, w: np.ndarray) -> None:
         """:meth:`step` on whole arrays: the reference it is tested against, and the model's clearest statement."""

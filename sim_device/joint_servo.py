@@ -28,6 +28,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from sim_device.float_state import FloatState
 from sim_device.hydraulics import HydraulicParams
 from titan_driver.errors import ConfigError
 
@@ -123,6 +124,9 @@ def default_servo_gains(params: Sequence[HydraulicParams]) -> tuple[ServoGains, 
 class JointServo:
     """The inner loops of all joints, stepped at a fixed rate."""
 
+    command = FloatState()
+    """Last valve command, [-1, 1] (read-only array)."""
+
     def __init__(
         self,
         gains: Sequence[ServoGains],
@@ -180,19 +184,25 @@ class JointServo:
         self._has_ki = bool(self._ki.any())
         self._has_kti = bool(self._kti.any())
         self.command = np.zeros(n)
-        """Last valve command, [-1, 1]."""
 
     def reset(self, tau: np.ndarray | None = None) -> None:
         """Clear the integrators; seed the pressure-feedback filter with the current torque."""
         self._int_pos = [0.0] * self.n
         self._int_tau = [0.0] * self.n
         self._tau_lp = [0.0] * self.n if tau is None else np.broadcast_to(np.asarray(tau, dtype=float), self.n).tolist()
-        self.command[:] = 0.0
+        self.command = np.zeros(self.n)
 
     def update(
         self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray | Sequence[float]
     ) -> np.ndarray:
-        """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m).
+        """One tick: valve commands for joint ``mode``s and ``setpoint``s (rad or N m)."""
+        self.update_values(mode, setpoint, q, w, tau)
+        return self.command
+
+    def update_values(
+        self, mode: np.ndarray, setpoint: np.ndarray, q: np.ndarray, w: np.ndarray, tau: np.ndarray | Sequence[float]
+    ) -> list[float]:
+        """:meth:`update`, the commands as Python floats (for the plant's per-step code).
 
         Joint by joint on Python floats, with the same IEEE operations in the same order as the former numpy form
         over all joints (``u = 0 + pos_f u_pos + trq_f u_trq``, the inactive mode's term multiplied by 0.0 as there),
@@ -214,8 +224,9 @@ class JointServo:
         if not self._any_active:
             # Dynamic pressure feedback's high-pass, tracked in hold too (so that leaving hold gives no kick).
             self._tau_lp = [lp + b * (t - lp) for lp, b, t in zip(self._tau_lp, self._hp_b_list, tau_l, strict=True)]
-            self.command = np.zeros(n)
-            return self.command
+            command = [0.0] * n
+            self._command_values, self._command_array = command, None
+            return command
         any_pos, any_trq = self._any_pos, self._any_trq
         integrate_pos, integrate_trq = any_pos and self._has_ki, any_trq and self._has_kti
         correct = self._load_correction
@@ -277,5 +288,5 @@ class JointServo:
             u = -1.0 if u < -1.0 else u
             command.append(1.0 if u > 1.0 else u)
         self._tau_lp, self._int_pos, self._int_tau = tau_lp, int_pos, int_tau
-        self.command = np.array(command)
-        return self.command
+        self._command_values, self._command_array = command, None
+        return command

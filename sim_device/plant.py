@@ -212,8 +212,8 @@ class ArmPlant:
         self._refresh_model()
         self._refresh_pose()
         self.hydraulics.set_balanced_pressures(self._g)
-        self.hydraulics.spool[:] = 0.0
-        self.hydraulics.spool_rate[:] = 0.0
+        self.hydraulics.spool = np.zeros(6)
+        self.hydraulics.spool_rate = np.zeros(6)
         self.servo.reset(self.hydraulics.torque())
         self._contact = Contact((0.0, 0.0, 0.0), self.plate.penetration(self._x_ref), 0.0)
         self._steps = 0
@@ -354,11 +354,11 @@ class ArmPlant:
         q_meas = self.q
         if cfg.joint_sensor_noise > 0:
             q_meas = q_meas + cfg.joint_sensor_noise * self._rng.standard_normal(6)
-        u = self.servo.update(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque_values())
+        u = self.servo.update_values(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque_values())
         self._substeps(u)
         self.time += self.inner_dt
 
-    def _substeps(self, u: np.ndarray) -> None:
+    def _substeps(self, u: np.ndarray | list[float]) -> None:
         """The inner step's sub-steps under valve commands ``u``: element-wise on Python floats, the products
         in numpy. The same operations in the same order as :meth:`_substeps_vectorised`, so the same numbers
         to the bit (tests/sim_device/test_plant.py), for less (one inner step 82-90 -> 67-75 us here): for
