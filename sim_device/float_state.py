@@ -30,12 +30,12 @@ class FloatState:
         array = getattr(obj, self._array, None)
         if array is None:
             array = np.array(getattr(obj, self._values), dtype=float)
-            array.flags.writeable = False
+            array.setflags(write=False)
             setattr(obj, self._array, array)
         return array
 
     def __set__(self, obj: Any, value: Any) -> None:
         array = np.array(value, dtype=float)
         setattr(obj, self._values, array.tolist())
-        array.flags.writeable = False
+        array.setflags(write=False)
         setattr(obj, self._array, array)

@@ -223,6 +223,7 @@ class ArmPlant:
         self._hinv = np.linalg.inv(h)
         self._hinv_diag = np.diag(self._hinv).copy()
         self._g = self.dynamics.gravity_torque(self.q)
+        self._hinv_diag_list, self._g_list = self._hinv_diag.tolist(), self._g.tolist()
 
     def _refresh_pose(self) -> None:
         pose, jac = self.kinematics.forward_jacobian(self.q)
@@ -366,14 +367,14 @@ class ArmPlant:
         hyd = self.hydraulics
         dt = self.sub_dt
         hinv = self._hinv
-        hdiag, g = self._hinv_diag.tolist(), self._g.tolist()
+        hdiag, g = self._hinv_diag_list, self._g_list
         visc, coul, ws2 = self._visc_list, self._coul_list, self._ws2
         lower, upper = self._lower_list, self._upper_list
         plate_on = self.config.plate.enabled
         for _ in range(self.config.substeps):
             q, w = self.q, self.w
-            hyd.step(u, w)
             ql, wl = q.tolist(), w.tolist()
+            hyd.step(u, wl)
             tau = [t - gi for t, gi in zip(hyd.torque_values(), g, strict=True)]
             damp = [v + c / math.sqrt(wi * wi + ws2) for v, c, wi in zip(visc, coul, wl, strict=True)]
             # End stops: stiff springs beyond the limits, damped while inside them. (Within them the vectorised
