@@ -199,14 +199,19 @@ class Jr3SensorModel:
             # Stage k takes stage k-1's new output as a constant input: L y+ = diag(a^n) y + e0 x.
             lower = np.eye(len(an)) - np.diag(1.0 - an[1:], -1)
             linv = np.linalg.inv(lower)
+            g_iir = float(_white_gain(a_iir, n)) if self._alpha < 1.0 else 0.0
+            g_dsp = float(_white_gain(self._dsp_a[0], n))
+            res = self._res_counts_list
             self._coef = (
                 a_iir**n,
-                float(_white_gain(a_iir, n)) if self._alpha < 1.0 else 0.0,
+                g_iir,
                 linv @ np.diag(an),
                 linv[:, :1].copy(),
                 1.0 - an[0],
-                float(_white_gain(self._dsp_a[0], n)),
+                g_dsp,
                 math.sqrt(dt),
+                [g_iir * r for r in res],  # per axis: the noise gains times the resolution
+                [g_dsp * r for r in res],
             )
             self._coef_key = key
         return self._coef
@@ -222,44 +227,53 @@ class Jr3SensorModel:
         w = np.asarray(wrench_tool_true, dtype=float)
         if w.shape != (6,) or not math.isfinite(sum(w.tolist())):
             raise ConfigError(f"JR3: wrench must be 6 finite numbers, got {wrench_tool_true!r}")
-        an_iir, g_iir, dsp_m, dsp_col, dsp_b, g_dsp, sqrt_dt = self._coefficients(dt)
+        an_iir, g_iir, dsp_m, dsp_col, dsp_b, _g_dsp, sqrt_dt, iir_noise, dsp_noise = self._coefficients(dt)
         e = self._rng.standard_normal(24).tolist()
         self.time += dt
-        # offset += ramp * dt + (walk * sqrt(dt)) * e[0:6]
-        walk = self._walk * sqrt_dt
-        offset = [o + (r * dt + walk * n) for o, r, n in zip(self._offset, self._ramp, e[0:6], strict=True)]
-        self._offset = offset
-        # signal = coupling @ (w / unit) + offset
         coupled = (self.coupling @ (w * self._inv_unit)).tolist()
-        signal = [c + o for c, o in zip(coupled, offset, strict=True)]
-        # The raw sample at the end of the interval: noise, quantisation, then the transducer's range:
-        # raw = rint((signal + sigma * e[6:12]) / res) * res, saturated where |raw| or |signal| > fs, clipped.
-        res_counts = self._res_counts_list
+        walk = self._walk * sqrt_dt
+        keep = 1.0 - an_iir
+        filtered = g_iir != 0.0
         fs = float(FULL_SCALE_COUNTS)
-        raw, clean, sat = [], [], self._sat
-        for i, (sg, sigma, n, res) in enumerate(zip(signal, self._sigma_list, e[6:12], res_counts, strict=True)):
-            r = _rint((sg + sigma * n) / res) * res
+        sat = self._sat
+        offset, raw, clean, iir, stage_in = [], [], [], [], []
+        # One pass over the axes (each on its own; one loop costs less than one per line):
+        for i, (o, ramp, c, sigma, res, y, z, g_iir_res, g_dsp_res) in enumerate(
+            zip(
+                self._offset,
+                self._ramp,
+                coupled,
+                self._sigma_list,
+                self._res_counts_list,
+                self._iir,
+                self._zero,
+                iir_noise,
+                dsp_noise,
+                strict=True,
+            )
+        ):
+            o = o + (ramp * dt + walk * e[i])  # offset += ramp * dt + (walk * sqrt(dt)) * e[0:6]
+            sg = c + o  # signal = coupling @ (w / unit) + offset
+            # The raw sample at the end of the interval: noise, quantisation, then the transducer's range:
+            # raw = rint((signal + sigma * e[6:12]) / res) * res, saturated where |raw| or |signal| > fs, clipped
+            # (min(max(x, -fs), fs) written out: two builtin calls cost more than the comparisons).
+            r = _rint((sg + sigma * e[6 + i]) / res) * res
             if abs(r) > fs or abs(sg) > fs:
                 sat[i] = True
-            # min(max(x, -fs), fs) written out (two builtin calls cost more than the comparisons)
             r = -fs if r < -fs else r
-            raw.append(fs if r > fs else r)
-            c = -fs if sg < -fs else sg
-            clean.append(fs if c > fs else c)
-        self._raw, self._clean = raw, clean
-        # Noise + quantisation act as white noise of variance res^2 on the filtered paths.
-        zero = self._zero
-        if g_iir == 0.0:
-            self._iir = [r - z for r, z in zip(raw, zero, strict=True)]
-        else:
-            # iir = an_iir * iir + (1 - an_iir) * (clean - zero) + (g_iir * res) * e[12:18]
-            keep = 1.0 - an_iir
-            self._iir = [
-                an_iir * y + keep * (c - z) + (g_iir * res) * n
-                for y, c, z, res, n in zip(self._iir, clean, zero, res_counts, e[12:18], strict=True)
-            ]
+            r = fs if r > fs else r
+            cl = -fs if sg < -fs else sg
+            cl = fs if cl > fs else cl
+            # Noise + quantisation act as white noise of variance res^2 on the filtered paths:
+            # iir = an_iir * iir + (1 - an_iir) * (clean - zero) + (g_iir * res) * e[12:18], or raw - zero unfiltered.
+            y = an_iir * y + keep * (cl - z) + g_iir_res * e[12 + i] if filtered else r - z
+            offset.append(o)
+            raw.append(r)
+            clean.append(cl)
+            iir.append(y)
+            stage_in.append(dsp_b * cl + g_dsp_res * e[18 + i])  # dsp_b * clean + (g_dsp * res) * e[18:24]
+        self._offset, self._raw, self._clean, self._iir = offset, raw, clean, iir
         # dsp = dsp_m @ dsp + dsp_col * (dsp_b * clean + (g_dsp * res) * e[18:24])
-        stage_in = [dsp_b * c + (g_dsp * res) * n for c, res, n in zip(clean, res_counts, e[18:24], strict=True)]
         self._dsp = dsp_m @ self._dsp + dsp_col * np.array(stage_in)
 
     def read(self) -> Jr3Reading:
