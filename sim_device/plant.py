@@ -219,10 +219,9 @@ class ArmPlant:
         self._steps = 0
 
     def _refresh_model(self) -> None:
-        h = self.dynamics.mass_matrix(self.q)
+        h, self._g = self.dynamics.mass_and_gravity(self.q)  # one evaluation of the closed form for both
         self._hinv = np.linalg.inv(h)
-        self._hinv_diag = np.diag(self._hinv).copy()
-        self._g = self.dynamics.gravity_torque(self.q)
+        self._hinv_diag = self._hinv.diagonal().copy()
         self._hinv_diag_list, self._g_list = self._hinv_diag.tolist(), self._g.tolist()
 
     def _refresh_pose(self) -> None:
@@ -375,19 +374,22 @@ class ArmPlant:
             q, w = self.q, self.w
             ql, wl = q.tolist(), w.tolist()
             hyd.step(u, wl)
-            tau = [t - gi for t, gi in zip(hyd.torque_values(), g, strict=True)]
-            damp = [v + c / math.sqrt(wi * wi + ws2) for v, c, wi in zip(visc, coul, wl, strict=True)]
-            # End stops: stiff springs beyond the limits, damped while inside them. (Within them the vectorised
-            # max(q - upper, 0) - max(lower - q, 0) is 0.0 - 0.0: the builtin max calls only beyond.)
-            beyond = [
-                0.0 if lo <= qi <= hi else max(qi - hi, 0.0) - max(lo - qi, 0.0)
-                for qi, lo, hi in zip(ql, lower, upper, strict=True)
-            ]
-            if any(beyond):
-                k_stop, c_stop = self._k_stop_list, self._c_stop_list
-                for i, b in enumerate(beyond):
-                    tau[i] = tau[i] - k_stop[i] * b
-                    damp[i] = damp[i] + (c_stop[i] if b != 0.0 else 0.0)
+            # Joint by joint: tau = D (p_A - p_B) - G, damp = visc + coul / sqrt(w^2 + ws^2), and the end stops:
+            # stiff springs beyond the limits, damped while inside them, i.e. with the vectorised
+            # beyond = max(q - upper, 0) - max(lower - q, 0), tau -= k_stop beyond and damp += c_stop where beyond != 0
+            # (within the limits beyond is 0.0 - 0.0, which changes neither: only beyond them is it computed).
+            tau, damp = [], []
+            for i, (t, gi, v, c, wi, qi, lo, hi) in enumerate(
+                zip(hyd.torque_values(), g, visc, coul, wl, ql, lower, upper, strict=True)
+            ):
+                t = t - gi
+                d = v + c / math.sqrt(wi * wi + ws2)
+                if not lo <= qi <= hi:
+                    b = max(qi - hi, 0.0) - max(lo - qi, 0.0)
+                    t = t - self._k_stop_list[i] * b
+                    d = d + (self._c_stop_list[i] if b != 0.0 else 0.0)
+                tau.append(t)
+                damp.append(d)
             pressing = self._plate_torque(q, w) if plate_on else None
             if pressing is not None:
                 tau = [a + b for a, b in zip(tau, pressing.tolist(), strict=True)]
