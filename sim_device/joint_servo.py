@@ -278,15 +278,19 @@ class JointServo:
                 ip = ip + ki_dt * e * (pf * (abs(u) < 1.0))
                 ip = -lim if -lim > ip else ip
                 ip = lim if lim < ip else ip
+                int_pos.append(ip)
             if integrate_trq:
                 it = it + kti_dt * et * (tf * (abs(u) < 1.0))
                 it = -lim if -lim > it else it
                 it = lim if lim < it else it
+                int_tau.append(it)
             tau_lp.append(lp)
-            int_pos.append(ip)
-            int_tau.append(it)
             u = -1.0 if u < -1.0 else u
             command.append(1.0 if u > 1.0 else u)
-        self._tau_lp, self._int_pos, self._int_tau = tau_lp, int_pos, int_tau
+        self._tau_lp = tau_lp
+        if integrate_pos:  # otherwise the integrators are as they were
+            self._int_pos = int_pos
+        if integrate_trq:
+            self._int_tau = int_tau
         self._command_values, self._command_array = command, None
         return command
