@@ -198,6 +198,8 @@ class HydraulicJoints:
 
         self.displacement = col("displacement")
         self._displacement_list = self.displacement.tolist()
+        self._torque_of: list[float] | None = None
+        self._torque: list[float] = []
         self.ps = col("supply_pressure")
         self.pt = col("tank_pressure")
         self.p_max = self.ps + col("pressure_margin")
@@ -246,10 +248,16 @@ class HydraulicJoints:
         return self.displacement * (self.p[: self.n] - self.p[self.n :])
 
     def torque_values(self) -> list[float]:
-        """:meth:`torque` as Python floats (the same operations), for the per-step code."""
-        n = self.n
+        """:meth:`torque` as Python floats (the same operations), for the per-step code: do not modify the list.
+
+        Kept until the pressures change (a new list at every step and assignment): the plant reads it after a
+        sub-step and again for the next step's joint loops, the station at a SYNC."""
         p = self._p_values
-        return [d * (pa - pb) for d, pa, pb in zip(self._displacement_list, p[:n], p[n:], strict=True)]
+        if self._torque_of is not p:
+            n = self.n
+            self._torque = [d * (pa - pb) for d, pa, pb in zip(self._displacement_list, p[:n], p[n:], strict=True)]
+            self._torque_of = p
+        return self._torque
 
     def set_balanced_pressures(self, torque: np.ndarray) -> None:
         """Set chamber pressures that produce ``torque`` around half supply (a warmed-up hold)."""

@@ -220,7 +220,8 @@ class JointServo:
             self._any_trq = any(self._trq_f)
             self._any_active = self._any_pos or self._any_trq
         self._mode_ref = mode
-        tau_l = tau.tolist() if isinstance(tau, np.ndarray) else [float(t) for t in tau]
+        # a list is read as it is (the plant's torques, only read here)
+        tau_l = tau.tolist() if isinstance(tau, np.ndarray) else tau if type(tau) is list else [float(t) for t in tau]
         if not self._any_active:
             # Dynamic pressure feedback's high-pass, tracked in hold too (so that leaving hold gives no kick).
             self._tau_lp = [lp + b * (t - lp) for lp, b, t in zip(self._tau_lp, self._hp_b_list, tau_l, strict=True)]
