@@ -280,8 +280,7 @@ class Jr3SensorModel:
         """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
         fs = FULL_SCALE_COUNTS
         # round() is numpy's rint (halves to even) on Python floats: read at every SYNC, numpy costs 4x more here
-        rounded = [round(v) for v in self._iir]
-        counts = tuple(-fs if c < -fs else fs if c > fs else c for c in rounded)  # min(max(c, -fs), fs)
+        counts = tuple([-fs if c < -fs else fs if c > fs else c for c in map(round, self._iir)])  # min(max(c, -fs), fs)
         sat = tuple(self._sat)
         self._sat = [False] * 6
         self._counter = (self._counter + 1) & 0xFFFF
