@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sim_device.float_state import FloatState
 from titan_driver.errors import ConfigError
 
 JOINT_NAMES = ("waist_yaw", "shoulder_pitch", "elbow_pitch", "wrist_pitch", "wrist_yaw", "wrist_rotate")
@@ -176,6 +177,13 @@ def _edge(opening: float, dp: float, dp_t: float) -> tuple[float, float]:
 class HydraulicJoints:
     """Six (or n) valve-controlled actuators advanced together in fixed sub-steps of ``dt``."""
 
+    spool = FloatState()
+    """Normalised spool positions, [-1, 1] (read-only array; assign a new one to change them)."""
+    spool_rate = FloatState()
+    """Spool velocities, 1/s (read-only array)."""
+    p = FloatState()
+    """Chamber pressures, Pa: [p_A of every joint, then p_B of every joint] (read-only array)."""
+
     def __init__(self, params: Sequence[HydraulicParams], dt: float) -> None:
         if not params:
             raise ConfigError("hydraulics: at least one joint is needed")
@@ -189,6 +197,9 @@ class HydraulicJoints:
             return np.array([getattr(p, field) for p in self.params], dtype=float)
 
         self.displacement = col("displacement")
+        self._displacement_list = self.displacement.tolist()
+        self._torque_of: list[float] | None = None
+        self._torque: list[float] = []
         self.ps = col("supply_pressure")
         self.pt = col("tank_pressure")
         self.p_max = self.ps + col("pressure_margin")
@@ -221,10 +232,7 @@ class HydraulicJoints:
         )
         self._joint_constants = list(zip(*(a.tolist() for a in per_joint), strict=True))
         self.spool = np.zeros(n)
-        """Normalised spool positions, [-1, 1]."""
         self.spool_rate = np.zeros(n)
-        self.p = np.empty(2 * n)
-        """Chamber pressures, Pa: [p_A of every joint, then p_B of every joint]."""
         self.set_balanced_pressures(np.zeros(n))
 
     @property
@@ -239,25 +247,41 @@ class HydraulicJoints:
         """Actuator torque D * (p_A - p_B) of every joint, N m."""
         return self.displacement * (self.p[: self.n] - self.p[self.n :])
 
+    def torque_values(self) -> list[float]:
+        """:meth:`torque` as Python floats (the same operations), for the per-step code: do not modify the list.
+
+        Kept until the pressures change (a new list at every step and assignment): the plant reads it after a
+        sub-step and again for the next step's joint loops, the station at a SYNC."""
+        p = self._p_values
+        if self._torque_of is not p:
+            n = self.n
+            self._torque = [d * (pa - pb) for d, pa, pb in zip(self._displacement_list, p[:n], p[n:], strict=True)]
+            self._torque_of = p
+        return self._torque
+
     def set_balanced_pressures(self, torque: np.ndarray) -> None:
         """Set chamber pressures that produce ``torque`` around half supply (a warmed-up hold)."""
         dp = np.asarray(torque, dtype=float) / self.displacement
         mid = 0.5 * (self.ps + self.pt)
-        self.p[: self.n] = np.clip(mid + 0.5 * dp, 0.0, self.p_max)
-        self.p[self.n :] = np.clip(mid - 0.5 * dp, 0.0, self.p_max)
+        self.p = np.concatenate((np.clip(mid + 0.5 * dp, 0.0, self.p_max), np.clip(mid - 0.5 * dp, 0.0, self.p_max)))
 
-    def step(self, command: np.ndarray, w: np.ndarray) -> None:
+    def step(self, command: np.ndarray | list[float], w: np.ndarray | list[float]) -> None:
         """Advance valves and chambers one sub-step under spool ``command`` at joint speeds ``w``.
 
         Joint by joint on Python floats: for six joints that costs about 24 us here against 42 us for the
         ~50 numpy calls of :meth:`step_vectorised`, with the same IEEE operations in the same order, so the same
         numbers to the bit (``tests/sim_device/test_hydraulics.py`` checks that). The simulator runs
         this a thousand times per simulated second.
+
+        Only the two metering edges the spool opens are evaluated: a closed edge's flow is a zero and its slope
+        +0.0, so leaving them out of the sums changes no pressure (at most the sign of a zero flow, which a
+        chamber's ``p + k q / (...)`` does not see).
         """
         n = self.n
-        spool, spool_rate, p = self.spool.tolist(), self.spool_rate.tolist(), self.p.tolist()
+        spool, spool_rate, p = self._spool_values, self._spool_rate_values, self._p_values  # spool: in place
         p_new = p[:]
-        commands, speeds = np.asarray(command, dtype=float).tolist(), np.asarray(w, dtype=float).tolist()
+        commands = command if type(command) is list else np.asarray(command, dtype=float).tolist()
+        speeds = w if type(w) is list else np.asarray(w, dtype=float).tolist()
         for i, (c, wi, consts) in enumerate(zip(commands, speeds, self._joint_constants, strict=True)):
             a11, a12, a21, a22, b1, b2, cv, dpt, ps, pt, d, leak_c, k, p_max = consts
             x, v = spool[i], spool_rate[i]
@@ -268,24 +292,34 @@ class HydraulicJoints:
             elif x_new < -1.0:
                 x_new, v_new = -1.0, 0.0
             spool[i], spool_rate[i] = x_new, v_new
-            # Metering edges: for x > 0, P->A and B->T open; for x < 0, P->B and A->T.
-            so_a = x_new if x_new > 0.0 else 0.0
-            so_b = -x_new if -x_new > 0.0 else 0.0
             pa, pb = p[i], p[n + i]
-            f_pa, s_pa = _edge(so_a * cv, ps - pa, dpt)
-            f_pb, s_pb = _edge(so_b * cv, ps - pb, dpt)
-            f_at, s_at = _edge((so_a - x_new) * cv, pa - pt, dpt)
-            f_bt, s_bt = _edge((so_b + x_new) * cv, pb - pt, dpt)
             # Actuator flow and cross-port leakage: chamber A loses D w, B gains it.
             leak = leak_c * (pa - pb)
-            q_a = f_pa - f_at + wi * -d - leak
-            q_b = f_pb - f_bt + wi * d + leak
-            # Linearly implicit Euler on each chamber's own pressure (slope is -dQ/dp >= 0).
-            pa_new = pa + k * q_a / (1.0 + k * (s_pa + s_at + leak_c))
-            pb_new = pb + k * q_b / (1.0 + k * (s_pb + s_bt + leak_c))
-            p_new[i] = min(max(pa_new, 0.0), p_max)
-            p_new[n + i] = min(max(pb_new, 0.0), p_max)
-        self.spool, self.spool_rate, self.p = np.array(spool), np.array(spool_rate), np.array(p_new)
+            # Metering edges: for x > 0, P->A and B->T open; for x < 0, P->B and A->T. Each chamber's flow and its
+            # slope -dQ/dp >= 0 (for the linearly implicit Euler on its own pressure).
+            if x_new > 0.0:
+                f_a, s_a = _edge(x_new * cv, ps - pa, dpt)  # P->A
+                f_b, s_b = _edge(x_new * cv, pb - pt, dpt)  # B->T
+                q_a = f_a + wi * -d - leak
+                q_b = -f_b + wi * d + leak
+            elif x_new < 0.0:
+                f_b, s_b = _edge(-x_new * cv, ps - pb, dpt)  # P->B
+                f_a, s_a = _edge(-x_new * cv, pa - pt, dpt)  # A->T
+                q_a = -f_a + wi * -d - leak
+                q_b = f_b + wi * d + leak
+            else:
+                s_a = s_b = 0.0
+                q_a = wi * -d - leak
+                q_b = wi * d + leak
+            pa_new = pa + k * q_a / (1.0 + k * (s_a + leak_c))
+            pb_new = pb + k * q_b / (1.0 + k * (s_b + leak_c))
+            # The clamps min(max(p, 0), p_max), written out: two builtin calls cost more than the comparisons.
+            pa_new = 0.0 if pa_new < 0.0 else pa_new
+            pb_new = 0.0 if pb_new < 0.0 else pb_new
+            p_new[i] = p_max if pa_new > p_max else pa_new
+            p_new[n + i] = p_max if pb_new > p_max else pb_new
+        self._spool_values, self._spool_rate_values, self._p_values = spool, spool_rate, p_new
+        self._spool_array = self._spool_rate_array = self._p_array = None
 
     def step_vectorised(self, command: np.ndarray, w: np.ndarray) -> None:
         """:meth:`step` on whole arrays: the reference it is tested against, and the model's clearest statement."""

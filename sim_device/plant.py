@@ -195,6 +195,8 @@ class ArmPlant:
         self._k_stop_list, self._c_stop_list = self._k_stop.tolist(), self._c_stop.tolist()
         self._sensor_offset = np.asarray(cfg.sensor_offset, dtype=float)
         self._has_sensor_offset = bool(np.any(self._sensor_offset != 0.0))
+        self._rotation_at: tuple[bytes, np.ndarray] | None = None
+        self._sensor_wrench_at: tuple[Contact, bytes, np.ndarray] | None = None
         self.time = 0.0
         self._steps = 0
         self._debt = 0.0
@@ -210,17 +212,17 @@ class ArmPlant:
         self._refresh_model()
         self._refresh_pose()
         self.hydraulics.set_balanced_pressures(self._g)
-        self.hydraulics.spool[:] = 0.0
-        self.hydraulics.spool_rate[:] = 0.0
+        self.hydraulics.spool = np.zeros(6)
+        self.hydraulics.spool_rate = np.zeros(6)
         self.servo.reset(self.hydraulics.torque())
         self._contact = Contact((0.0, 0.0, 0.0), self.plate.penetration(self._x_ref), 0.0)
         self._steps = 0
 
     def _refresh_model(self) -> None:
-        h = self.dynamics.mass_matrix(self.q)
+        h, self._g = self.dynamics.mass_and_gravity(self.q)  # one evaluation of the closed form for both
         self._hinv = np.linalg.inv(h)
-        self._hinv_diag = np.diag(self._hinv).copy()
-        self._g = self.dynamics.gravity_torque(self.q)
+        self._hinv_diag = self._hinv.diagonal().copy()
+        self._hinv_diag_list, self._g_list = self._hinv_diag.tolist(), self._g.tolist()
 
     def _refresh_pose(self) -> None:
         pose, jac = self.kinematics.forward_jacobian(self.q)
@@ -230,6 +232,7 @@ class ArmPlant:
         self._jvt = np.ascontiguousarray(jac[:3].T)
         self._x_ref = pose.position
         self._q_ref = self.q.copy()
+        self._q_ref_list = self._q_ref.tolist()
 
     @property
     def actuator_torque(self) -> np.ndarray:
@@ -273,31 +276,51 @@ class ArmPlant:
         """Wrench the plate applies on the tool at the tool point, base frame [F; M]."""
         return np.array(self._contact.wrench)
 
+    def tool_rotation(self) -> np.ndarray:
+        """Base<-tool rotation at the current q (exact), kept until q changes: do not modify it.
+
+        The station reads it for the tool's weight and the contact wrench in tool axes at every JR3 update
+        and SYNC, on the same q; one forward kinematics serves them all."""
+        key = self.q.tobytes()
+        if self._rotation_at is None or self._rotation_at[0] != key:
+            self._rotation_at = (key, self.kinematics.forward(self.q).rotation)
+        return self._rotation_at[1]
+
     @property
     def contact_wrench_tool(self) -> np.ndarray:
         """The same wrench in tool axes (what a sensor at the tool point reads)."""
         c = self._contact
         if c.normal_force == 0.0:
             return np.zeros(6)
-        rt = self.kinematics.forward(self.q).rotation.T
-        wb = c.wrench
-        return np.concatenate((rt @ wb[:3], rt @ wb[3:]))
+        # The moments of the point contact are zero at the tool point, and R^T 0 is +0.0 exactly: only the force
+        # is turned (one matrix product, not two and a concatenation, every JR3 update in contact).
+        wt = np.zeros(6)
+        wt[:3] = self.tool_rotation().T @ np.array(c.force)
+        return wt
 
     def sensor_wrench(self) -> np.ndarray:
         """Wrench at the JR3 sensing point (``sensor_offset`` from the tool point), tool axes.
 
-        Called every inner step by the station, so it avoids numpy's slow ``cross``.
+        Read at every JR3 update and again at the SYNC on the same state, so the last one is kept (per
+        contact and q; a fresh copy is returned). Avoids numpy's slow ``cross``.
         """
+        c = self._contact
+        if c.normal_force == 0.0:
+            return np.zeros(6)
+        key = self.q.tobytes()
+        kept = self._sensor_wrench_at
+        if kept is not None and kept[0] is c and kept[1] == key:
+            return kept[2].copy()
         wt = self.contact_wrench_tool
-        if not self._has_sensor_offset or self._contact.normal_force == 0.0:
-            return wt
-        # Moment about the sensor point: M + (p_tool - p_sensor) x F, with p_tool - p_sensor = -offset.
-        rx, ry, rz = (-self._sensor_offset).tolist()
-        fx, fy, fz = wt[:3].tolist()
-        wt[3] += ry * fz - rz * fy
-        wt[4] += rz * fx - rx * fz
-        wt[5] += rx * fy - ry * fx
-        return wt
+        if self._has_sensor_offset:
+            # Moment about the sensor point: M + (p_tool - p_sensor) x F, with p_tool - p_sensor = -offset.
+            rx, ry, rz = (-self._sensor_offset).tolist()
+            fx, fy, fz = wt[:3].tolist()
+            wt[3] += ry * fz - rz * fy
+            wt[4] += rz * fx - rx * fz
+            wt[5] += rx * fy - ry * fx
+        self._sensor_wrench_at = (c, key, wt)
+        return wt.copy()
 
     # -- stepping ----------------------------------------------------------------------------------
 
@@ -313,7 +336,8 @@ class ArmPlant:
             self.commands = commands
         self._debt += duration
         n = int(self._debt / self.inner_dt + 1e-9)
-        self._debt = max(0.0, self._debt - n * self.inner_dt)
+        debt = self._debt - n * self.inner_dt
+        self._debt = debt if debt > 0.0 else 0.0  # max(0.0, debt), without the builtin call
         for _ in range(n):
             self._inner_step()
         return n
@@ -323,18 +347,18 @@ class ArmPlant:
         if self._steps % cfg.model_update_every == 0:
             self._refresh_model()
             self._refresh_pose()
-        elif np.abs(self.q - self._q_ref).max() > POSE_RELINEARISE:
+        elif any(abs(a - b) > POSE_RELINEARISE for a, b in zip(self.q.tolist(), self._q_ref_list, strict=True)):
             self._refresh_pose()
         self._steps += 1
         hyd = self.hydraulics
         q_meas = self.q
         if cfg.joint_sensor_noise > 0:
             q_meas = q_meas + cfg.joint_sensor_noise * self._rng.standard_normal(6)
-        u = self.servo.update(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque())
+        u = self.servo.update_values(self.commands.mode, self.commands.setpoint, q_meas, self.w, hyd.torque_values())
         self._substeps(u)
         self.time += self.inner_dt
 
-    def _substeps(self, u: np.ndarray) -> None:
+    def _substeps(self, u: np.ndarray | list[float]) -> None:
         """The inner step's sub-steps under valve commands ``u``: element-wise on Python floats, the products
         in numpy. The same operations in the same order as :meth:`_substeps_vectorised`, so the same numbers
         to the bit (tests/sim_device/test_plant.py), for less (one inner step 82-90 -> 67-75 us here): for
@@ -342,23 +366,30 @@ class ArmPlant:
         hyd = self.hydraulics
         dt = self.sub_dt
         hinv = self._hinv
-        hdiag, g = self._hinv_diag.tolist(), self._g.tolist()
+        hdiag, g = self._hinv_diag_list, self._g_list
         visc, coul, ws2 = self._visc_list, self._coul_list, self._ws2
         lower, upper = self._lower_list, self._upper_list
         plate_on = self.config.plate.enabled
         for _ in range(self.config.substeps):
             q, w = self.q, self.w
-            hyd.step(u, w)
             ql, wl = q.tolist(), w.tolist()
-            tau = [t - gi for t, gi in zip(hyd.torque().tolist(), g, strict=True)]
-            damp = [v + c / math.sqrt(wi * wi + ws2) for v, c, wi in zip(visc, coul, wl, strict=True)]
-            # End stops: stiff springs beyond the limits, damped while inside them.
-            beyond = [max(qi - hi, 0.0) - max(lo - qi, 0.0) for qi, lo, hi in zip(ql, lower, upper, strict=True)]
-            if any(beyond):
-                k_stop, c_stop = self._k_stop_list, self._c_stop_list
-                for i, b in enumerate(beyond):
-                    tau[i] = tau[i] - k_stop[i] * b
-                    damp[i] = damp[i] + (c_stop[i] if b != 0.0 else 0.0)
+            hyd.step(u, wl)
+            # Joint by joint: tau = D (p_A - p_B) - G, damp = visc + coul / sqrt(w^2 + ws^2), and the end stops:
+            # stiff springs beyond the limits, damped while inside them, i.e. with the vectorised
+            # beyond = max(q - upper, 0) - max(lower - q, 0), tau -= k_stop beyond and damp += c_stop where beyond != 0
+            # (within the limits beyond is 0.0 - 0.0, which changes neither: only beyond them is it computed).
+            tau, damp = [], []
+            for i, (t, gi, v, c, wi, qi, lo, hi) in enumerate(
+                zip(hyd.torque_values(), g, visc, coul, wl, ql, lower, upper, strict=True)
+            ):
+                t = t - gi
+                d = v + c / math.sqrt(wi * wi + ws2)
+                if not lo <= qi <= hi:
+                    b = max(qi - hi, 0.0) - max(lo - qi, 0.0)
+                    t = t - self._k_stop_list[i] * b
+                    d = d + (self._c_stop_list[i] if b != 0.0 else 0.0)
+                tau.append(t)
+                damp.append(d)
             pressing = self._plate_torque(q, w) if plate_on else None
             if pressing is not None:
                 tau = [a + b for a, b in zip(tau, pressing.tolist(), strict=True)]

@@ -94,8 +94,8 @@ class SimulatedStation:
         lower = [j.lower for j in config.arm.joints]
         upper = [j.upper for j in config.arm.joints]
         # A joint within 1 mrad of a hard limit is reported at it (TPDO3); fixed, so computed once.
-        self._limit_low = np.array(lower) + 1e-3
-        self._limit_high = np.array(upper) - 1e-3
+        self._limit_low = [lo + 1e-3 for lo in lower]
+        self._limit_high = [hi - 1e-3 for hi in upper]
         self.nodes = [
             SimServoNode(
                 n.node_id,
@@ -168,7 +168,8 @@ class SimulatedStation:
         """Advance the physics (and the JR3's electronics) by ``duration`` in inner-rate chunks."""
         commands = self._commands()
         chunk = self.plant.inner_dt
-        steps = max(1, round(duration / chunk))
+        steps = round(duration / chunk)
+        steps = steps if steps > 1 else 1  # max(1, steps), without the builtin call
         # The JR3's electronics see the wrench every JR3_EVERY inner steps (250 Hz at 1 kHz), well
         # above its 31 Hz filter; its model integrates the 8 kHz internal sampling exactly over dt. In real
         # time that is after every chunk, so that a SYNC's reply never waits for the sensor model: run only
@@ -176,11 +177,11 @@ class SimulatedStation:
         # feedback p99 at 1 kHz from 0.27-0.28 ms to 0.54-0.83 ms (two interleaved pairs of 20-s runs).
         done = 0
         while done < steps:
-            n = min(JR3_EVERY, steps - done)
+            n = steps - done if steps - done < JR3_EVERY else JR3_EVERY
             self.plant.advance(n * chunk, commands)
             wrench = self.plant.sensor_wrench()
             if self.tool.mass:
-                wrench = wrench + self.tool.wrench(self.plant.tool_pose().rotation)
+                wrench = wrench + self.tool.wrench(self.plant.tool_rotation())
             self.sensor.update(n * chunk, wrench)
             done += n
         self.time += steps * chunk
@@ -197,10 +198,9 @@ class SimulatedStation:
             if self.lockstep:
                 self.advance(self.period)
             self.stats.syncs += 1
-            q, w = self.plant.q, self.plant.w
-            effort = self.plant.actuator_torque
-            at_limit = ((q <= self._limit_low) | (q >= self._limit_high)).tolist()
-            ql, wl, el = q.tolist(), w.tolist(), effort.tolist()
+            # Python floats for the frame builders (numpy's call overhead on 6-vectors cost more than the work)
+            ql, wl, el = self.plant.q.tolist(), self.plant.w.tolist(), self.plant.hydraulics.torque_values()
+            at_limit = [a <= lo or a >= hi for a, lo, hi in zip(ql, self._limit_low, self._limit_high, strict=True)]
             for node in self.nodes:
                 node.on_sync(ql, wl, el, at_limit)
             self.jr3.on_sync()
