@@ -98,3 +98,21 @@ def test_command_time_is_the_last_accepted_command_and_a_rejected_one_leaves_it(
     assert rc.command_time == 1.5
     rc.reset()
     assert rc.command_time == -np.inf
+
+
+def test_the_frozen_dofs_and_bounds_change_only_through_their_methods():
+    """The per-cycle step reads its own copies of them: a write into the arrays it would not see fails loudly."""
+    rc = RateCommand([0.1] * 6, 0.02)
+    with pytest.raises(ValueError, match="read-only"):
+        rc.frozen[2] = True
+    with pytest.raises(ValueError, match="read-only"):
+        rc.upper[2] = 0.0
+    rc.command(0.0, [0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
+    rc.freeze("Z")
+    assert rc.frozen.tolist() == [False, False, True, False, False, False]
+    z0 = rc.step(0.02).position[2]
+    assert rc.step(0.04).position[2] == z0  # frozen: held
+    rc.release("Z")
+    rc.set_bounds("Z", -1.0, z0)
+    assert rc.upper[2] == z0
+    assert rc.step(0.06).position[2] <= z0  # the bound the step sees

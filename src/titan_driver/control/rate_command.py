@@ -70,13 +70,12 @@ class RateCommand:
         self._max_rate = self.max_rate.tolist()  # the per-command check on floats
         self._rate = [0.0] * N_DOF  # the accepted command (floats: the per-cycle step computes on them)
         self._t_cmd = -math.inf
-        self.frozen = np.zeros(N_DOF, dtype=bool)
-        self.lower = np.full(N_DOF, -math.inf)
-        self.upper = np.full(N_DOF, math.inf)
         # The three as Python lists for the per-cycle step, kept equal by their only writers (freeze, release,
-        # set_bounds), which are rare: converting them every cycle cost more than keeping them.
-        self._frozen = self.frozen.tolist()
-        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
+        # set_bounds), which are rare: converting them every cycle cost more than keeping them. The arrays are
+        # read-only, so that a write past those methods (which the step would not see) fails loudly.
+        self._frozen = [False] * N_DOF
+        self._lower, self._upper = [-math.inf] * N_DOF, [math.inf] * N_DOF
+        self._publish()
         self._traj = VirtualTrajectory(np.zeros(N_DOF), np.zeros(N_DOF), np.zeros(N_DOF))
         self.expired = True
         self.reset(initial_position)
@@ -122,30 +121,37 @@ class RateCommand:
         self._rate = values
         self._t_cmd = float(t)
 
+    def _publish(self) -> None:
+        """``frozen``, ``lower`` and ``upper``: read-only arrays of the lists the per-cycle step reads."""
+        self.frozen = np.array(self._frozen, dtype=bool)
+        self.lower = np.array(self._lower, dtype=float)
+        self.upper = np.array(self._upper, dtype=float)
+        for array in (self.frozen, self.lower, self.upper):
+            array.setflags(write=False)
+
     def freeze(self, dof: int | str | None = None) -> None:
         """Force the rate of one DOF (or all) to zero and hold its ``x_v`` until :meth:`release`."""
-        if dof is None:
-            self.frozen[:] = True
-        else:
-            self.frozen[dof_index(dof)] = True
-        self._frozen = self.frozen.tolist()
+        self._set_frozen(dof, True)
         self._traj.velocity[self.frozen] = 0.0  # hold x_v from now: no half-step of the old rate
 
     def release(self, dof: int | str | None = None) -> None:
+        self._set_frozen(dof, False)
+
+    def _set_frozen(self, dof: int | str | None, frozen: bool) -> None:
         if dof is None:
-            self.frozen[:] = False
+            self._frozen = [frozen] * N_DOF
         else:
-            self.frozen[dof_index(dof)] = False
-        self._frozen = self.frozen.tolist()
+            self._frozen[dof_index(dof)] = frozen
+        self._publish()
 
     def set_bounds(self, dof: int | str, lower: float = -math.inf, upper: float = math.inf) -> None:
         """Keep ``x_v`` of a DOF within [lower, upper]; integration stops at a bound (no wind-up)."""
         i = dof_index(dof)
         if math.isnan(lower) or math.isnan(upper) or lower > upper:
             raise ConfigError(f"bounds of DOF {CARTESIAN_DOFS[i]} must satisfy lower <= upper, got {lower}, {upper}")
-        self.lower[i] = lower
-        self.upper[i] = upper
-        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
+        self._lower[i] = float(lower)
+        self._upper[i] = float(upper)
+        self._publish()
 
     def step(self, t: float) -> VirtualTrajectory:
         """Advance ``x_v`` one period at time ``t``; the returned arrays are reused by the next call."""
