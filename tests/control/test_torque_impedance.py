@@ -229,3 +229,15 @@ def test_after_the_contact_ends_the_contact_force_loop_gives_exactly_nothing():
     for _ in range(2 * round(contact.release_time / T)):  # lifted off: no wrench, at the reference
         c.step(z, z, z, np.eye(6), z, z, z, z)
     np.testing.assert_array_equal(c.contact_force, np.zeros(6))  # what enters the torque as J^T (beta w - f_c)
+
+
+def test_the_torque_limits_and_contact_thresholds_are_fixed_for_the_controllers_life():
+    """The per-cycle law clips with float copies of them: a later write into the arrays fails loudly."""
+    c = _controller()
+    with pytest.raises(ValueError, match="read-only"):
+        c.torque_limits[2] = 1e9
+    with pytest.raises(ValueError, match="read-only"):
+        c._tirt.detector.enter[2] = 0.0
+    z = np.zeros(6)
+    cmd = c.step(z, np.array([0, 0, 1.0, 0, 0, 0]), z, np.eye(6), z, z, z, z)  # 1 m off: far over the limit
+    assert abs(cmd.torque[2]) == LIMITS[2] and cmd.saturated[2]

@@ -73,6 +73,8 @@ class ContactDetector:
             raise ConfigError(f"contact exit hold time must be >= 0 s, got {exit_hold!r}")
         self._hold_steps = round(exit_hold / period)
         self._enter, self._exit = self.enter.tolist(), self.exit.tolist()  # the per-cycle update's floats
+        self.enter.setflags(write=False)  # fixed for the detector's life (the update reads the floats above)
+        self.exit.setflags(write=False)
         self.in_contact = np.zeros(N_DOF, dtype=bool)
         self._quiet = [0] * N_DOF  # consecutive quiet samples in contact, per DOF
 

@@ -205,6 +205,7 @@ class TorqueImpedanceController:
         for i, v in enumerate(lim):
             if v <= 0.0:
                 raise ConfigError(f"joint torque limit of {JOINT_NAMES[i]} must be > 0 N m, got {v}")
+        lim.setflags(write=False)  # fixed for the controller's life: the per-cycle clip reads its floats (below)
         self.torque_limits = lim
         self.gains = gains if gains is not None else TrackingGains.from_bandwidth()
         self.contact = contact if contact is not None else ContactGains.uniform()
