@@ -107,6 +107,8 @@ def test_the_frozen_dofs_and_bounds_change_only_through_their_methods():
         rc.frozen[2] = True
     with pytest.raises(ValueError, match="read-only"):
         rc.upper[2] = 0.0
+    with pytest.raises(ValueError, match="read-only"):
+        rc.max_rate[2] = 10.0  # the rate limit: the per-command check reads its own floats
     rc.command(0.0, [0.0, 0.0, 0.05, 0.0, 0.0, 0.0])
     rc.freeze("Z")
     assert rc.frozen.tolist() == [False, False, True, False, False, False]

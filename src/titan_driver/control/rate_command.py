@@ -68,6 +68,7 @@ class RateCommand:
             if self.max_accel is not None and self.max_accel[i] == 0.0:
                 raise ConfigError(f"maximum acceleration of DOF {CARTESIAN_DOFS[i]} must be > 0")
         self._max_rate = self.max_rate.tolist()  # the per-command check on floats
+        self.max_rate.setflags(write=False)  # fixed for the command's life: the check reads the floats above
         self._rate = [0.0] * N_DOF  # the accepted command (floats: the per-cycle step computes on them)
         self._t_cmd = -math.inf
         # The three as Python lists for the per-cycle step, kept equal by their only writers (freeze, release,
