@@ -20,7 +20,8 @@ are full: 3 x int16 + a 16-bit frame counter), so the data get the checks that f
   dropped as IMPLAUSIBLE, so a single bogus sample, e.g. 4000 N on Z, never reaches the controller,
   while a genuine step arrives one sample late;
 * full scales: those in the board's acknowledge must match the configured ones (0.5 %), else
-  ``fault_reason`` is set and the client never becomes ready;
+  ``fault_reason`` is set and the handshake waits (asking again) for an acknowledge that matches; one that
+  completes clears the fault (the one before was garbage), a board whose scales differ never becomes ready;
 * re-zeroing (start-up after a boot-up, or the operator's) only when the driver's ``zero_allowed()``
   says so (not in contact): otherwise the start-up ends without zeroing ("jr3_ready" with zeroed False).
 
@@ -198,12 +199,8 @@ class Jr3Client:
             if now < self._settle_until:
                 return
             if not self.zero_allowed():  # keep the offsets: the tool may be in contact
-                self.phase = Jr3Phase.RUNNING
                 self._waiting_since = None
-                self.initialisations += 1
-                self._on_event(
-                    "jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations, "zeroed": False}
-                )
+                self._started({"zeroed": False})
                 return
             self.phase = Jr3Phase.ZERO
         if self._waiting_since is not None:
@@ -260,10 +257,23 @@ class Jr3Client:
             self.phase = Jr3Phase.SETTLE
             self._settle_until = self.clock.now() + self.zero_delay
         elif phase == Jr3Phase.ZERO:
-            self.phase = Jr3Phase.RUNNING
-            self.initialisations += 1
-            self._on_event("jr3_ready", {"node": self.frames.node_id, "initialisations": self.initialisations})
+            self._started({})
         self.step()  # send the next command at once (lockstep: no SYNC needed between them)
+
+    def _started(self, extra: dict[str, object]) -> None:
+        """The start-up handshake is complete, both full scales matched in it.
+
+        A full-scale fault latched by an earlier acknowledge (garbage or a forgery on the unprotected acknowledge
+        ID, seen in a flood) is cleared: the board itself has just answered with the configured scales. A board
+        whose scales really differ never gets here. The driver keeps the arm FROZEN until the operator releases.
+        """
+        self.phase = Jr3Phase.RUNNING
+        self.initialisations += 1
+        node = self.frames.node_id
+        if self.fault_reason is not None:
+            self._on_event("jr3_fault_cleared", {"node": node, "reason": self.fault_reason})
+            self.fault_reason = None
+        self._on_event("jr3_ready", {"node": node, "initialisations": self.initialisations, **extra})
 
     def _scales_match(
         self,

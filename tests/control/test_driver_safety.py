@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from jr3.protocol import Jr3Frames
+from jr3.protocol import Jr3Frames, Jr3State
 from tests.control.driver_harness import Rig, kinds, rig
 from titan_driver.config import load_config
 from titan_driver.control.driver import Mode
@@ -565,3 +565,38 @@ def test_status_counts_rejected_frames_by_check() -> None:
         assert d.status()["bus"]["frames_received"] >= taken + 3 + 3 * len(d.nodes)
         assert d.status()["bus"]["rejected_in_a_row"][str(node.node_id)] == 0  # genuine frames in between
         assert d.mode == Mode.HOLD
+
+
+def test_a_garbled_jr3_full_scale_acknowledge_freezes_and_only_the_operators_release_moves_again() -> None:
+    """Garbage on the JR3's unprotected acknowledge ID during its handshake (seen in the HIL flood): the wrong
+    full scales freeze the arm; once the board has answered with the configured ones, the fault is cleared, the
+    arm stays FROZEN, and the operator's release holds (it used to be frozen again at once, forever)."""
+    with rig() as r:
+        d = r.driver
+        board = r.sim.jr3
+        answer = board.on_command
+        forged: list[bool] = []
+
+        def garbled_first(can_id: int, data: bytes, now: float) -> None:
+            if can_id == board.frames.id(Jr3Op.GET_MOMENT_SCALES) and not forged:
+                forged.append(True)
+                r.tap.send(*board.frames.ack(Jr3State.READY, (4448, 4448, 17793)))  # before the board's answer
+            answer(can_id, data, now)
+
+        board.on_command = garbled_first  # type: ignore[method-assign]
+
+        def reboot() -> None:
+            r.sim.after_sync = None
+            board.boot()
+
+        r.sim.after_sync = reboot  # the board restarts its handshake (as a boot-up frame on the bus would)
+        r.until(lambda d: d.mode == Mode.FROZEN, 50)
+        assert forged and "JR3 moment full scales 444.8, 444.8, 1779.3 N m differ" in d.events[-1].info["reason"]
+        r.until(lambda d: d.jr3.ready and d.jr3.fault_reason is None, 100)
+        assert "jr3_fault_cleared" in kinds(d)
+        r.cycles(10)
+        assert d.mode == Mode.FROZEN  # cleared, but nothing moves until the operator says so
+        d.release()
+        r.cycles(20)
+        assert d.mode == Mode.HOLD
+        assert_hold_on_wire(r, d.q_command, enabled=True)

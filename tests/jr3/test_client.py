@@ -397,3 +397,30 @@ def test_operator_zero_and_filter(rig: Rig) -> None:
     assert rig.ops()[n:] == [Jr3Op.SET_FILTER, Jr3Op.ZERO_OFFSETS]
     assert rig.sensor.cutoff_hz == pytest.approx(7.81)
     assert rig.client.ready  # unsolicited acknowledges do not disturb the running client
+
+
+def test_a_garbled_full_scale_acknowledge_is_a_fault_until_the_board_answers_with_the_configured_scales(
+    rig: Rig,
+) -> None:
+    """Seen in the HIL flood: a random frame on the acknowledge ID taken as the moment full scales latched a fault
+    that froze every release although the board then answered the handshake correctly."""
+    forged_once: list[bool] = []
+    answer = rig.board.on_command
+
+    def garbled_first(can_id: int, data: bytes, now: float) -> None:
+        if code_of(can_id) == Jr3Op.GET_MOMENT_SCALES and not forged_once:  # garbage before the board's answer
+            forged_once.append(True)
+            ack_id, ack = rig.client.frames.ack(Jr3State.READY, (4448, 4448, 17793))
+            rig.board_bus.send(can.Message(arbitration_id=ack_id, data=ack, is_extended_id=False))
+        answer(can_id, data, now)
+
+    rig.board.on_command = garbled_first  # type: ignore[method-assign]
+    start(rig)
+    assert forged_once
+    reason = "JR3 moment full scales 444.8, 444.8, 1779.3 N m differ from the configured 451.939, 451.939, 451.939 N m"
+    kinds = [kind for kind, _ in rig.events]
+    assert ("jr3_fault", {"node": NODE, "reason": reason}) in rig.events
+    assert ("jr3_fault_cleared", {"node": NODE, "reason": reason}) in rig.events
+    assert kinds.index("jr3_fault") < kinds.index("jr3_fault_cleared") < kinds.index("jr3_ready")
+    assert rig.client.ready and rig.client.fault_reason is None
+    assert rig.client.moment_full_scales == MOMENT_FS  # the board's, not the garbage's
