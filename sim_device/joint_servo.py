@@ -146,10 +146,9 @@ class JointServo:
         def col(field: str) -> np.ndarray:
             return np.array([getattr(g, field) for g in self.gains], dtype=float)
 
-        self._kp, self._ki, self._kv = col("kp"), col("ki"), col("kv")
-        self._kpf, self._kt, self._kti, self._kw = col("kpf"), col("kt"), col("kti"), col("kw")
-        self._ilim = col("integral_limit")
-        self._hp_b = 1.0 - np.exp(-2.0 * math.pi * col("pf_corner_hz") * self.dt)
+        kp, ki, kv = col("kp"), col("ki"), col("kv")
+        kpf, kt, kti, kw = col("kpf"), col("kt"), col("kti"), col("kw")
+        hp_b = 1.0 - np.exp(-2.0 * math.pi * col("pf_corner_hz") * self.dt)
         # The loop state in Python floats: update runs every inner step and numpy's call overhead on 6-vectors
         # was most of its cost.
         self._int_pos = [0.0] * n
@@ -161,18 +160,18 @@ class JointServo:
         self._load_correction = hydraulics is not None
         inv_d = [1.0 / h.displacement for h in hydraulics] if hydraulics is not None else [1.0] * n
         ps = [h.supply_pressure for h in hydraulics] if hydraulics is not None else [1.0] * n
-        self._hp_b_list = self._hp_b.tolist()
+        self._hp_b_list = hp_b.tolist()
         # Per joint: hp_b, kp, kv, kpf, kt, kw, 1 / D, p_s, 0.05 p_s, ki dt, kti dt, integral limit.
         self._joint_constants = list(
             zip(
                 self._hp_b_list,
-                *(a.tolist() for a in (self._kp, self._kv, self._kpf, self._kt, self._kw)),
+                *(a.tolist() for a in (kp, kv, kpf, kt, kw)),
                 inv_d,
                 ps,
                 [0.05 * p for p in ps],
-                (self._ki * self.dt).tolist(),
-                (self._kti * self.dt).tolist(),
-                self._ilim.tolist(),
+                (ki * self.dt).tolist(),
+                (kti * self.dt).tolist(),
+                col("integral_limit").tolist(),
                 strict=True,
             )
         )
@@ -181,8 +180,8 @@ class JointServo:
         self._pos_f = [0.0] * n
         self._trq_f = [0.0] * n
         self._any_pos = self._any_trq = self._any_active = False
-        self._has_ki = bool(self._ki.any())
-        self._has_kti = bool(self._kti.any())
+        self._has_ki = bool(ki.any())
+        self._has_kti = bool(kti.any())
         self.command = np.zeros(n)
 
     def reset(self, tau: np.ndarray | None = None) -> None:
