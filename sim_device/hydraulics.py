@@ -203,8 +203,6 @@ class HydraulicJoints:
         self.ps = col("supply_pressure")
         self.pt = col("tank_pressure")
         self.p_max = self.ps + col("pressure_margin")
-        self._dpt = np.tile(col("transition_pressure"), 2)
-        self._cv2 = np.tile(col("valve_cv"), 2)
         self._k2 = np.tile(col("bulk_modulus") / col("chamber_volume"), 2) * self.dt
         self._leak = col("leakage")
         self._leak2 = np.tile(self._leak, 2)
@@ -212,8 +210,6 @@ class HydraulicJoints:
         self._dpt4 = np.tile(col("transition_pressure"), 4)
         self._c4 = np.concatenate([np.tile(self.ps, 2), -np.tile(self.pt, 2)])
         self._s4 = np.concatenate([-np.ones(2 * n), np.ones(2 * n)])
-        self._ps2 = np.tile(self.ps, 2)
-        self._pt2 = np.tile(self.pt, 2)
         self._pmax2 = np.tile(self.p_max, 2)
         self._dsign = np.concatenate([-self.displacement, self.displacement])
         wn = 2.0 * math.pi * col("valve_natural_freq_hz")

@@ -227,7 +227,6 @@ class ArmPlant:
     def _refresh_pose(self) -> None:
         pose, jac = self.kinematics.forward_jacobian(self.q)
         self._pose = pose
-        self._jac = jac
         self._jv = np.ascontiguousarray(jac[:3])
         self._jvt = np.ascontiguousarray(jac[:3].T)
         self._x_ref = pose.position
