@@ -239,7 +239,6 @@ class ArmDriver:
         self.setpoint_limited = 0  # cycles in which the final guard bounded a setpoint
         self.torque_limited = 0  # cycles in which the final guard clipped a torque
         self.cycle_errors = 0
-        self._bits_cycle_start = 0
         self.bus_load = 0.0
         self._wrench_history: deque[tuple[float, ...]] = deque(maxlen=max(1, round(TARE_WINDOW * self.rate)))
         self._wrench_counter: int | None = None
