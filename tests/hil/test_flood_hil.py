@@ -15,6 +15,11 @@ must stay within 1 mrad of what was commanded: the hold position while holding, 
 while moving (no setpoint step differs from its neighbour by 1 mrad or more). The driver's drop counters
 must account for the flood frames that reached it, the loop and the telemetry must keep running.
 
+Both tests share one station per timing (its start in the emulated guest is about a minute, 2 on a slow host,
+as long as a flood): it starts in hold. Each test puts it in its mode on the control socket, as the console
+does: the operator's release after the fault the other flood's random EMCY frames ended in, then the mode
+command for cartesian; a freeze and a release from cartesian back to hold.
+
 Each socket's receive buffer is raised inside the VM (net.core.rmem_default) so the kernel drops
 nothing: the flood rate is cangen's fastest (-g 0, polling on ENOBUFS), and every frame sent is
 delivered and counted.
@@ -51,9 +56,9 @@ from tests.flood_common import (
     report_line,
     settle,
 )
-from tests.hil.helpers import TITAN, ProcessGroup, events, read_json, wait_for
+from tests.hil.helpers import SLOW, TITAN, ProcessGroup, events, read_json, wait_for
 from tests.hil.vm import INSIDE_VM_ENV
-from tests.station_fixture import free_port
+from tests.station_fixture import free_port, put_until
 
 pytestmark = pytest.mark.hil
 
@@ -109,7 +114,7 @@ def _rmem(size: int) -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def flood_station(tmp: Path, *, lockstep: bool, start_mode: str) -> Iterator[FloodStation]:
+def flood_station(tmp: Path, *, lockstep: bool, start_mode: str = "hold") -> Iterator[FloodStation]:
     t0 = time.monotonic()
     group = ProcessGroup(tmp)
     report, capture = tmp / "driver.json", tmp / "commands.log"
@@ -238,50 +243,91 @@ def _check_alive(station: FloodStation, cycles_before: int) -> None:
     wait_for(lambda: len(station.statuses) > samples + 2, what="telemetry status samples after the flood")
 
 
-@pytest.mark.parametrize("lockstep", TIMING, ids=TIMING_IDS)
-def test_flood_while_holding_never_moves_a_setpoint(tmp_path: Path, lockstep: bool) -> None:
-    with flood_station(tmp_path, lockstep=lockstep, start_mode="hold") as station:
-        time.sleep(2.0)  # some commands before the flood
+@pytest.fixture(scope="module", params=TIMING, ids=TIMING_IDS)
+def station(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[FloodStation]:
+    """One station per timing for both tests, started in hold."""
+    with flood_station(tmp_path_factory.mktemp("flood"), lockstep=request.param) as started:
+        yield started
+
+
+def _mode(station: FloodStation) -> str | None:
+    """The driver's mode by its last mode event (its report lags behind by up to a report period)."""
+    modes = [e["new"] for e in events(station.driver_log.read_text(errors="replace")) if e["kind"] == "mode"]
+    return modes[-1] if modes else None
+
+
+def _put_until_mode(station: FloodStation, command: object, modes: set[str]) -> None:
+    what = f"the driver in {' or '.join(sorted(modes))} mode after {type(command).__name__}"
+    put_until(station.socket, command, lambda: _mode(station) in modes, timeout=SLOW, what=what)
+
+
+def _release_if_stopped(station: FloodStation) -> None:
+    """The operator's release after a fault or a freeze (a flood's random EMCY frames end in FAULT: fail-safe)."""
+    from titan_driver.wire import ReleaseCommand
+
+    if _mode(station) in ("fault", "frozen"):
+        _put_until_mode(station, ReleaseCommand(), {"hold"})
+
+
+def _enter_hold(station: FloodStation) -> None:
+    """HOLD: from cartesian mode the operator's freeze, then (as after a fault) the operator's release."""
+    from titan_driver.wire import FreezeCommand
+
+    if _mode(station) not in ("hold", "fault", "frozen"):
+        _put_until_mode(station, FreezeCommand("flood test: back to hold"), {"frozen"})
+    _release_if_stopped(station)
+
+
+def _enter_cartesian(station: FloodStation) -> None:
+    """Cartesian mode by the operator's mode command, as the console gives it (released first if stopped)."""
+    from titan_driver.wire import ModeCommand
+
+    _release_if_stopped(station)
+    _put_until_mode(station, ModeCommand("cartesian"), {"cartesian"})
+
+
+def test_flood_while_holding_never_moves_a_setpoint(station: FloodStation) -> None:
+    _enter_hold(station)
+    time.sleep(2.0)  # some commands before the flood
+    cycles = station.status()["loop"]["cycles"]
+    start_line = capture_lines(station.capture)
+    station.mark("holding: flood starts")
+    result = flood(station)
+    station.mark("holding: flood drained")
+    _check_alive(station, cycles)
+    station.mark("holding: alive after it")
+    time.sleep(1.0)
+    worst = largest_change_from_hold(commands(station.capture), flood_start(station.capture, start_line))
+    _report("holding", station, result, {"largest_setpoint_change_rad": worst})
+    check_accounting(result, PER_ID)
+    assert worst < SETPOINT_TOLERANCE, f"a setpoint moved by {worst:.6f} rad during the flood"
+
+
+def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(station: FloodStation) -> None:
+    _enter_cartesian(station)
+    with operator_rate_stream(station.socket, RATE) as t_rate:
+        time.sleep(2.0)
+        # A lockstep station runs as fast as the emulated guest lets it: 2 wall seconds moved the arm 0.87 mrad
+        # once (the VM beside the host's tests). Wait, by the captured setpoints, until it has moved.
+        wait_for(lambda: _moved_since(station.capture, t_rate) > MOVED_BEFORE_FLOOD, what="the arm under the rate")
         cycles = station.status()["loop"]["cycles"]
         start_line = capture_lines(station.capture)
-        station.mark("flood starts")
+        station.mark("moving: flood starts")
         result = flood(station)
-        station.mark("flood drained")
+        station.mark("moving: flood drained")
         _check_alive(station, cycles)
-        station.mark("alive after it")
-        time.sleep(1.0)
-        worst = largest_change_from_hold(commands(station.capture), flood_start(station.capture, start_line))
-        _report("holding", station, result, {"largest_setpoint_change_rad": worst})
-        check_accounting(result, PER_ID)
-        assert worst < SETPOINT_TOLERANCE, f"a setpoint moved by {worst:.6f} rad during the flood"
-
-
-@pytest.mark.parametrize("lockstep", TIMING, ids=TIMING_IDS)
-def test_flood_while_moving_under_a_cartesian_rate_keeps_the_setpoints_smooth(tmp_path: Path, lockstep: bool) -> None:
-    with flood_station(tmp_path, lockstep=lockstep, start_mode="cartesian") as station:
-        with operator_rate_stream(station.socket, RATE) as t_rate:
-            time.sleep(2.0)
-            # A lockstep station runs as fast as the emulated guest lets it: 2 wall seconds moved the arm 0.87 mrad
-            # once (the VM beside the host's tests). Wait, by the captured setpoints, until it has moved.
-            wait_for(lambda: _moved_since(station.capture, t_rate) > MOVED_BEFORE_FLOOD, what="the arm under the rate")
-            cycles = station.status()["loop"]["cycles"]
-            start_line = capture_lines(station.capture)
-            station.mark("flood starts")
-            result = flood(station)
-            station.mark("flood drained")
-            _check_alive(station, cycles)
-            station.mark("alive after it")
-        cmds = commands(station.capture)
-        t_flood = flood_start(station.capture, start_line)
-        worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)
-        moved = [c[1] for c in cmds[1] if t_rate <= c[0] <= t_flood]  # under the rate, before the flood
-        distance = math.dist(moved[0], moved[-1]) if moved else 0.0
-        figures = {
-            "largest_setpoint_step_change_rad": worst_jerk,
-            "largest_setpoint_step_rad": worst_step,
-            "moved_before_flood_rad": distance,
-        }
-        _report("moving", station, result, figures)
-        assert distance > MOVED_BEFORE_FLOOD, "the arm did not move before the flood"
-        check_accounting(result, PER_ID)
-        assert worst_jerk < SETPOINT_TOLERANCE, f"a setpoint step changed by {worst_jerk:.6f} rad"
+        station.mark("moving: alive after it")
+    cmds = commands(station.capture)
+    t_flood = flood_start(station.capture, start_line)
+    worst_step, worst_jerk = largest_step_changes(cmds, t_flood - 1.0)
+    moved = [c[1] for c in cmds[1] if t_rate <= c[0] <= t_flood]  # under the rate, before the flood
+    distance = math.dist(moved[0], moved[-1]) if moved else 0.0
+    figures = {
+        "largest_setpoint_step_change_rad": worst_jerk,
+        "largest_setpoint_step_rad": worst_step,
+        "moved_before_flood_rad": distance,
+    }
+    _report("moving", station, result, figures)
+    assert distance > MOVED_BEFORE_FLOOD, "the arm did not move before the flood"
+    check_accounting(result, PER_ID)
+    assert worst_jerk < SETPOINT_TOLERANCE, f"a setpoint step changed by {worst_jerk:.6f} rad"
