@@ -116,8 +116,6 @@ class SimulatedStation:
         self._last_commands = JointCommands.hold()
         self.stats = SimStats()
         self._booted = False
-        self._grid: PhysicsGrid | None = None
-        """Real time: when each physics chunk is due (None until :meth:`run`, and always in lockstep)."""
         self.after_sync: Callable[[], None] | None = None
         self.history: deque[tuple[float, int | None, list[float]]] = deque(maxlen=1000)
         """(time, JR3 frame counter sent, true wrench at the sensor in the tool frame) of the last SYNCs.
@@ -196,8 +194,6 @@ class SimulatedStation:
         # what the step itself sends (heartbeats) and what was deferred since the last SYNC (boot-ups, NMT
         # state changes, acknowledges): a driver woken by the first of them sees the whole answer, and nothing
         # else from this device.
-        if self._grid is not None:
-            self._grid.on_sync(time.monotonic())
         with self.network.batch():
             if self.lockstep:
                 self.advance(self.period)
@@ -249,67 +245,28 @@ class SimulatedStation:
                 pass
             self.boot()
         wall0 = time.monotonic()
-        chunk = realtime_chunk(self.plant.inner_dt, self.period)
-        grid = None if self.lockstep else PhysicsGrid(time.monotonic(), chunk)
-        self._grid = grid
         sim0 = self.time
+        chunk = realtime_chunk(self.plant.inner_dt, self.period)
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
-                if grid is None:
+                if self.lockstep:
                     self.network.poll(0.05)
                 else:
-                    due = grid.origin + (self.time - sim0) + chunk
+                    due = wall0 + (self.time - sim0) + chunk
                     self.network.poll(max(0.0, due - time.monotonic()))
                     if time.monotonic() >= due:
                         self.advance(chunk)
-                        behind = time.monotonic() - (grid.origin + (self.time - sim0))
+                        behind = time.monotonic() - (wall0 + (self.time - sim0))
                         if behind > 0.05:
                             self.stats.slip += behind
-                            grid.origin += behind
+                            wall0 += behind
                 self.stats.sim_time = self.time
-                self.stats.wall_time = time.monotonic() - (grid.origin if grid is not None else wall0)
+                self.stats.wall_time = time.monotonic() - wall0
         finally:
-            self._grid = None
             self.stats.sim_time = self.time
-            self.stats.wall_time = time.monotonic() - (grid.origin if grid is not None else wall0)
+            self.stats.wall_time = time.monotonic() - wall0
         return self.stats
 
-
-class PhysicsGrid:
-    """When the real-time physics chunks are due, phase-locked to the SYNCs: a chunk ends :data:`SYNC_LEAD`
-    before each SYNC arrives.
-
-    The chunk covering simulated time up to ``t`` is computed once the wall clock reaches ``origin + t``. With
-    an arbitrary ``origin`` a run could have every SYNC arrive while a chunk was being computed (the answer then
-    waits for it) and answer with a state up to a chunk old, a phase fixed for the whole run by the start-up
-    order. Locked, the chunk before each SYNC is done before it arrives, and the state answered is
-    :data:`SYNC_LEAD` old, as a servo processor that samples just before its SYNC. Each SYNC moves
-    ``origin`` by :data:`LOCK_GAIN` of the phase error, at most :data:`LOCK_STEP` of a chunk: a one-time shift
-    of the simulated clock against the wall clock, at most half a chunk.
-    """
-
-    def __init__(self, origin: float, chunk: float) -> None:
-        self.origin = origin
-        self.chunk = chunk
-        self.lead = min(SYNC_LEAD, chunk / 2)
-
-    def phase_error(self, arrival: float) -> float:
-        """s by which the chunk ends nearest ``arrival - lead`` are late (< 0: early), in [-chunk/2, chunk/2)."""
-        half = self.chunk / 2
-        return (self.origin - (arrival - self.lead) + half) % self.chunk - half
-
-    def on_sync(self, arrival: float) -> None:
-        step = LOCK_GAIN * self.phase_error(arrival)
-        most = LOCK_STEP * self.chunk  # one SYNC handled late (the simulator held) moves the lock little
-        self.origin -= most if step > most else -most if step < -most else step
-
-
-SYNC_LEAD = 0.3e-3
-"""s before each SYNC that a locked chunk ends: more than a chunk's CPU time here (0.1-0.2 ms for 1 ms)."""
-LOCK_GAIN = 0.125
-"""Fraction of the phase error corrected per SYNC."""
-LOCK_STEP = 0.02
-"""Fraction of a chunk the lock moves per SYNC at most (from the worst phase, locked within about 40 SYNCs)."""
 
 REALTIME_CHUNK = 0.001
 """s of physics a real-time simulator advances at most between two looks at the bus."""
