@@ -79,3 +79,55 @@ def test_display_conversions_invert_si() -> None:
     assert units.metre_to_inch(0.0127) == pytest.approx(0.5, rel=1e-12)
     assert units.newton_metre_to_lbf_in(451.93932) == pytest.approx(4000.0, rel=1e-6)
     assert units.stiffness_to_lbf_per_in(3432485.97) == pytest.approx(1.96e4, rel=1e-8)
+
+
+SAMPLES = [1, 20, 0.5, 1.96e4, -3, 135, 11.8, 4000, 0.0127, 1e-9, 2.5e6, 0.2]
+
+
+@pytest.mark.parametrize("unit", sorted(units.FAST_UNITS))
+def test_every_unit_converted_without_pint_gives_pints_value_to_the_bit(unit: str) -> None:
+    ureg = units._registry()
+    dimension = units.FAST_UNITS[unit][1]
+    kind = units.Kind("checked", dimension, dimension)
+    for x in SAMPLES:
+        slow = float(ureg.Quantity(f"{x!r} {unit}").to(ureg.Quantity(1, dimension).units).magnitude)
+        assert units._fast_si(f"{x!r} {unit}", kind) == slow, (x, unit)
+        assert units.to_si(f"{x!r} {unit}", kind) == slow
+
+
+@pytest.mark.parametrize(
+    ("text", "kind"),
+    [
+        ("20 lbf", units.LENGTH),  # a force where a length is expected: pint's dimension error, as before
+        ("2 in", units.FORCE),
+        ("135 deg", units.DIMENSIONLESS),  # pint takes it (an angle is dimensionless there); the table does not
+        ("20lbf", units.FORCE),  # no space: pint parses it
+        ("20 lbf ", units.FORCE),
+        ("1e3 N*m", units.Kind("rotational stiffness", "N m/rad", "N*m")),
+    ],
+)
+def test_text_outside_the_table_goes_to_pint_with_the_same_outcome(text: str, kind: units.Kind) -> None:
+    ureg = units._registry()
+    try:
+        quantity = ureg.Quantity(text.strip())
+        target = ureg.Quantity(1, kind.pint_unit) if kind.pint_unit else ureg.Quantity(1)
+        expected: float | None = (
+            float(quantity.to(target.units).magnitude) if quantity.dimensionality == target.dimensionality else None
+        )
+    except Exception:
+        expected = None
+    if expected is None:
+        with pytest.raises(ValueError, match=r"not|cannot read"):
+            units.to_si(text, kind)
+    else:
+        assert units.to_si(text, kind) == expected
+
+
+def test_the_shipped_configuration_loads_without_importing_pint() -> None:
+    """Start-up: every unit in config/*.yaml is in the table (pint's import and parsing cost 0.3-0.4 s)."""
+    import subprocess
+    import sys
+
+    probe = "import sys; from titan_driver.config import load_config; load_config(); print('pint' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"

@@ -44,6 +44,58 @@ BITRATE = Kind("bit rate", "bit/s", "1/s")
 DIMENSIONLESS = Kind("dimensionless number", "", "")
 
 
+# The units of the shipped configuration, converted without pint: importing pint and parsing a value's unit
+# with it took 0.3-0.4 s of every process's start-up here (the driver, the simulator, each CLI call), some
+# 15x that in the emulated test VM. Each entry is (SI factor, the pint unit of its dimension); a kind takes it
+# only where its own pint unit is that same string, so the dimensions agree exactly, and any other text or
+# pairing goes to pint as before (its conversions and its error messages). The factors are pint's own, to the
+# last bit (the pound-force ones differ from LBF above in the last place: pint derives them from the pound and
+# standard gravity), so a value converts the same on either path; tests/test_units.py checks every entry.
+FAST_UNITS: dict[str, tuple[float, str]] = {
+    "m": (1.0, "m"),
+    "mm": (1e-3, "m"),
+    "cm": (1e-2, "m"),
+    "in": (INCH, "m"),
+    "rad": (1.0, "rad"),
+    "deg": (math.pi / 180.0, "rad"),
+    "N": (1.0, "N"),
+    "lbf": (4.4482216152605005, "N"),
+    "ozf": (0.2780138509537813, "N"),
+    "N*m": (1.0, "N*m"),
+    "lbf*in": (0.11298482902761671, "N*m"),
+    "N/m": (1.0, "N/m"),
+    "lbf/in": (175.12683524647645, "N/m"),
+    "N*s/m": (1.0, "N*s/m"),
+    "N*m*s": (1.0, "N*m*s"),
+    "kg": (1.0, "kg"),
+    "kg*m": (1.0, "kg*m"),
+    "kg*m^2": (1.0, "kg*m^2"),
+    "s": (1.0, "s"),
+    "ms": (1e-3, "s"),
+    "min": (60.0, "s"),
+    "Hz": (1.0, "Hz"),
+    "kHz": (1e3, "Hz"),
+    "m/s": (1.0, "m/s"),
+    "mm/s": (1e-3, "m/s"),
+    "in/s": (INCH, "m/s"),
+    "rad/s": (1.0, "rad/s"),
+    "deg/s": (math.pi / 180.0, "rad/s"),
+}
+
+
+def _fast_si(text: str, kind: Kind) -> float | None:
+    """``text`` in SI where it is a number and one of :data:`FAST_UNITS` that ``kind`` takes, else None."""
+    number, _, unit = text.partition(" ")
+    entry = FAST_UNITS.get(unit.strip())
+    if entry is None or entry[1] != kind.pint_unit:
+        return None
+    try:
+        value = float(number)
+    except ValueError:
+        return None
+    return value * entry[0]
+
+
 @functools.cache
 def _registry() -> Any:
     import pint
@@ -72,6 +124,9 @@ def to_si(value: object, kind: Kind) -> float:
         number = None
     if number is not None:
         return _finite(number, value, kind)
+    fast = _fast_si(text, kind)
+    if fast is not None:
+        return _finite(fast, value, kind)
     ureg = _registry()
     try:
         quantity = ureg.Quantity(text)
