@@ -1,7 +1,8 @@
 """Units: configuration values may carry a unit (``20 lbf``, ``1.96e4 lbf/in``); inside everything is SI.
 
-Parsing goes through pint; a bare number is taken as SI. ``Kind`` names the physical quantity a value
-must have, so that ``20 lbf`` where a length is expected is an error that says so.
+Parsing goes through pint (the shipped files' units through :data:`FAST_UNITS`, pint's own factors); a bare
+number is taken as SI. ``Kind`` names the physical quantity a value must have, so that ``20 lbf`` where a
+length is expected is an error that says so.
 Display helpers convert SI to the units Titan operators think in (lbf, in, in-lbf).
 """
 
@@ -45,7 +46,7 @@ DIMENSIONLESS = Kind("dimensionless number", "", "")
 
 
 # The units of the shipped configuration, converted without pint: importing pint and parsing a value's unit
-# with it took 0.3-0.4 s of every process's start-up here (the driver, the simulator, each CLI call), some
+# with it took 0.2-0.4 s of every process's start-up here (the driver, the simulator, each CLI call), some
 # 15x that in the emulated test VM. Each entry is (SI factor, the pint unit of its dimension); a kind takes it
 # only where its own pint unit is that same string, so the dimensions agree exactly, and any other text or
 # pairing goes to pint as before (its conversions and its error messages). The factors are pint's own, to the
@@ -87,7 +88,7 @@ def _fast_si(text: str, kind: Kind) -> float | None:
     """``text`` in SI where it is a number and one of :data:`FAST_UNITS` that ``kind`` takes, else None."""
     number, _, unit = text.partition(" ")
     entry = FAST_UNITS.get(unit.strip())
-    if entry is None or entry[1] != kind.pint_unit:
+    if entry is None or entry[1] != kind.pint_unit or "_" in number:  # 1_000: Python's float takes it, pint need not
         return None
     try:
         value = float(number)
