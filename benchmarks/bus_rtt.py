@@ -99,8 +99,10 @@ def hub_death(kind: str) -> dict[str, float | str]:
         outcome = "recv kept returning None for 5 s"
     except Exception as exc:
         outcome = f"recv raised {type(exc).__name__}: {exc}"
-    with contextlib.suppress(Exception):
+    try:
         bus.shutdown()
+    except Exception:  # python-can-remote's shutdown raises on a socket the hub's death closed (OSError 107)
+        can.BusABC.shutdown(bus)  # marked shut all the same, so python-can's __del__ does not try again
     return {"seconds_to_notice": round(time.monotonic() - t0, 4), "outcome": outcome}
 
 
