@@ -25,7 +25,9 @@ Figures: cycles, missed periods (a cycle that ends more than 1.1 periods after i
 test for both), the driver's own deadline misses, worst cycle (start to start), wake-up lateness
 p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the console-like client and in
 the monitor p50/p99, CPU per process (% of one core), and the miss-rate ratio to the floor of the same
-condition (a floor of 0 misses counts as 1 miss, so the ratio stays finite and conservative).
+condition (a floor of 0 misses counts as 1 miss, so the ratio stays finite and conservative). Beside it, the
+same ratio of the misses outside a stall of the loop's CPU only (``miss_ratio_outside_stalls``): the station's
+own against the floor's own, where the issue's target counts the machine's stalls too.
 
 With ``--record`` each station runs a second time with ``titan driver --sim --record DIR`` (the recorder its
 own process on the same hub and zenoh: every CAN frame into the candump log, telemetry into MCAP): its misses
@@ -198,6 +200,24 @@ def stall_summary(
         "misses_listed": len(misses),
         "misses_in_a_stall": sum(overlaps(m, own) for m in misses),
     }
+
+
+def outside_stalls(m: dict[str, Any]) -> int | None:
+    """Misses outside a stall of the loop's CPU (the process's own, not the machine's), or None where more were
+    missed than listed (the loop keeps the spans of its last 200 misses)."""
+    st = m["stalls"]
+    if st["misses_listed"] < m["missed_periods"]:
+        return None
+    return st["misses_listed"] - st["misses_in_a_stall"]
+
+
+def miss_ratio_outside_stalls(floor: dict[str, Any], station: dict[str, Any]) -> float | None:
+    """The miss-rate ratio of the misses outside a stall of the loop's CPU, the station's to the floor's (a
+    floor of 0 counts as 1, as in the main ratio); None where either side missed more than it listed."""
+    f, s = outside_stalls(floor), outside_stalls(station)
+    if f is None or s is None:
+        return None
+    return (s / max(station["cycles"], 1)) / (max(f, 1) / max(floor["cycles"], 1))
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -492,7 +512,8 @@ def run(
                 station_rate = s["missed_periods"] / max(s["cycles"], 1)
                 results.append(
                     {"rate_hz": rate, "load": load, "duration_s": duration, "rounds": rounds, "floor": f,
-                     "station": s, "miss_ratio": station_rate / floor_rate}
+                     "station": s, "miss_ratio": station_rate / floor_rate,
+                     "miss_ratio_outside_stalls": miss_ratio_outside_stalls(f, s)}
                 )  # fmt: skip
                 if record:
                     sr = combine([station(rate, part, True, client_priority) for _ in range(rounds)])
@@ -534,10 +555,20 @@ def _print_row(row: dict[str, Any]) -> None:
         flush=True,
     )
     print(f"|  |  | {_stall_line('floor', f['stalls'])}; {_stall_line('station', s['stalls'])} |", flush=True)
+    outside = row.get("miss_ratio_outside_stalls")
+    print(
+        f"|  |  | misses outside a stall of the loop's CPU (the process's own): floor {_count(outside_stalls(f))}, "
+        f"station {_count(outside_stalls(s))}; ratio {'-' if outside is None else f'{outside:.2f}'} |",
+        flush=True,
+    )
     if "station_record" in row:
         sr = row["station_record"]
         who = f"station + record ({sr['recorded_bytes_per_s'] / 1e3:.0f} kB/s)"
         _print_station(load, row["rate_hz"], who, sr, row["record_miss_ratio"])
+
+
+def _count(n: int | None) -> str:
+    return "more than listed" if n is None else str(n)
 
 
 def _stall_line(who: str, st: dict[str, Any]) -> str:

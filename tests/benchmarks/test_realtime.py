@@ -77,3 +77,30 @@ def test_the_cpu_hogs_die_with_a_benchmark_killed_outright() -> None:
     for h in left:
         os.kill(h, signal.SIGKILL)
     assert not left, f"hogs {left} outlived the benchmark"
+
+
+def _measured(cycles: int, missed: int, listed: int, in_a_stall: int) -> dict:
+    """One side's combined measurement, as ``combine`` gives it (the fields the ratio reads)."""
+    stalls = {"misses_listed": listed, "misses_in_a_stall": in_a_stall}
+    return {"cycles": cycles, "missed_periods": missed, "stalls": stalls}
+
+
+def test_the_ratio_outside_stalls_counts_only_the_misses_the_machine_did_not_cause() -> None:
+    from benchmarks.realtime import miss_ratio_outside_stalls, outside_stalls
+
+    floor = _measured(30_000, 0, 0, 0)
+    station = _measured(30_000, 4, 4, 4)  # 500 Hz with two hogs, 20:28: every miss inside a stall of the loop's CPU
+    assert outside_stalls(station) == 0
+    assert miss_ratio_outside_stalls(floor, station) == 0.0
+    station = _measured(60_000, 207, 211, 37)  # 1 kHz with two hogs: the station's own misses
+    assert outside_stalls(station) == 174
+    assert miss_ratio_outside_stalls(_measured(60_000, 7, 7, 7), station) == pytest.approx(174.0)  # floor 0 -> 1
+    assert miss_ratio_outside_stalls(_measured(60_000, 20, 20, 10), station) == pytest.approx(17.4)
+
+
+def test_a_side_with_more_misses_than_it_listed_gives_no_ratio_outside_stalls() -> None:
+    from benchmarks.realtime import miss_ratio_outside_stalls, outside_stalls
+
+    truncated = _measured(30_000, 1_003, 400, 400)  # the loop keeps only its last 200 misses per part
+    assert outside_stalls(truncated) is None
+    assert miss_ratio_outside_stalls(truncated, _measured(30_000, 3, 3, 0)) is None
