@@ -211,13 +211,19 @@ def outside_stalls(m: dict[str, Any]) -> int | None:
     return st["misses_listed"] - st["misses_in_a_stall"]
 
 
+def miss_ratio(station_missed: int, station: dict[str, Any], floor_missed: int, floor: dict[str, Any]) -> float:
+    """The station's miss rate over the floor's, each per its own cycles; a floor of 0 misses counts as 1 (the
+    ratio stays finite and conservative)."""
+    return (station_missed / max(station["cycles"], 1)) / (max(floor_missed, 1) / max(floor["cycles"], 1))
+
+
 def miss_ratio_outside_stalls(floor: dict[str, Any], station: dict[str, Any]) -> float | None:
     """The miss-rate ratio of the misses outside a stall of the loop's CPU, the station's to the floor's (a
     floor of 0 counts as 1, as in the main ratio); None where either side missed more than it listed."""
     f, s = outside_stalls(floor), outside_stalls(station)
     if f is None or s is None:
         return None
-    return (s / max(station["cycles"], 1)) / (max(f, 1) / max(floor["cycles"], 1))
+    return miss_ratio(s, station, f, floor)
 
 
 def _pct(values: list[float], q: float) -> float:
@@ -508,17 +514,15 @@ def run(
                         else:
                             parts.append(station(rate, part, False, client_priority))
                 f, s = combine(floors), combine(stations)
-                floor_rate = max(f["missed_periods"], 1) / max(f["cycles"], 1)
-                station_rate = s["missed_periods"] / max(s["cycles"], 1)
                 results.append(
                     {"rate_hz": rate, "load": load, "duration_s": duration, "rounds": rounds, "floor": f,
-                     "station": s, "miss_ratio": station_rate / floor_rate,
+                     "station": s, "miss_ratio": miss_ratio(s["missed_periods"], s, f["missed_periods"], f),
                      "miss_ratio_outside_stalls": miss_ratio_outside_stalls(f, s)}
                 )  # fmt: skip
                 if record:
                     sr = combine([station(rate, part, True, client_priority) for _ in range(rounds)])
                     results[-1]["station_record"] = sr
-                    results[-1]["record_miss_ratio"] = sr["missed_periods"] / max(sr["cycles"], 1) / floor_rate
+                    results[-1]["record_miss_ratio"] = miss_ratio(sr["missed_periods"], sr, f["missed_periods"], f)
                 _print_row(results[-1])
         finally:
             for h in hogs:
