@@ -42,6 +42,17 @@ class Collector:
         return []
 
 
+def received_rate_hz(samples: list[tuple[float, str, dict]], after: float) -> float:
+    """The rate of ``samples`` that arrived after ``after``, from their first to their last arrival.
+
+    A count over the whole wait would also count the session's start-up, when the first samples of a
+    topic can lag the others'; the rate over the settled part is the topic's own.
+    """
+    times = [t for t, _, _ in samples if t >= after]
+    assert len(times) >= 10, f"only {len(times)} samples after the first half second"
+    return (len(times) - 1) / (times[-1] - times[0])
+
+
 def remote(settings):
     return open_session(connect=list(settings.listen))
 
@@ -52,14 +63,15 @@ def test_telemetry_rate_and_fields_on_the_public_endpoint(source, settings):
     with remote(settings) as peer:
         sub = peer.declare_subscriber(keys.telemetry_all, col)
         assert col.wait_for(lambda s: s[1] == keys.joints), "no joints received"
-        time.sleep(2.0)
+        time.sleep(2.5)
         sub.undeclare()
     joints = col.of(keys.joints)
-    window = [t for t, _, _ in joints if t >= joints[0][0] + 0.5]
-    rate = (len(window) - 1) / (window[-1] - window[0])
+    settled = joints[0][0] + 0.5  # both rates from their arrival times after the session's first half second
+    rate = received_rate_hz(joints, settled)
     assert 40.0 <= rate <= 55.0, f"joints at {rate:.1f} Hz, expected 50"
     status = col.of(keys.status)
-    assert len(status) >= 15, f"only {len(status)} status samples in ~2 s at 10 Hz"
+    status_rate = received_rate_hz(status, settled)
+    assert 8.0 <= status_rate <= 11.0, f"status at {status_rate:.1f} Hz, expected 10"
     j = joints[-1][2]
     assert j["name"][0] == "waist_yaw" and len(j["position"]) == 6
     assert abs(j["header"]["stamp"]["sec"] - time.time()) < 5
