@@ -18,7 +18,9 @@
    the SYNC and the driver's command frames built as ``can.Message`` and sent, every recorded frame of the
    cycle received through ``BusABC.recv``, nothing decoded or computed. It is what python-can itself costs
    for this traffic, measured in the same run and the same way, so that each approach is also printed as a
-   ratio to it (the machine's speed and load change both alike).
+   ratio to it. The two alternate cycle by cycle (a driver cycle, a floor cycle, ...): on these shared hosts
+   the speed changes by up to 2x within a minute, and a floor measured in its own block before the approach
+   gave ratios of 14.5x to 27.7x for the same code in two runs a minute apart.
 
 Run: ``python -m benchmarks cycle_cost``. Targets (issue 10 section 4): at most 200 us median and 400 us
 p99 per cycle, both approaches.
@@ -145,34 +147,40 @@ def floor_cycle(bus: ReplayBus, commands: list[tuple[int, bytes]]) -> int:
     return n
 
 
-def _timed(step: Any, cycles: int, before: Any = None) -> tuple[np.ndarray, np.ndarray]:
-    """``cycles`` calls of ``step()`` after WARMUP untimed ones: (thread CPU ns, wall ns) of each, with the
-    collector frozen and off inside them as in the loop's process; ``before()`` runs untimed before each."""
-    wall = np.empty(cycles)
-    cpu = np.empty(cycles)
+Timing = tuple[np.ndarray, np.ndarray]
+"""(thread CPU ns, wall ns) of each timed call."""
+
+
+def _timed(steps: list[Any], cycles: int, before: Any = None) -> list[Timing]:
+    """``cycles`` rounds after WARMUP untimed ones, each round one timed call of every step in turn: a
+    :data:`Timing` per step. The collector is frozen and off inside the calls as in the loop's process;
+    ``before()`` runs untimed before each round."""
+    out = [(np.empty(cycles), np.empty(cycles)) for _ in steps]
     # as in the loop's process (control.loop.apply_realtime): garbage collection frozen after start-up and
     # off inside cycles (the pacer runs young-generation passes between cycles, where there is slack)
     gc.collect()
     gc.freeze()
     gc.disable()
+    clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     try:
         for i in range(WARMUP + cycles):
             if before is not None:
                 before()
-            c0 = time.thread_time_ns()
-            t0 = time.perf_counter_ns()
-            step()
-            t1 = time.perf_counter_ns()
-            c1 = time.thread_time_ns()
-            if i >= WARMUP:
-                wall[i - WARMUP] = t1 - t0
-                cpu[i - WARMUP] = c1 - c0
+            for step, (cpu, wall) in zip(steps, out, strict=True):
+                c0 = cpu_clock()
+                t0 = clock()
+                step()
+                t1 = clock()
+                c1 = cpu_clock()
+                if i >= WARMUP:
+                    wall[i - WARMUP] = t1 - t0
+                    cpu[i - WARMUP] = c1 - c0
             if i % 10 == 9:
                 gc.collect(0)  # between cycles, untimed
     finally:
         gc.enable()
         gc.unfreeze()
-    return cpu, wall
+    return out
 
 
 def _summary(cpu: np.ndarray, wall: np.ndarray) -> dict[str, float]:
@@ -184,45 +192,42 @@ def _summary(cpu: np.ndarray, wall: np.ndarray) -> dict[str, float]:
     }
 
 
-def measure_floor(d: Any, cycles: list[list[can.Message]], commands_per_cycle: int) -> dict[str, Any]:
-    """:func:`floor_cycle` on the recorded frames: python-can's own cost of one cycle's traffic."""
-    bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
-    commands = [(0x201 + k, bytes(8)) for k in range(commands_per_cycle)]
-    received = 0
-
-    def step() -> None:
-        nonlocal received
-        received += floor_cycle(bus, commands)
-
-    cpu, wall = _timed(step, CYCLES)
-    bus.shutdown()
-    return {**_summary(cpu, wall), "frames_in_per_cycle": received / (WARMUP + CYCLES)}
-
-
 def measure(approach: str) -> dict[str, Any]:
-    """Median and p99 (us) of ``ArmDriver.cycle()`` replaying recorded frames, and a few checks.
+    """Median and p99 (us) of ``ArmDriver.cycle()`` replaying recorded frames, of the floor (:func:`floor_cycle`
+    on the same frames: python-can's own cost of one cycle's traffic) in alternation with it, and a few checks.
 
     ``cpu_*``: the thread's CPU time (the driver's own work; on a shared machine the wall clock also
     counts the time other processes hold the core); ``wall_*``: ``perf_counter``.
     """
     d, cycles, rates = _record(approach)
-    floor = measure_floor(d, cycles, len(d.nodes))  # the same frames, a trivially cheap cycle
+    floor_bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
+    commands = [(0x201 + k, bytes(8)) for k in range(len(d.nodes))]
+    floor_received = 0
+
+    def floor_step() -> None:
+        nonlocal floor_received
+        floor_received += floor_cycle(floor_bus, commands)
+
     bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
     d.network.bus = bus
     d.lockstep = True
     received0 = d.network.frames_received
     drops0 = sum(d.network.drops.as_dict().values())
     # the operator's rate arrives between cycles (untimed), each cycle is timed
-    cpu, wall = _timed(d.cycle, CYCLES, before=lambda: d.set_cartesian_rate(rates))
+    (cpu, wall), (floor_cpu, floor_wall) = _timed(
+        [d.cycle, floor_step], CYCLES, before=lambda: d.set_cartesian_rate(rates)
+    )
     if d.mode.value != "cartesian":
         raise RuntimeError(f"the {approach} replay left cartesian mode: {d.status()['mode']}")
     bus.shutdown()
+    floor_bus.shutdown()
     checks = {
         "frames_in_per_cycle": (d.network.frames_received - received0) / (WARMUP + CYCLES),
         "frames_out_per_cycle": bus.sent / (WARMUP + CYCLES),
         "drops": sum(d.network.drops.as_dict().values()) - drops0,
         "missed_replies": d.missed_replies,
     }
+    floor = {**_summary(floor_cpu, floor_wall), "frames_in_per_cycle": floor_received / (WARMUP + CYCLES)}
     r = {**_summary(cpu, wall), **checks, "floor": floor}
     r["ratio_median"] = r["cpu_median_us"] / floor["cpu_median_us"]
     r["ratio_p99"] = r["cpu_p99_us"] / floor["cpu_p99_us"]
@@ -234,7 +239,7 @@ def main() -> None:
     print("  (cpu: the thread's CPU time per cycle; wall: perf_counter, includes preemption by other processes;")
     print("   gc frozen after start-up and off inside cycles, as in the loop's process)")
     print("  (floor: the same recorded frames through the same python-can bus, SYNC and commands sent, nothing")
-    print("   decoded or computed; ratio = approach / floor of the same run, cpu)")
+    print("   decoded or computed, timed in alternation with the driver's cycles; ratio = approach / floor, cpu)")
     for approach in ("position", "torque"):
         r = measure(approach)
         f = r["floor"]
