@@ -45,6 +45,10 @@ RECORD = 160
 CYCLES = 3000
 """Timed cycles per approach."""
 WARMUP = 100
+PAUSED = ((0.001, 300), (0.02, 100))
+"""(pause s, timed cycles): the cycle again, each call after a sleep of that long, as in a loop at about 1 kHz
+and at 50 Hz. Back to back the cycle runs with its code and data warm; on these virtual machines a pause lets
+the host's other work take the core's caches and branch predictors, and the same cycle then costs 2-5x."""
 PRESS_TIME = 2.0
 """Seconds of approach and pressing before the recording starts."""
 
@@ -151,10 +155,10 @@ Timing = tuple[np.ndarray, np.ndarray]
 """(thread CPU ns, wall ns) of each timed call."""
 
 
-def _timed(steps: list[Any], cycles: int, before: Any = None) -> list[Timing]:
-    """``cycles`` rounds after WARMUP untimed ones, each round one timed call of every step in turn: a
+def _timed(steps: list[Any], cycles: int, before: Any = None, pause: float = 0.0, warmup: int = WARMUP) -> list[Timing]:
+    """``cycles`` rounds after ``warmup`` untimed ones, each round one timed call of every step in turn: a
     :data:`Timing` per step. The collector is frozen and off inside the calls as in the loop's process;
-    ``before()`` runs untimed before each round."""
+    ``before()`` runs untimed before each round, and a sleep of ``pause`` s before each call."""
     out = [(np.empty(cycles), np.empty(cycles)) for _ in steps]
     # as in the loop's process (control.loop.apply_realtime): garbage collection frozen after start-up and
     # off inside cycles (the pacer runs young-generation passes between cycles, where there is slack)
@@ -163,18 +167,20 @@ def _timed(steps: list[Any], cycles: int, before: Any = None) -> list[Timing]:
     gc.disable()
     clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     try:
-        for i in range(WARMUP + cycles):
+        for i in range(warmup + cycles):
             if before is not None:
                 before()
             for step, (cpu, wall) in zip(steps, out, strict=True):
+                if pause:
+                    time.sleep(pause)
                 c0 = cpu_clock()
                 t0 = clock()
                 step()
                 t1 = clock()
                 c1 = cpu_clock()
-                if i >= WARMUP:
-                    wall[i - WARMUP] = t1 - t0
-                    cpu[i - WARMUP] = c1 - c0
+                if i >= warmup:
+                    wall[i - warmup] = t1 - t0
+                    cpu[i - warmup] = c1 - c0
             if i % 10 == 9:
                 gc.collect(0)  # between cycles, untimed
     finally:
@@ -200,7 +206,8 @@ def measure(approach: str) -> dict[str, Any]:
     counts the time other processes hold the core); ``wall_*``: ``perf_counter``.
     """
     d, cycles, rates = _record(approach)
-    floor_bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
+    total = WARMUP + CYCLES + sum(n for _, n in PAUSED) + 1
+    floor_bus = ReplayBus(_restamped(d, cycles, total))
     commands = [(0x201 + k, bytes(8)) for k in range(len(d.nodes))]
     floor_received = 0
 
@@ -208,7 +215,7 @@ def measure(approach: str) -> dict[str, Any]:
         nonlocal floor_received
         floor_received += floor_cycle(floor_bus, commands)
 
-    bus = ReplayBus(_restamped(d, cycles, WARMUP + CYCLES + 1))
+    bus = ReplayBus(_restamped(d, cycles, total))
     d.network.bus = bus
     d.lockstep = True
     received0 = d.network.frames_received
@@ -217,18 +224,25 @@ def measure(approach: str) -> dict[str, Any]:
     (cpu, wall), (floor_cpu, floor_wall) = _timed(
         [d.cycle, floor_step], CYCLES, before=lambda: d.set_cartesian_rate(rates)
     )
+    counted = WARMUP + CYCLES  # the checks below count over these
+    checks = {
+        "frames_in_per_cycle": (d.network.frames_received - received0) / counted,
+        "frames_out_per_cycle": bus.sent / counted,
+    }
+    floor = {**_summary(floor_cpu, floor_wall), "frames_in_per_cycle": floor_received / counted}
+    paused = {}
+    for pause, n in PAUSED:
+        (p_cpu, p_wall), (pf_cpu, pf_wall) = _timed(
+            [d.cycle, floor_step], n, before=lambda: d.set_cartesian_rate(rates), pause=pause, warmup=0
+        )
+        paused[f"{pause * 1e3:g} ms"] = {**_summary(p_cpu, p_wall), "floor": _summary(pf_cpu, pf_wall)}
     if d.mode.value != "cartesian":
         raise RuntimeError(f"the {approach} replay left cartesian mode: {d.status()['mode']}")
     bus.shutdown()
     floor_bus.shutdown()
-    checks = {
-        "frames_in_per_cycle": (d.network.frames_received - received0) / (WARMUP + CYCLES),
-        "frames_out_per_cycle": bus.sent / (WARMUP + CYCLES),
-        "drops": sum(d.network.drops.as_dict().values()) - drops0,
-        "missed_replies": d.missed_replies,
-    }
-    floor = {**_summary(floor_cpu, floor_wall), "frames_in_per_cycle": floor_received / (WARMUP + CYCLES)}
-    r = {**_summary(cpu, wall), **checks, "floor": floor}
+    checks["drops"] = sum(d.network.drops.as_dict().values()) - drops0
+    checks["missed_replies"] = d.missed_replies
+    r = {**_summary(cpu, wall), **checks, "floor": floor, "paused": paused}
     r["ratio_median"] = r["cpu_median_us"] / floor["cpu_median_us"]
     r["ratio_p99"] = r["cpu_p99_us"] / floor["cpu_p99_us"]
     return r
@@ -255,6 +269,14 @@ def main() -> None:
             f"({f['frames_in_per_cycle']:.2f} frames in per cycle); "
             f"ratio to the floor: median {r['ratio_median']:.1f}x, p99 {r['ratio_p99']:.1f}x"
         )
+        for pause, p in r["paused"].items():
+            pf = p["floor"]
+            print(
+                f"  {'':8} after a {pause} pause: "
+                f"cpu median {p['cpu_median_us']:6.1f} us, p99 {p['cpu_p99_us']:6.1f} us "
+                f"({p['cpu_median_us'] / r['cpu_median_us']:.1f}x back to back); "
+                f"floor {pf['cpu_median_us']:.1f} us ({pf['cpu_median_us'] / f['cpu_median_us']:.1f}x)"
+            )
 
 
 if __name__ == "__main__":
