@@ -47,8 +47,10 @@ CYCLES = 3000
 WARMUP = 100
 PAUSED = ((0.001, 300), (0.02, 100))
 """(pause s, timed cycles): the cycle again, each call after a sleep of that long, as in a loop at about 1 kHz
-and at 50 Hz. Back to back the cycle runs with its code and data warm; on these virtual machines a pause lets
-the host's other work take the core's caches and branch predictors, and the same cycle then costs 2-5x."""
+and at 50 Hz. Back to back the cycle runs with its code and data warm. On these virtual machines the same cycle
+after a pause costs 2-5x, and so does the floor's; a busy-wait instead of the sleep (no system call, the vCPU
+never idle) gave 1.8x at 1 ms and 3.8x at 20 ms. Most likely the host's other work takes the core's caches and
+branch predictors meanwhile: nothing in this process runs during the pause."""
 PRESS_TIME = 2.0
 """Seconds of approach and pressing before the recording starts."""
 
