@@ -44,6 +44,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -293,9 +294,21 @@ def _recorder_pid(driver_pid: int) -> int | None:
 def station(
     rate: float, duration: float, record: bool = False, client_priority: int = RECEIVE_PRIORITY
 ) -> dict[str, Any]:
+    """One measurement of the station; its logs and report are removed after a run that succeeded, kept (and
+    their place printed) after one that failed."""
+    work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
+    try:
+        result = _station(work, rate, duration, record, client_priority)
+    except BaseException:
+        print(f"realtime: the station's logs and report are kept in {work}", file=sys.stderr)
+        raise
+    shutil.rmtree(work, ignore_errors=True)
+    return result
+
+
+def _station(work: Path, rate: float, duration: float, record: bool, client_priority: int) -> dict[str, Any]:
     from titan_driver.transport.hub import free_port
 
-    work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sock = work / "run" / "titan-arm0.sock"
     report = work / "driver.json"

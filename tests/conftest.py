@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -13,3 +15,17 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
     """A `hil` test outside tests/hil would run without vcan0 or the VM: say so instead."""
     if item.get_closest_marker("hil") is not None and _HIL_DIR not in item.path.parents:
         pytest.fail(f"{item.nodeid} is marked hil but HIL tests must live under {_HIL_DIR}", pytrace=False)
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _suite_tmpdir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """Every temporary file of the suite, and of the processes it starts (stations, demos, hubs), under pytest's
+    own base directory, which pytest prunes to the last three runs. The demo keeps its logs after it exits, and
+    a test that kills a station outright on purpose gives it no chance to clean up: in /tmp both stayed for
+    good (16 entries a run)."""
+    path = tmp_path_factory.mktemp("tmp")
+    patch = pytest.MonkeyPatch()
+    patch.setenv("TMPDIR", str(path))
+    patch.setattr(tempfile, "tempdir", str(path))
+    yield path
+    patch.undo()

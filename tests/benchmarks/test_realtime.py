@@ -1,4 +1,5 @@
-"""The realtime benchmark's stall witnesses: the instrument that tells the machine's misses from the station's."""
+"""The realtime benchmark's stall witnesses (the instrument that tells the machine's misses from the station's),
+and what a measurement leaves behind."""
 
 from __future__ import annotations
 
@@ -6,10 +7,13 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import pytest
 
+from benchmarks import realtime
 from benchmarks.realtime import StallWitnesses, _fault_stalls, stall_summary
 from tests.station_fixture import alive
 
@@ -104,3 +108,27 @@ def test_a_side_with_more_misses_than_it_listed_gives_no_ratio_outside_stalls() 
     truncated = _measured(30_000, 1_003, 400, 400)  # the loop keeps only its last 200 misses per part
     assert outside_stalls(truncated) is None
     assert miss_ratio_outside_stalls(truncated, _measured(30_000, 3, 3, 0)) is None
+
+
+def test_a_measurement_removes_its_logs_when_it_succeeded_and_keeps_them_when_it_failed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Each measurement starts a station with its logs in a directory of its own: 18 of them a run, which used
+    to stay in /tmp after every run. Kept only where they explain something: a run that failed."""
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    seen: list[Path] = []
+
+    def measured(work: Path, *args: object) -> dict[str, int]:
+        (work / "driver.log").write_text("up\n")
+        seen.append(work)
+        if len(seen) == 2:
+            raise RuntimeError("the driver did not reach cartesian mode")
+        return {"cycles": 1}
+
+    monkeypatch.setattr(realtime, "_station", measured)
+    assert realtime.station(500.0, 1.0) == {"cycles": 1}
+    assert not seen[0].exists()
+    with pytest.raises(RuntimeError):
+        realtime.station(500.0, 1.0)
+    assert (seen[1] / "driver.log").read_text() == "up\n"
+    assert str(seen[1]) in capsys.readouterr().err

@@ -6,6 +6,8 @@ Real processes: the hub runs as ``python -m titan_driver.transport.hub``; the cl
 from __future__ import annotations
 
 import json
+import os
+import signal
 import socket
 import subprocess
 import sys
@@ -233,3 +235,26 @@ def test_the_hub_counts_the_frames_it_dropped_for_a_client_that_is_behind_by_its
         slow.wait()
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_stopped_hub_leaves_no_socket_file_even_when_killed(sig: int) -> None:
+    """The hub removes its socket on SIGTERM; a hub killed with SIGKILL cannot, so whoever started it removes
+    it once it has seen the hub exit: stations stopped the hard way used to leave one in /tmp each time."""
+    proc, bus = spawn_hub("unix")
+    path = Path(bus.split(":", 1)[1])
+    assert path.is_socket()
+    proc.send_signal(sig)
+    proc.wait(timeout=5)
+    assert not path.exists(), f"the socket of a hub stopped by {signal.Signals(sig).name} is still there"
+
+
+def test_a_hub_found_dead_by_poll_leaves_no_socket_file() -> None:
+    proc, bus = spawn_hub("unix")
+    path = Path(bus.split(":", 1)[1])
+    os.kill(proc.pid, signal.SIGKILL)
+    deadline = time.monotonic() + 5
+    while proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert proc.returncode == -signal.SIGKILL
+    assert not path.exists()

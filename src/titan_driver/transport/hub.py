@@ -28,6 +28,7 @@ import logging
 import os
 import signal
 import socket
+import stat
 import struct
 import subprocess
 import sys
@@ -193,12 +194,37 @@ def default_hub_path() -> str:
     return os.path.join(tempfile.gettempdir(), f"titan-can-{os.getpid()}-{uuid.uuid4().hex[:6]}.sock")
 
 
-def spawn_hub(
-    kind: str = "unix", fifo_priority: int | None = None, **popen: object
-) -> tuple[subprocess.Popen[bytes], str]:
+class HubProcess(subprocess.Popen):  # type: ignore[type-arg]
+    """A hub's process. Once it is seen to have exited (``wait``, or a ``poll`` that finds it gone), the unix
+    hub's socket file is removed: the hub removes it itself on SIGTERM, but a hub killed with SIGKILL (a
+    stop that timed out, a test of a dead hub) cannot, and each such socket used to stay in /tmp for good."""
+
+    socket_path: str | None = None
+
+    def wait(self, timeout: float | None = None) -> int:
+        status = super().wait(timeout)
+        self._remove_socket()
+        return status
+
+    def poll(self) -> int | None:
+        status = super().poll()
+        if status is not None:
+            self._remove_socket()
+        return status
+
+    def _remove_socket(self) -> None:
+        path, self.socket_path = self.socket_path, None
+        if path is not None:
+            with contextlib.suppress(OSError):
+                if stat.S_ISSOCK(os.lstat(path).st_mode):  # the hub's own path (unique per hub): nothing else
+                    os.unlink(path)
+
+
+def spawn_hub(kind: str = "unix", fifo_priority: int | None = None, **popen: object) -> tuple[HubProcess, str]:
     """Start a hub process (it dies with its parent); returns it and the ``--bus`` argument to join it.
 
-    ``kind``: ``unix`` (default) or ``remote`` (python-can-remote on 127.0.0.1).
+    ``kind``: ``unix`` (default) or ``remote`` (python-can-remote on 127.0.0.1). A unix hub's socket file
+    goes when the hub has exited and its :class:`HubProcess` has seen it (``wait`` or ``poll``).
     """
     if kind == "remote":
         where: str | int = free_port()
@@ -212,9 +238,11 @@ def spawn_hub(
         raise BusError(f"unknown CAN hub kind {kind!r}: unix or remote")
     if fifo_priority:
         argv += ["--fifo-priority", str(fifo_priority)]
-    proc = subprocess.Popen(  # type: ignore[call-overload]
+    proc = HubProcess(  # type: ignore[call-overload]
         [sys.executable, "-m", "titan_driver.transport.hub", *argv], stdin=subprocess.DEVNULL, **popen
     )
+    if kind == "unix":
+        proc.socket_path = str(where)
     try:
         wait_listening(where, proc=proc)
     except BaseException:
