@@ -194,7 +194,7 @@ def default_hub_path() -> str:
     return os.path.join(tempfile.gettempdir(), f"titan-can-{os.getpid()}-{uuid.uuid4().hex[:6]}.sock")
 
 
-class HubProcess(subprocess.Popen):  # type: ignore[type-arg]
+class HubProcess(subprocess.Popen[bytes]):
     """A hub's process. Once it is seen to have exited (``wait``, or a ``poll`` that finds it gone), the unix
     hub's socket file is removed: the hub removes it itself on SIGTERM, but a hub killed with SIGKILL (a
     stop that timed out, a test of a dead hub) cannot, and each such socket used to stay in /tmp for good."""
