@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -18,14 +19,16 @@ def pytest_runtest_setup(item: pytest.Item) -> None:
 
 
 @pytest.fixture(scope="session", autouse=True)
-def _suite_tmpdir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
-    """Every temporary file of the suite, and of the processes it starts (stations, demos, hubs), under pytest's
-    own base directory, which pytest prunes to the last three runs. The demo keeps its logs after it exits, and
-    a test that kills a station outright on purpose gives it no chance to clean up: in /tmp both stayed for
-    good (16 entries a run)."""
-    path = tmp_path_factory.mktemp("tmp")
+def _suite_tmpdir() -> Iterator[Path]:
+    """Every temporary file of the suite, and of the processes it starts (stations, demos, hubs), in one directory
+    of the run's own, removed when the run ends. The demo keeps its logs after it exits, and a test that kills a
+    station outright on purpose gives it no chance to clean up: in /tmp both stayed for good (16 entries a run).
+    In the machine's own temporary directory, not under pytest's base directory: in the VM that one is the
+    host's, shared, where a unix socket cannot be created."""
+    path = Path(tempfile.mkdtemp(prefix="titan-tests-"))
     patch = pytest.MonkeyPatch()
     patch.setenv("TMPDIR", str(path))
     patch.setattr(tempfile, "tempdir", str(path))
     yield path
     patch.undo()
+    shutil.rmtree(path, ignore_errors=True)
