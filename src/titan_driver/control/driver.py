@@ -226,6 +226,9 @@ class ArmDriver:
         self._have_feedback = False
         self._replies_ok = True
         self.missed_replies = 0
+        self.late_replies = 0
+        """Cycles that began with feedback already waiting: an answer to an earlier SYNC, come after that cycle
+        stopped waiting for it. It is served before the SYNC goes out, so it never passes for this SYNC's."""
         self._move: JointMove | None = None
         self._settle_started: float | None = None
         self._jog = np.zeros(6)
@@ -825,7 +828,14 @@ class ArmDriver:
 
     def _cycle(self) -> None:
         start = time.monotonic()
+        # Whatever came in since the last cycle answered an earlier SYNC: served now, before this SYNC, so that
+        # only frames that follow it count as this cycle's feedback. Counted after the SYNC, a late answer would
+        # pass for this one and the next answer would come late in turn: the loop would run a period behind its
+        # nodes for good (seen on the unix hub, which shares the loop's CPU and relays only once the loop waits).
         fresh_before = [n.cycles_fresh for n in self.nodes]
+        if self.network.poll(0.0) and [n.cycles_fresh for n in self.nodes] != fresh_before:
+            self.late_replies += 1
+            fresh_before = [n.cycles_fresh for n in self.nodes]
         bits0 = self.network.bits_sent + self.network.bits_received
         self.network.send(SYNC_ID)
         self.sync_sent = time.monotonic()

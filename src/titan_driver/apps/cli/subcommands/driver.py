@@ -268,6 +268,7 @@ def _run(args: argparse.Namespace) -> int:
                 "worst_gc_pass_s": getattr(getattr(driver, "pacer", None), "worst_collection", 0.0),
                 "cycles": driver.stats.cycles,
                 "missed_replies": driver.missed_replies,
+                "late_replies": driver.late_replies,
                 "deadline_misses": driver.stats.deadline_misses,
                 "worst_cycle_s": driver.stats.worst_cycle,
                 "wakeup_lateness_s": driver.stats.lateness_percentiles(),
