@@ -292,13 +292,17 @@ def _recorder_pid(driver_pid: int) -> int | None:
 
 
 def station(
-    rate: float, duration: float, record: bool = False, client_priority: int = RECEIVE_PRIORITY
+    rate: float,
+    duration: float,
+    record: bool = False,
+    client_priority: int = RECEIVE_PRIORITY,
+    bus: str | None = None,
 ) -> dict[str, Any]:
     """One measurement of the station; its logs and report are removed after a run that succeeded, kept (and
     their place printed) after one that failed."""
     work = Path(tempfile.mkdtemp(prefix="titan-bench-rt-"))
     try:
-        result = _station(work, rate, duration, record, client_priority)
+        result = _station(work, rate, duration, record, client_priority, bus)
     except BaseException:
         print(f"realtime: the station's logs and report are kept in {work}", file=sys.stderr)
         raise
@@ -306,7 +310,9 @@ def station(
     return result
 
 
-def _station(work: Path, rate: float, duration: float, record: bool, client_priority: int) -> dict[str, Any]:
+def _station(
+    work: Path, rate: float, duration: float, record: bool, client_priority: int, bus: str | None = None
+) -> dict[str, Any]:
     from titan_driver.transport.hub import free_port
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
@@ -318,7 +324,7 @@ def _station(work: Path, rate: float, duration: float, record: bool, client_prio
             [sys.executable, "-m", "titan_driver.apps.cli.main", "driver", "--sim", "--rate", str(rate),
              "--listen", endpoint, "--control-socket", str(sock), "--start-mode", "cartesian",
              "--report", str(report), "--sim-log", str(work / "sim.log"),
-             *(["--record", str(work / "rec")] if record else [])],
+             *(["--record", str(work / "rec")] if record else []), *(["--bus", bus] if bus else [])],
             stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=env,
         )  # fmt: skip
     clients: dict[str, subprocess.Popen[str]] = {}
@@ -390,6 +396,8 @@ def _station(work: Path, rate: float, duration: float, record: bool, client_prio
         "gc_passes": timing.get("gc_passes_between_cycles", 0),
         "worst_gc_pass_s": timing.get("worst_gc_pass_s", 0.0),
         "deadline_misses": timing["deadline_misses"],
+        "missed_replies": timing.get("missed_replies", 0),
+        "late_replies": timing.get("late_replies", 0),
         "worst_cycle_s": timing["worst_cycle_s"],
         "lateness": timing["wakeup_lateness_s"],
         "lateness_bins": timing.get("wakeup_lateness_bins", []),
@@ -470,6 +478,10 @@ def combine(parts: list[dict[str, Any]]) -> dict[str, Any]:
         out["cpu"] = sum(p["cpu"] for p in parts) / len(parts)
     if "deadline_misses" in first:  # a station
         out["deadline_misses"] = sum(p["deadline_misses"] for p in parts)
+        out["missed_replies"] = sum(p["missed_replies"] for p in parts)
+        out["late_replies"] = sum(p["late_replies"] for p in parts)
+        waits = [p["feedback_wait"] for p in parts if p["feedback_wait"]]
+        out["feedback_wait"] = {k: max(w[k] for w in waits) for k in waits[0]} if waits else {}
         out["miss_causes"] = {k: sum(p["miss_causes"].get(k, 0) for p in parts) for k in first["miss_causes"]}
         out["recent_misses"] = [m for p in parts for m in p["recent_misses"]]
         out["work_p99_s"] = max(p["work_p99_s"] for p in parts)
@@ -510,6 +522,7 @@ def run(
     record: bool = False,
     rounds: int = 3,
     client_priority: int = RECEIVE_PRIORITY,
+    bus: str | None = None,
 ) -> list[dict[str, Any]]:
     results = []
     part = duration / rounds
@@ -525,7 +538,7 @@ def run(
                         if parts is floors:
                             parts.append(floor(rate, part))
                         else:
-                            parts.append(station(rate, part, False, client_priority))
+                            parts.append(station(rate, part, False, client_priority, bus))
                 f, s = combine(floors), combine(stations)
                 results.append(
                     {"rate_hz": rate, "load": load, "duration_s": duration, "rounds": rounds, "floor": f,
@@ -533,7 +546,7 @@ def run(
                      "miss_ratio_outside_stalls": miss_ratio_outside_stalls(f, s)}
                 )  # fmt: skip
                 if record:
-                    sr = combine([station(rate, part, True, client_priority) for _ in range(rounds)])
+                    sr = combine([station(rate, part, True, client_priority, bus) for _ in range(rounds)])
                     results[-1]["station_record"] = sr
                     results[-1]["record_miss_ratio"] = miss_ratio(sr["missed_periods"], sr, f["missed_periods"], f)
                 _print_row(results[-1])
@@ -620,6 +633,14 @@ def _print_station(load: str, rate: float, who: str, s: dict[str, Any], ratio: f
         f"{ratio:.2f} |",
         flush=True,
     )
+    fb = s.get("feedback_wait") or {}
+    if fb:
+        print(
+            f"|  |  | SYNC -> feedback p50/p99/p99.9 {_ms(fb['p50'])}/{_ms(fb['p99'])}/{_ms(fb['p999'])} ms "
+            "(worst part); "
+            f"answers missed {s['missed_replies']}, late {s['late_replies']} (come after their cycle) |",
+            flush=True,
+        )
     causes = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in s.get("miss_causes", {}).items() if v)
     if causes:
         print(f"|  |  | misses by cause: {causes} |", flush=True)
@@ -644,6 +665,11 @@ def main(argv: list[str] | None = None) -> None:
         help=f"SCHED_FIFO level of the clients' zenoh threads, as the console's --receive-priority "
         f"(default {RECEIVE_PRIORITY}; 0 = ordinary processes)",
     )  # fmt: skip
+    parser.add_argument(
+        "--bus", metavar="INTERFACE[:CHANNEL]",
+        help="the station's bus, as `titan driver --sim --bus` (default: vcan0 where it exists, else a unix hub; "
+        "`remote` for python-can-remote's hub)",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, metavar="FILE", help="also write the results as JSON to FILE")
     args = parser.parse_args(argv if argv is not None else sys.argv[1:])
     for sig in (signal.SIGTERM, signal.SIGHUP):  # unwind: every ``finally`` stops the processes it started
@@ -659,7 +685,7 @@ def main(argv: list[str] | None = None) -> None:
     print("|---" * (HEADER.count("|") - 1) + "|")
     if args.rounds < 1:
         parser.error("--rounds must be at least 1")
-    results = run(rates, args.duration, loads, args.record, args.rounds, args.client_priority)
+    results = run(rates, args.duration, loads, args.record, args.rounds, args.client_priority, args.bus)
     if results:
         s = results[0]["station"]
         receive = ", ".join(f"{k} {v}" for k, v in s.get("clients_receive", {}).items())

@@ -9,6 +9,7 @@ import signal
 import sys
 import time
 from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -36,8 +37,10 @@ if TYPE_CHECKING:
     from titan_driver.apps.recorder.spawn import RecorderChild
 
 START_MODE_DELAY = 0.6  # s in hold before --start-mode
-REPORT_SLACK = 0.6
-"""Fraction of a period that must be left in a cycle for the ``--report`` to be built in it."""
+REPORT_SLACK = 0.3
+"""Fraction of a period that must be left in a cycle for a part of the ``--report`` to be built in it."""
+REPORT_EVERY = 0.25
+"""s between two ``--report`` files."""
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -188,6 +191,10 @@ def _run(args: argparse.Namespace) -> int:
     last_wrench_stamp = [float("nan")]
     next_move_at = [0.0]
     last_report = [0.0]
+    building: list[Iterator[dict[str, object] | None] | None] = [None]
+    """The report being built, a part per cycle (:func:`report_parts`); None between reports."""
+    built: list[dict[str, object] | None] = [None]
+    """The report once built: handed to the telemetry side in a cycle of its own."""
 
     started = [args.start_mode == "hold"]
     ready_since: list[float | None] = [None]
@@ -233,58 +240,91 @@ def _run(args: argparse.Namespace) -> int:
             entry = link.pack_wrench(w.stamp, w.counter, w.force, w.torque)
             recent_wrench.append(entry)
             new_wrench.append(entry)
-        # Every 0.25 s, in a cycle with most of its period left: the status dictionary and its pickle cost
-        # a few hundred us, which at 1 kHz made one missed period per report.
-        if time.monotonic() - last_report[0] > 0.25 and (
-            driver.lockstep or driver.stats.time_left() > REPORT_SLACK * driver.period
-        ):
+        # Every 0.25 s a report, built in parts (the status, the loop's timing, the hand-over to the side), each in
+        # a cycle with enough of its period left: whole, it cost about 0.6 ms at 1 kHz (cold caches), more than
+        # a cycle that waits for its own SYNC's answer has left there, so no cycle qualified and no report came.
+        if building[0] is None and time.monotonic() - last_report[0] > REPORT_EVERY:
             last_report[0] = time.monotonic()
-            service = station.service
-            # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
-            # would cost the loop its period at 500 Hz); without one, here.
-            if service is None or not service.send_report(report(with_wrench=False), new_wrench):
-                write_report_file(args.report, report())
-            new_wrench.clear()
+            building[0] = report_parts(with_wrench=False)
+        if building[0] is not None and (driver.lockstep or driver.stats.time_left() > REPORT_SLACK * driver.period):
+            status = built[0]
+            if status is None:
+                built[0] = next(building[0])
+            else:
+                building[0] = built[0] = None
+                service = station.service
+                # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
+                # would cost the loop its period at 500 Hz); without one, here.
+                if service is None or not service.send_report(status, new_wrench):
+                    write_report_file(args.report, report())
+                new_wrench.clear()
 
     new_wrench: deque[bytes] = deque(maxlen=link.WRENCH_KEPT)  # since the last report: the side keeps as many
 
     def report(with_wrench: bool = True, final: bool = False) -> dict[str, object]:
-        """The status file's content; ``final`` (at exit) adds the missed cycles' times and the mode changes
-        (monotonic s, to line up with other processes), which cost the loop too much to list in every report."""
+        """The status file's content, built at once; ``final`` (at exit) adds the missed cycles' times and the mode
+        changes (monotonic s, to line up with other processes), which cost the loop too much to list in every
+        report."""
+        for status in report_parts(with_wrench, final):
+            if status is not None:
+                return status
+        raise AssertionError("report_parts ended without a report")
+
+    def report_parts(with_wrench: bool = True, final: bool = False) -> Iterator[dict[str, object] | None]:
+        """:func:`report` in parts: None after each of the costly ones, the report at the end. A part a cycle
+        keeps each cycle's share within what it has left of its period."""
         service = station.service
         pacer = getattr(driver, "pacer", None)
+        out: dict[str, object] = dict(driver.status())
+        yield None
         spans = [[round(a, 6), round(b, 6)] for a, b in getattr(pacer, "miss_spans", ())] if final else None
-        return {
-            **driver.status(),
-            **({"recent_wrench": link.wrench_readings(b"".join(recent_wrench))} if with_wrench else {}),
-            "loop_timing": {
-                "missed_periods": getattr(getattr(driver, "pacer", None), "missed_periods", 0),
-                "miss_causes": getattr(getattr(driver, "pacer", None), "miss_causes", {}),
-                "recent_misses_s": [
-                    dict(zip(MISS_CAUSES, (round(v, 6) for v in parts), strict=True))
-                    for parts in getattr(getattr(driver, "pacer", None), "recent_misses", ())
-                ],
-                "gc_passes_between_cycles": getattr(getattr(driver, "pacer", None), "collections", 0),
-                "worst_gc_pass_s": getattr(getattr(driver, "pacer", None), "worst_collection", 0.0),
-                "cycles": driver.stats.cycles,
-                "missed_replies": driver.missed_replies,
-                "late_replies": driver.late_replies,
-                "deadline_misses": driver.stats.deadline_misses,
-                "worst_cycle_s": driver.stats.worst_cycle,
-                "wakeup_lateness_s": driver.stats.lateness_percentiles(),
-                "wakeup_lateness_bins": driver.stats.lateness.bins(),
-                "feedback_wait_s": driver.stats.feedback_wait_percentiles(),
-                "work_s": driver.stats.work_percentiles(),
-                **({"miss_spans_s": spans} if final else {}),
-            },
-            **({"mode_changes": [e.as_dict() for e in driver.events if e.kind == "mode"]} if final else {}),
-            "telemetry_side": service.status() if service is not None else None,
-            "realtime": rt_lines,
-            "pids": station.pids,
-            "frames_sent": driver.network.frames_sent,
-            "frames_received": driver.network.frames_received,
-            "bus_spec": str(station.bus_spec),
+        stats = driver.stats
+        out["loop_timing"] = {
+            "missed_periods": getattr(pacer, "missed_periods", 0),
+            "miss_causes": getattr(pacer, "miss_causes", {}),
+            "recent_misses_s": recent_misses(pacer),
+            "gc_passes_between_cycles": getattr(pacer, "collections", 0),
+            "worst_gc_pass_s": getattr(pacer, "worst_collection", 0.0),
+            "cycles": stats.cycles,
+            "missed_replies": driver.missed_replies,
+            "late_replies": driver.late_replies,
+            "deadline_misses": stats.deadline_misses,
+            "worst_cycle_s": stats.worst_cycle,
+            "wakeup_lateness_s": stats.lateness_percentiles(),
+            "wakeup_lateness_bins": stats.lateness.bins(),
+            **({"miss_spans_s": spans} if final else {}),
         }
+        yield None
+        out["loop_timing"]["feedback_wait_s"] = stats.feedback_wait_percentiles()  # type: ignore[index]
+        out["loop_timing"]["work_s"] = stats.work_percentiles()  # type: ignore[index]
+        if with_wrench:
+            out["recent_wrench"] = link.wrench_readings(b"".join(recent_wrench))
+        if final:
+            out["mode_changes"] = [e.as_dict() for e in driver.events if e.kind == "mode"]
+        out.update(
+            {
+                "telemetry_side": service.status() if service is not None else None,
+                "realtime": rt_lines,
+                "pids": station.pids,
+                "frames_sent": driver.network.frames_sent,
+                "frames_received": driver.network.frames_received,
+                "bus_spec": str(station.bus_spec),
+            }
+        )
+        yield out
+
+    recent_misses_kept: list[object] = [None, []]
+
+    def recent_misses(pacer: object) -> list[dict[str, float]]:
+        """The parts of the last missed periods, rebuilt only when another period was missed (70 us at 1 kHz)."""
+        recent = getattr(pacer, "recent_misses", ())
+        key = (getattr(pacer, "missed_periods", 0), recent[-1] if recent else None)
+        if recent_misses_kept[0] != key:
+            recent_misses_kept[:] = [
+                key,
+                [dict(zip(MISS_CAUSES, (round(v, 6) for v in parts), strict=True)) for parts in recent],
+            ]
+        return recent_misses_kept[1]  # type: ignore[return-value]
 
     print(
         f"titan driver: on {station.bus_spec} ({station.bus_spec.source}), "
