@@ -116,6 +116,8 @@ class SimulatedStation:
         self._last_commands = JointCommands.hold()
         self.stats = SimStats()
         self._booted = False
+        self._sync_at: float | None = None
+        """Monotonic time of the last SYNC answered (real time: the physics chunks keep clear of the next one)."""
         self.after_sync: Callable[[], None] | None = None
         self.history: deque[tuple[float, int | None, list[float]]] = deque(maxlen=1000)
         """(time, JR3 frame counter sent, true wrench at the sensor in the tool frame) of the last SYNCs.
@@ -198,6 +200,7 @@ class SimulatedStation:
             if self.lockstep:
                 self.advance(self.period)
             self.stats.syncs += 1
+            self._sync_at = time.monotonic()
             # Python floats for the frame builders (numpy's call overhead on 6-vectors cost more than the work)
             ql, wl, el = self.plant.q.tolist(), self.plant.w.tolist(), self.plant.hydraulics.torque_values()
             at_limit = [a <= lo or a >= hi for a, lo, hi in zip(ql, self._limit_low, self._limit_high, strict=True)]
@@ -253,7 +256,12 @@ class SimulatedStation:
                     self.network.poll(0.05)
                 else:
                     due = wall0 + (self.time - sim0) + chunk
+                    self._sync_at = None
                     self.network.poll(max(0.0, due - time.monotonic()))
+                    if self._sync_at is not None:
+                        shift = phase_shift(due - self._sync_at, chunk)
+                        wall0 += shift
+                        due += shift
                     if time.monotonic() >= due:
                         self.advance(chunk)
                         behind = time.monotonic() - (wall0 + (self.time - sim0))
@@ -268,6 +276,24 @@ class SimulatedStation:
         return self.stats
 
 
+PHASE_AFTER_SYNC = 0.15e-3
+"""s after a SYNC's answer at which the physics grid aims a chunk's start: soon after it, so that the chunks of one
+period are done well before the next SYNC (a SYNC that comes during a chunk waits for it: 50-100 us at 1 kHz)."""
+PHASE_GAIN = 0.2
+"""Fraction of the phase error taken out at each SYNC."""
+PHASE_STEP = 20e-6
+"""s the grid moves at most per SYNC: a SYNC that comes early or late once barely moves it, and once locked the
+moves average out, so the physics keeps to the wall clock (it moves by less than a chunk in all)."""
+
+
+def phase_shift(to_next_chunk: float, chunk: float) -> float:
+    """How far to move the physics grid (s, added to its origin) after a SYNC answered ``to_next_chunk`` s before
+    the next chunk is due: a slow phase lock of the chunks to the SYNCs (same clock, same period: it holds)."""
+    error = (to_next_chunk - PHASE_AFTER_SYNC + chunk / 2) % chunk - chunk / 2
+    step = -PHASE_GAIN * error
+    return max(-PHASE_STEP, min(PHASE_STEP, step))
+
+
 REALTIME_CHUNK = 0.001
 """s of physics a real-time simulator advances at most between two looks at the bus."""
 
@@ -276,9 +302,11 @@ def realtime_chunk(inner_dt: float, control_period: float) -> float:
     """Physics advanced in one go in real time: at most 1 ms and half a control period, whole inner steps.
 
     A SYNC that arrives while a chunk is computed waits for it; a real servo processor answers within
-    microseconds. One millisecond of physics costs about 0.1 ms of CPU here, so that is the longest a SYNC
-    waits. (With 5 ms chunks at 50 Hz the SYNC -> feedback time had a median of 1.5 ms: the telemetry of a
-    cycle, stamped at its SYNC, was late by as much.)
+    microseconds. The chunks are phase-locked to the SYNCs (:func:`phase_shift`) so that this does not happen
+    every period: SYNCs and chunks share one clock and, at 1 kHz, one period, so a phase that made every SYNC
+    wait stayed so for the whole run. One millisecond of physics costs about 0.1 ms of CPU here, so that is the
+    longest a SYNC waits. (With 5 ms chunks at 50 Hz the SYNC -> feedback time had a median of 1.5 ms: the
+    telemetry of a cycle, stamped at its SYNC, was late by as much.)
     """
     longest = min(REALTIME_CHUNK, control_period / 2)
     return max(1, int(longest / inner_dt + 1e-9)) * inner_dt
