@@ -27,7 +27,9 @@ p50/p99/p99.9, telemetry joints stamp (the cycle's SYNC) -> receipt in the conso
 the monitor p50/p99, CPU per process (% of one core), and the miss-rate ratio to the floor of the same
 condition (a floor of 0 misses counts as 1 miss, so the ratio stays finite and conservative). Beside it, the
 same ratio of the misses outside a stall of the loop's CPU only (``miss_ratio_outside_stalls``): the station's
-own against the floor's own, where the issue's target counts the machine's stalls too.
+own against the floor's own, where the issue's target counts the machine's stalls too. Each station row also
+gives its SYNC -> feedback p50/p99/p99.9 (the worst of its parts) and the answers missed (not in within the
+driver's reply timeout) and late (come after their cycle, served before the next SYNC).
 
 With ``--record`` each station runs a second time with ``titan driver --sim --record DIR`` (the recorder its
 own process on the same hub and zenoh: every CAN frame into the candump log, telemetry into MCAP): its misses
@@ -35,7 +37,7 @@ next to those without, both as ratios to the same floor (issue 7: recording adds
 the recorder's CPU and the bytes it wrote per second.
 
 Run: ``python -m benchmarks realtime [--duration S] [--rounds N] [--rates 50,500,1000] [--no-load] [--record]
-[--json FILE]``.
+[--bus INTERFACE[:CHANNEL]] [--json FILE]``.
 The machine may be shared: read the ratios, not the absolute figures.
 """
 
