@@ -1,8 +1,10 @@
 """The real-time simulator's physics chunk: short enough to answer each SYNC within the driver's reply window."""
 
+import random
+
 import pytest
 
-from sim_device.station import realtime_chunk
+from sim_device.station import PHASE_AFTER_SYNC, PHASE_STEP, phase_shift, realtime_chunk
 
 
 @pytest.mark.parametrize(
@@ -28,10 +30,6 @@ def test_the_physics_grid_locks_to_the_syncs_and_stays_near_the_wall_clock(chunk
     """SYNCs every millisecond, each answered ``start`` s (mod a chunk) before the next chunk is due: the grid
     moves until chunks start :data:`PHASE_AFTER_SYNC` after each answer (a SYNC then never waits for one), at most
     :data:`PHASE_STEP` per SYNC, and in all by less than a chunk (the physics stays within a chunk of the wall)."""
-    import random
-
-    from sim_device.station import PHASE_AFTER_SYNC, PHASE_STEP, phase_shift
-
     rng = random.Random(1)
     origin = 0.0  # the grid's offset from where it started (s)
     to_next = start

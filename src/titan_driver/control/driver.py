@@ -833,9 +833,11 @@ class ArmDriver:
         # pass for this one and the next answer would come late in turn: the loop would run a period behind its
         # nodes for good (seen on the unix hub, which shares the loop's CPU and relays only once the loop waits).
         fresh_before = [n.cycles_fresh for n in self.nodes]
-        if self.network.poll(0.0) and [n.cycles_fresh for n in self.nodes] != fresh_before:
-            self.late_replies += 1
-            fresh_before = [n.cycles_fresh for n in self.nodes]
+        if self.network.poll(0.0):
+            fresh_now = [n.cycles_fresh for n in self.nodes]
+            if fresh_now != fresh_before:
+                self.late_replies += 1
+                fresh_before = fresh_now
         bits0 = self.network.bits_sent + self.network.bits_received
         self.network.send(SYNC_ID)
         self.sync_sent = time.monotonic()

@@ -193,8 +193,6 @@ def _run(args: argparse.Namespace) -> int:
     last_report = [0.0]
     building: list[Iterator[dict[str, object] | None] | None] = [None]
     """The report being built, a part per cycle (:func:`report_parts`); None between reports."""
-    built: list[dict[str, object] | None] = [None]
-    """The report once built: handed to the telemetry side in a cycle of its own."""
 
     started = [args.start_mode == "hold"]
     ready_since: list[float | None] = [None]
@@ -247,11 +245,9 @@ def _run(args: argparse.Namespace) -> int:
             last_report[0] = time.monotonic()
             building[0] = report_parts(with_wrench=False)
         if building[0] is not None and (driver.lockstep or driver.stats.time_left() > REPORT_SLACK * driver.period):
-            status = built[0]
-            if status is None:
-                built[0] = next(building[0])
-            else:
-                building[0] = built[0] = None
+            status = next(building[0])
+            if status is not None:  # the last part: the hand-over alone
+                building[0] = None
                 service = station.service
                 # With a telemetry side the JSON is encoded and written there (1.4 ms of json.dumps per report
                 # would cost the loop its period at 500 Hz); without one, here.
@@ -271,8 +267,9 @@ def _run(args: argparse.Namespace) -> int:
         raise AssertionError("report_parts ended without a report")
 
     def report_parts(with_wrench: bool = True, final: bool = False) -> Iterator[dict[str, object] | None]:
-        """:func:`report` in parts: None after each of the costly ones, the report at the end. A part a cycle
-        keeps each cycle's share within what it has left of its period."""
+        """:func:`report` in parts: None after each of the costly ones, then the report alone (its hand-over
+        to the telemetry side is a part too). A part a cycle keeps each cycle's share within what it has left of
+        its period."""
         service = station.service
         pacer = getattr(driver, "pacer", None)
         out: dict[str, object] = dict(driver.status())
@@ -311,6 +308,7 @@ def _run(args: argparse.Namespace) -> int:
                 "bus_spec": str(station.bus_spec),
             }
         )
+        yield None
         yield out
 
     recent_misses_kept: list[object] = [None, []]
