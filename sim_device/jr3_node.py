@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from jr3.protocol import Jr3Frames, Jr3State
-from sim_device.jr3_sensor import Jr3SensorModel
+from sim_device.jr3_sensor import Jr3Reading, Jr3SensorModel
 from titan_driver.protocol.ids import Jr3Op, code_of
 
 Send = Callable[[int, bytes], None]
@@ -25,6 +25,10 @@ class SimJr3Node:
         self._next_async = 0.0
         self.last_counter: int | None = None
         """Frame counter of the last force/moment pair sent (None: none sent yet)."""
+        self._prepared: tuple[tuple[object, ...], tuple[Jr3Reading, list[tuple[int, bytes]]]] | None = None
+        """(answer key, (reading, frames)) of :meth:`prepare`, for the next SYNC."""
+        self.prepared_answers = 0
+        """SYNCs answered with the prepared frames."""
 
     def boot(self) -> None:
         """Initialisation succeeded: the board reports ready and sends its boot-up frame."""
@@ -74,17 +78,48 @@ class SimJr3Node:
         if ack:
             self.send(*self.frames.ack(self.state))
 
-    def _send_data(self) -> None:
-        reading = self.sensor.read()
-        self.last_counter = reading.counter
+    def _data_frames(self, reading: Jr3Reading) -> list[tuple[int, bytes]]:
         c = reading.counts
-        self.send(*self.frames.data(Jr3Op.FORCES, (c[0], c[1], c[2]), reading.counter))
-        self.send(*self.frames.data(Jr3Op.MOMENTS, (c[3], c[4], c[5]), reading.counter))
+        return [
+            self.frames.data(Jr3Op.FORCES, (c[0], c[1], c[2]), reading.counter),
+            self.frames.data(Jr3Op.MOMENTS, (c[3], c[4], c[5]), reading.counter),
+        ]
+
+    def _send_data(self, prepared: tuple[Jr3Reading, list[tuple[int, bytes]]] | None = None) -> None:
+        if prepared is None:
+            reading = self.sensor.peek()
+            frames = self._data_frames(reading)
+        else:
+            reading, frames = prepared
+        self.sensor.take(reading)
+        self.last_counter = reading.counter
+        for frame in frames:
+            self.send(*frame)
+
+    def _answers_sync(self) -> bool:
+        return self.mode == "sync" and self.state == Jr3State.READY
+
+    def _answer_key(self) -> tuple[object, ...]:
+        """What this board's answer to a SYNC depends on: the sensor's state (it moves with ``time`` and
+        ``counter``) and whether it streams on SYNC."""
+        return (self.sensor.time, self.sensor.counter, self.mode, self.state)
+
+    def prepare(self) -> None:
+        """Build the answer to the next SYNC now (see ``SimServoNode.prepare``); :meth:`on_sync` sends it
+        if the sensor and the board are as they were."""
+        if self._answers_sync():
+            reading = self.sensor.peek()
+            self._prepared = (self._answer_key(), (reading, self._data_frames(reading)))
 
     def on_sync(self) -> None:
         self.last_counter = None
-        if self.mode == "sync" and self.state == Jr3State.READY:
-            self._send_data()
+        prepared, self._prepared = self._prepared, None
+        if self._answers_sync():
+            if prepared is not None and prepared[0] == self._answer_key():
+                self.prepared_answers += 1
+                self._send_data(prepared[1])
+            else:
+                self._send_data()
 
     def tick(self, now: float) -> None:
         if self.mode == "async" and self.async_period > 0 and now + 1e-9 >= self._next_async:

@@ -276,15 +276,30 @@ class Jr3SensorModel:
         # dsp = dsp_m @ dsp + dsp_col * (dsp_b * clean + (g_dsp * res) * e[18:24])
         self._dsp = dsp_m @ self._dsp + dsp_col * np.array(stage_in)
 
-    def read(self) -> Jr3Reading:
-        """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
+    def peek(self) -> Jr3Reading:
+        """What :meth:`read` would return now, changing nothing (the simulator prepares a SYNC's answer with it).
+
+        It changes only when the model is updated (``time`` moves) or read (``counter`` moves)."""
         fs = FULL_SCALE_COUNTS
         # round() is numpy's rint (halves to even) on Python floats: read at every SYNC, numpy costs 4x more here
         counts = tuple([-fs if c < -fs else fs if c > fs else c for c in map(round, self._iir)])  # min(max(c, -fs), fs)
-        sat = tuple(self._sat)
+        return Jr3Reading(counts, tuple(self._sat), (self._counter + 1) & 0xFFFF)  # type: ignore[arg-type]
+
+    def take(self, reading: Jr3Reading) -> None:
+        """``reading`` (of :meth:`peek`) went out: the saturation latch clears, the frame counter moves to it."""
         self._sat = [False] * 6
-        self._counter = (self._counter + 1) & 0xFFFF
-        return Jr3Reading(counts, sat, self._counter)  # type: ignore[arg-type]
+        self._counter = reading.counter
+
+    def read(self) -> Jr3Reading:
+        """The firmware's output: offset-corrected, IIR-filtered counts; clears the saturation latch."""
+        reading = self.peek()
+        self.take(reading)
+        return reading
+
+    @property
+    def counter(self) -> int:
+        """The 16-bit frame counter of the last reading taken."""
+        return self._counter
 
     def read_filter(self, index: int) -> tuple[int, ...]:
         """The JR3 DSP's filter ``index`` (0 raw, 1..6 the low-pass cascade), counts, offsets not removed."""

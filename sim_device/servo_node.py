@@ -17,6 +17,8 @@ from titan_driver.protocol.nmt import NMT_TRANSITIONS, NmtCommand, NodeState
 from titan_driver.protocol.servo_frames import STATUS_DIVISOR, EmcyCode, ServoFrames, ServoMode
 
 Send = Callable[[int, bytes], None]
+Answer = tuple[list[tuple[int, bytes]], tuple[str, ...] | None]
+"""A SYNC's answer: its frames, and the names of the counters they use (None: not operational, none counted)."""
 
 
 class SimServoNode:
@@ -66,6 +68,10 @@ class SimServoNode:
         self.timed_out = False
         self.rejected_commands = 0
         self.bad_commands: dict[str, int] = {"crc": 0, "counter": 0}
+        self._prepared: tuple[tuple[object, ...], tuple[object, ...], Answer] | None = None
+        """(values, answer key, (frames, counters used)) of :meth:`prepare`, for the next SYNC."""
+        self.prepared_answers = 0
+        """SYNCs answered with the prepared frames (the rest were built at the SYNC)."""
 
     # life ------------------------------------------------------------------------------------
     def boot(self, now: float) -> None:
@@ -80,6 +86,7 @@ class SimServoNode:
             gate.reset()
         self._out_counters = dict.fromkeys(self._out_counters, 0)
         self._sync_count = 0
+        self._prepared = None
 
     def on_nmt(self, data: bytes, now: float) -> None:
         if len(data) != 2:
@@ -161,11 +168,65 @@ class SimServoNode:
         self._accept(list(torques), ServoMode.TORQUE, enable, now)
 
     def _next(self, frame: str) -> int:
+        """Take the next counter of ``frame`` (``position``, ``velocity``, ``status``)."""
         counter = self._out_counters[frame]
         self._out_counters[frame] = (counter + 1) & 0xFF
         return counter
 
     # feedback --------------------------------------------------------------------------------
+    def _answer_key(self) -> tuple[object, ...]:
+        """Everything besides the plant's values that this node's answer to a SYNC depends on."""
+        c = self._out_counters
+        return (self.state, self.mode, self.fault, self._sync_count, c["position"], c["velocity"], c["status"])
+
+    def _answer(
+        self,
+        positions: Sequence[float],
+        velocities: Sequence[float],
+        efforts: Sequence[float],
+        at_limit: Sequence[bool],
+    ) -> Answer:
+        """The frames that answer a SYNC, and the counters they use (None: not operational); changes nothing."""
+        if self.state != NodeState.OPERATIONAL:
+            return ([self.frames.heartbeat(self.state)] if self.heartbeat_every_sync else []), None
+        mine = self.joint_indices
+        counters = self._out_counters
+        frames = [self.frames.position_feedback([positions[i] for i in mine], counters["position"])]
+        used: tuple[str, ...] = ("position",)
+        if self.mode == ServoMode.TORQUE and self.velocity_divisor and self._sync_count % self.velocity_divisor == 0:
+            frames.append(self.frames.velocity_feedback([velocities[i] for i in mine], counters["velocity"]))
+            used += ("velocity",)
+        if self._sync_count % STATUS_DIVISOR == 0:
+            limits = sum(1 << k for k, i in enumerate(mine) if at_limit[i])
+            frames.append(
+                self.frames.status(
+                    [efforts[i] for i in mine],
+                    self.mode,
+                    self.fault,
+                    self.mode == ServoMode.HOLD,
+                    limits,
+                    counters["status"],
+                )
+            )
+            used += ("status",)
+        return frames, used
+
+    def prepare(
+        self,
+        positions: Sequence[float],
+        velocities: Sequence[float],
+        efforts: Sequence[float],
+        at_limit: Sequence[bool],
+    ) -> None:
+        """Build the answer to the next SYNC now, from these values, so that the SYNC only sends it.
+
+        In real time the simulator prepares after its last physics chunk before a SYNC is due: the 70-100 us
+        of frame building (counters, CRCs) then lie off the loop's path. :meth:`on_sync` sends it only if it
+        gets the same value lists and nothing this node answers with has changed since (its state, mode, fault,
+        counters): a real servo processor latches its inputs at the SYNC, and so does this one."""
+        values = (positions, velocities, efforts, at_limit)
+        self._prepared = (values, self._answer_key(), self._answer(*values))
+
     def on_sync(
         self,
         positions: Sequence[float],
@@ -174,26 +235,25 @@ class SimServoNode:
         at_limit: Sequence[bool],
     ) -> None:
         """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are)."""
-        if self.state != NodeState.OPERATIONAL:
-            if self.heartbeat_every_sync:
-                self.send(*self.frames.heartbeat(self.state))
+        prepared, self._prepared = self._prepared, None
+        if (
+            prepared is not None
+            and prepared[0][0] is positions
+            and prepared[0][1] is velocities
+            and prepared[0][2] is efforts
+            and prepared[0][3] is at_limit
+            and prepared[1] == self._answer_key()
+        ):
+            frames, used = prepared[2]
+            self.prepared_answers += 1
+        else:
+            frames, used = self._answer(positions, velocities, efforts, at_limit)
+        for frame in frames:
+            self.send(*frame)
+        if used is None:
             return
-        mine = self.joint_indices
-        self.send(*self.frames.position_feedback([positions[i] for i in mine], self._next("position")))
-        if self.mode == ServoMode.TORQUE and self.velocity_divisor and self._sync_count % self.velocity_divisor == 0:
-            self.send(*self.frames.velocity_feedback([velocities[i] for i in mine], self._next("velocity")))
-        if self._sync_count % STATUS_DIVISOR == 0:
-            limits = sum(1 << k for k, i in enumerate(mine) if at_limit[i])
-            self.send(
-                *self.frames.status(
-                    [efforts[i] for i in mine],
-                    self.mode,
-                    self.fault,
-                    self.mode == ServoMode.HOLD,
-                    limits,
-                    self._next("status"),
-                )
-            )
+        for name in used:
+            self._next(name)
         self._sync_count += 1
 
 

@@ -29,6 +29,10 @@ from titan_driver.config.models import TitanConfig
 from titan_driver.protocol.ids import NMT_ID, SYNC_ID, Function, Jr3Op
 from titan_driver.transport.network import BusNetwork
 
+FeedbackValues = tuple[list[float], list[float], list[float], list[bool]]
+"""What the servo nodes answer a SYNC with: joint positions (rad), velocities (rad/s), efforts (N m) and whether
+each joint is at a hard limit."""
+
 log = logging.getLogger(__name__)
 
 JR3_EVERY = 4
@@ -118,6 +122,8 @@ class SimulatedStation:
         self._booted = False
         self._sync_at: float | None = None
         """Monotonic time of the last SYNC answered (real time: the physics chunks keep clear of the next one)."""
+        self._values: tuple[float, FeedbackValues] | None = None
+        """(sim time, values) of :meth:`_feedback_values`."""
         self.after_sync: Callable[[], None] | None = None
         self.history: deque[tuple[float, int | None, list[float]]] = deque(maxlen=1000)
         """(time, JR3 frame counter sent, true wrench at the sensor in the tool frame) of the last SYNCs.
@@ -201,16 +207,33 @@ class SimulatedStation:
                 self.advance(self.period)
             self.stats.syncs += 1
             self._sync_at = time.monotonic()
-            # Python floats for the frame builders (numpy's call overhead on 6-vectors cost more than the work)
-            ql, wl, el = self.plant.q.tolist(), self.plant.w.tolist(), self.plant.hydraulics.torque_values()
-            at_limit = [a <= lo or a >= hi for a, lo, hi in zip(ql, self._limit_low, self._limit_high, strict=True)]
+            values = self._feedback_values()
             for node in self.nodes:
-                node.on_sync(ql, wl, el, at_limit)
+                node.on_sync(*values)
             self.jr3.on_sync()
         self.network.send_deferred()
         self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()
+
+    def _feedback_values(self) -> FeedbackValues:
+        """The plant's values the nodes answer a SYNC with; the same lists until the physics moves on.
+
+        Python floats for the frame builders (numpy's call overhead on 6-vectors cost more than the work)."""
+        if self._values is None or self._values[0] != self.time:
+            ql, wl, el = self.plant.q.tolist(), self.plant.w.tolist(), self.plant.hydraulics.torque_values()
+            at_limit = [a <= lo or a >= hi for a, lo, hi in zip(ql, self._limit_low, self._limit_high, strict=True)]
+            self._values = (self.time, (ql, wl, el, at_limit))
+        return self._values[1]
+
+    def prepare_answer(self) -> None:
+        """Build every node's answer to the next SYNC now, from the physics as it stands (real time, after the
+        last chunk before a SYNC is due): the SYNC then only sends it. A node whose state changed meanwhile (a
+        command, an NMT transition) builds its answer at the SYNC instead, as before."""
+        values = self._feedback_values()
+        for node in self.nodes:
+            node.prepare(*values)
+        self.jr3.prepare()
 
     def truth(self) -> dict[str, Any]:
         """The simulator's true state, for tests and experiments (never sent on the bus)."""
@@ -250,6 +273,7 @@ class SimulatedStation:
         wall0 = time.monotonic()
         sim0 = self.time
         chunk = realtime_chunk(self.plant.inner_dt, self.period)
+        last_sync: float | None = None
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
                 if self.lockstep:
@@ -259,11 +283,14 @@ class SimulatedStation:
                     self._sync_at = None
                     self.network.poll(max(0.0, due - time.monotonic()))
                     if self._sync_at is not None:
+                        last_sync = self._sync_at
                         shift = phase_shift(due - self._sync_at, chunk)
                         wall0 += shift
                         due += shift
                     if time.monotonic() >= due:
                         self.advance(chunk)
+                        if last_sync is not None and due + chunk > last_sync + self.period:
+                            self.prepare_answer()  # the next SYNC comes before the next chunk
                         behind = time.monotonic() - (wall0 + (self.time - sim0))
                         if behind > 0.05:
                             self.stats.slip += behind
