@@ -8,6 +8,8 @@ from pathlib import Path
 import pytest
 
 from titan_driver.apps.cli.main import main
+from titan_driver.apps.cli.subcommands.bus_budget import budget_summary
+from titan_driver.config import load_config
 from titan_driver.protocol.budget import bus_budget
 from titan_driver.transport.network import frame_bits_worst
 
@@ -79,3 +81,23 @@ def test_torque_based_at_500_hz_is_over_with_velocity_every_sync_and_within_with
 def test_non_positive_rate_or_bitrate(args: list[str], capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["bus-budget", *args]) == 1
     assert "must be positive" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("rate", "position", "torque", "verdict"),
+    [
+        (50.0, "6%", "7%", "within the 60% budget"),
+        (500.0, "57%", "73%", "OVER the 60% budget for one approach"),
+        (1000.0, "114%", "146%", "OVER: more than a real bus at this bit rate can carry"),
+    ],
+)
+def test_the_drivers_start_up_line_gives_both_approaches_load_and_says_when_a_real_bus_cannot_carry_it(
+    rate: float, position: str, torque: str, verdict: str
+) -> None:
+    config = load_config()
+    line = budget_summary(config, rate, 1_000_000)
+    nodes = [(n.node_id, len(n.joints)) for n in config.arm.nodes]
+    expected = bus_budget(rate, 1_000_000, nodes, config.jr3.node_id, "position").bus_load
+    assert f"position based {expected:.0%}" in line
+    assert f"position based {position}, torque based {torque};" in line
+    assert verdict in line

@@ -6,6 +6,7 @@ import argparse
 import json
 
 from titan_driver.apps.cli.common import add_config_argument, config_from_args
+from titan_driver.config.models import TitanConfig
 from titan_driver.errors import ConfigError
 from titan_driver.protocol.budget import BUDGET_FRACTION, bus_budget
 
@@ -65,3 +66,27 @@ def _run(args: argparse.Namespace) -> int:
         f"{'within' if budget.within_budget else 'OVER'})"
     )
     return 0
+
+
+def budget_summary(config: TitanConfig, rate: float, bitrate: int) -> str:
+    """One line for a driver's start-up: the worst-case bus load of both approaches at ``rate`` on ``bitrate``.
+
+    So that an integrator sees before the arm moves that a rate is more than the bus carries: 1 kHz takes
+    114 % of a 1 Mbit/s bus position based. A virtual bus (vcan, a hub) carries it anyway; a real one
+    cannot, and its frames would queue up a period late or be lost."""
+    nodes = [(n.node_id, len(n.joints)) for n in config.arm.nodes]
+    loads = {
+        approach: bus_budget(rate, bitrate, nodes, config.jr3.node_id, approach, config.arm.velocity_divisor).bus_load
+        for approach in ("position", "torque")
+    }
+    worst = max(loads.values())
+    if worst > 1.0:
+        verdict = "OVER: more than a real bus at this bit rate can carry (only a virtual bus, vcan or a hub, keeps up)"
+    elif worst > BUDGET_FRACTION:
+        verdict = f"OVER the {BUDGET_FRACTION:.0%} budget for one approach: little room for anything else on the bus"
+    else:
+        verdict = f"within the {BUDGET_FRACTION:.0%} budget"
+    return (
+        f"bus budget at {rate:g} Hz on {bitrate / 1e6:g} Mbit/s (worst case): position based {loads['position']:.0%}, "
+        f"torque based {loads['torque']:.0%}; {verdict} (`titan bus-budget --rate {rate:g}` lists the frames)"
+    )

@@ -20,6 +20,7 @@ from titan_driver.apps.cli.common import (
     add_config_argument,
     config_from_args,
 )
+from titan_driver.apps.cli.subcommands.bus_budget import budget_summary
 from titan_driver.apps.telemetry import link
 from titan_driver.apps.telemetry.link import write_report_file
 from titan_driver.arm import JOINT_NAMES
@@ -331,6 +332,7 @@ def _run(args: argparse.Namespace) -> int:
         file=sys.stderr,
         flush=True,
     )
+    print(f"titan driver: {budget_summary(config, driver.rate, station.bus_spec.bitrate)}", file=sys.stderr, flush=True)
     realtime = _realtime_settings(args)
     allowed = set(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else set()
     rt_lines = apply_realtime(realtime)
