@@ -233,8 +233,9 @@ class SimServoNode:
         velocities: Sequence[float],
         efforts: Sequence[float],
         at_limit: Sequence[bool],
-    ) -> None:
-        """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are)."""
+    ) -> bool:
+        """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are); True if the frames
+        were the ones :meth:`prepare` built."""
         prepared, self._prepared = self._prepared, None
         if (
             prepared is not None
@@ -248,13 +249,14 @@ class SimServoNode:
             self.prepared_answers += 1
         else:
             frames, used = self._answer(positions, velocities, efforts, at_limit)
+            prepared = None
         for frame in frames:
             self.send(*frame)
-        if used is None:
-            return
-        for name in used:
-            self._next(name)
-        self._sync_count += 1
+        if used is not None:
+            for name in used:
+                self._next(name)
+            self._sync_count += 1
+        return prepared is not None
 
 
 def _any(previous: Sequence[float], values: Sequence[float], frames: int, elapsed: float) -> bool:

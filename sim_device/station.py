@@ -55,6 +55,8 @@ class SimStats:
     sim_time: float = 0.0
     wall_time: float = 0.0
     syncs: int = 0
+    answers_prepared: int = 0
+    """SYNCs the servo nodes answered with frames built before it (:meth:`SimulatedStation.prepare_answer`)."""
     slip: float = 0.0
     """Real time only: how far the simulation fell behind the wall clock and let go (s)."""
 
@@ -124,6 +126,9 @@ class SimulatedStation:
         """Monotonic time of the last SYNC answered (real time: the physics chunks keep clear of the next one)."""
         self._values: tuple[float, FeedbackValues] | None = None
         """(sim time, values) of :meth:`_feedback_values`."""
+        self._chunk_due: float | None = None
+        """Real time: monotonic time at which the next physics chunk is due (None: lockstep, or not running)."""
+        self._chunk = realtime_chunk(self.plant.inner_dt, self.period)
         self.after_sync: Callable[[], None] | None = None
         self.history: deque[tuple[float, int | None, list[float]]] = deque(maxlen=1000)
         """(time, JR3 frame counter sent, true wrench at the sensor in the tool frame) of the last SYNCs.
@@ -208,10 +213,15 @@ class SimulatedStation:
             self.stats.syncs += 1
             self._sync_at = time.monotonic()
             values = self._feedback_values()
-            for node in self.nodes:
-                node.on_sync(*values)
+            if all([node.on_sync(*values) for node in self.nodes]):  # a list: every node answers
+                self.stats.answers_prepared += 1
             self.jr3.on_sync()
         self.network.send_deferred()
+        due = self._chunk_due
+        if due is not None and due - time.monotonic() > self._chunk / 2:
+            # No chunk comes soon: the next SYNC may come first (this one came late, after the chunk that
+            # prepared its answer), so its answer is prepared now, from the same physics.
+            self.prepare_answer()
         self.history.append((round(self.time, 6), self.jr3.last_counter, self.plant.sensor_wrench().tolist()))
         if self.after_sync is not None:
             self.after_sync()
@@ -272,7 +282,7 @@ class SimulatedStation:
             self.boot()
         wall0 = time.monotonic()
         sim0 = self.time
-        chunk = realtime_chunk(self.plant.inner_dt, self.period)
+        chunk = self._chunk
         last_sync: float | None = None
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
@@ -280,6 +290,7 @@ class SimulatedStation:
                     self.network.poll(0.05)
                 else:
                     due = wall0 + (self.time - sim0) + chunk
+                    self._chunk_due = due
                     self._sync_at = None
                     self.network.poll(max(0.0, due - time.monotonic()))
                     if self._sync_at is not None:
@@ -289,8 +300,8 @@ class SimulatedStation:
                         due += shift
                     if time.monotonic() >= due:
                         self.advance(chunk)
-                        if last_sync is not None and due + chunk > last_sync + self.period:
-                            self.prepare_answer()  # the next SYNC comes before the next chunk
+                        if last_sync is not None and due + chunk > last_sync + self.period - chunk:
+                            self.prepare_answer()  # the next SYNC may come before the next chunk
                         behind = time.monotonic() - (wall0 + (self.time - sim0))
                         if behind > 0.05:
                             self.stats.slip += behind
@@ -298,6 +309,7 @@ class SimulatedStation:
                 self.stats.sim_time = self.time
                 self.stats.wall_time = time.monotonic() - wall0
         finally:
+            self._chunk_due = None
             self.stats.sim_time = self.time
             self.stats.wall_time = time.monotonic() - wall0
         return self.stats

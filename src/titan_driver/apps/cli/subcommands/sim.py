@@ -98,6 +98,7 @@ def _run(args: argparse.Namespace) -> int:
                 "sim_time_s": round(stats.sim_time, 6),
                 "wall_time_s": round(stats.wall_time, 3),
                 "syncs": stats.syncs,
+                "answers_prepared": stats.answers_prepared,
                 "speed": round(stats.speed, 3),
             }
         ),
