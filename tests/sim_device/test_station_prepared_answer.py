@@ -122,7 +122,7 @@ def test_what_changed_after_the_preparation_is_in_the_answer(twins, event: Calla
 
 
 def test_the_real_time_station_answers_from_prepared_frames() -> None:
-    """Driven by SYNCs at 500 Hz on the wall clock, the station prepares before each SYNC it expects."""
+    """Driven by SYNCs at 500 Hz on the wall clock, the station has each answer ready before its SYNC comes."""
     channel = f"prepared-rt-{uuid.uuid4().hex[:8]}"
     bus = can.Bus(interface="virtual", channel=channel)
     master = can.Bus(interface="virtual", channel=channel)
@@ -136,7 +136,7 @@ def test_the_real_time_station_answers_from_prepared_frames() -> None:
         master.send(can.Message(arbitration_id=0, data=start_all, is_extended_id=False))
         next_sync = time.monotonic()
         for _ in range(250):
-            next_sync += 1 / 500.0
+            next_sync = max(next_sync + 1 / 500.0, time.monotonic())  # late: no burst of SYNCs to catch up
             time.sleep(max(0.0, next_sync - time.monotonic()))
             master.send(can.Message(arbitration_id=SYNC_ID, data=b"", is_extended_id=False))
             while master.recv(0.0) is not None:
@@ -146,6 +146,7 @@ def test_the_real_time_station_answers_from_prepared_frames() -> None:
         runner.join(5)
         master.shutdown()
         bus.shutdown()
-    answered = sum(n.prepared_answers for n in station.nodes)
     assert station.stats.syncs >= 240
-    assert answered >= 0.5 * 3 * station.stats.syncs  # most SYNCs found their answers ready
+    # After every chunk a SYNC may follow, and after a SYNC that came late, the next answer is built: here every
+    # SYNC found it ready (249 or 250 of 250); only a SYNC closer than half a chunk behind another can miss it.
+    assert station.stats.answers_prepared >= 0.8 * station.stats.syncs
