@@ -39,7 +39,8 @@ from typing import Any
 from titan_driver.errors import BusError
 from titan_driver.heap import freeze_startup_heap
 from titan_driver.stop import StopFlag, die_with_parent
-from titan_driver.transport.unixbus import MAX_MESSAGE
+from titan_driver.transport.trace import recorder
+from titan_driver.transport.unixbus import CAN_EFF_MASK, FIRST_ID, FRAME, MAX_MESSAGE
 
 HOST = "127.0.0.1"
 
@@ -102,6 +103,8 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
     pids: dict[socket.socket, int] = {}
     dropped_to: dict[int, int] = {}
     dontwait = socket.MSG_DONTWAIT
+    trace = recorder()  # None unless TITAN_BUS_TRACE is set
+    clock = time.monotonic
     try:
         while stop is None or not stop.is_set():
             for key, _ in sel.select(0.2):
@@ -127,6 +130,7 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                     with contextlib.suppress(OSError):
                         sock.send(STATS_REPLY + reply, dontwait)  # type: ignore[union-attr]
                     continue
+                taken = clock() if trace is not None else 0.0
                 for other in clients:
                     if other is not sock:
                         try:
@@ -136,6 +140,9 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                             counts["dropped"] += 1  # that client is behind (or dying): its frame is lost
                             pid = pids.get(other, 0)
                             dropped_to[pid] = dropped_to.get(pid, 0) + 1
+                if trace is not None:
+                    first = FIRST_ID.unpack_from(data)[0] & CAN_EFF_MASK
+                    trace.add("relay", first, len(data) // FRAME.size, clock(), at=taken)
     finally:
         for c in clients:
             c.close()

@@ -29,7 +29,11 @@ from typing import Any
 
 import can
 
+from titan_driver.transport.trace import recorder
+
 FRAME = struct.Struct("<IB3x8s")
+FIRST_ID = struct.Struct("<I")
+"""The ID word (with its flags) of a message's first frame."""
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
 CAN_ERR_FLAG = 0x20000000
@@ -80,6 +84,7 @@ class UnixBus(can.BusABC):
         """Frames of a message received, not yet returned by ``recv``."""
         self.malformed = 0
         """Messages from the hub that were not whole frames: counted and dropped."""
+        self._trace = recorder()  # None unless TITAN_BUS_TRACE is set (transport.trace)
         self.channel = path
         self.channel_info = f"unix-socket CAN hub {path}"
         super().__init__(channel=path, **kwargs)
@@ -107,11 +112,15 @@ class UnixBus(can.BusABC):
                 remaining = None if deadline is None else deadline - time.monotonic()
                 if remaining is not None and remaining <= 0:
                     return None, True
+                if self._trace is not None:
+                    self._trace.add("wait")
                 if not select.select([self._fd], [], [], remaining)[0]:
                     return None, True
                 continue
             if not data:
                 raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
+            if self._trace is not None:
+                self._trace.add("recv", FIRST_ID.unpack_from(data)[0] & CAN_EFF_MASK, len(data) // FRAME.size)
             size = FRAME.size
             if len(data) % size:
                 self.malformed += 1  # not whole frames (not from a UnixBus): dropped, never half-read
@@ -121,6 +130,8 @@ class UnixBus(can.BusABC):
                 pending.append(unpack(data[offset : offset + size], self.channel, now))
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        if self._trace is not None:
+            self._trace.add("send", msg.arbitration_id, 1)
         try:
             self._sock.send(pack(msg), socket.MSG_DONTWAIT)
         except BlockingIOError as exc:
@@ -128,8 +139,11 @@ class UnixBus(can.BusABC):
 
     def send_many(self, msgs: Iterable[can.Message]) -> None:
         """Send frames of one instant as one hub message (:data:`MAX_FRAMES` per message), in order."""
+        msgs = list(msgs)
         packed = [pack(m) for m in msgs]
         for start in range(0, len(packed), MAX_FRAMES):
+            if self._trace is not None:
+                self._trace.add("send", msgs[start].arbitration_id, len(packed[start : start + MAX_FRAMES]))
             try:
                 self._sock.send(b"".join(packed[start : start + MAX_FRAMES]), socket.MSG_DONTWAIT)
             except BlockingIOError as exc:

@@ -1,0 +1,63 @@
+"""The bus trace's cycle cutter: each SYNC followed through the driver, the hub and the simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from benchmarks.bus_trace import PARTS, cycle_parts, summary
+from titan_driver.protocol.ids import SYNC_ID
+
+US = 1e-6
+PERIOD = 1000 * US
+
+
+def _traces(cycles: int, answer_us: float = 60.0, sim_waits: bool = True, answered=lambda k: True) -> list[dict]:
+    """Synthetic traces of ``cycles`` periods: SYNC at 0, hub in at 50 and out at 60 us, simulator in at 90,
+    answer out at 90 + ``answer_us``, driver in 50 us later, commands 300 us after that (relayed too)."""
+    driver, sim, hub = [], [], []
+    for k in range(cycles):
+        t = k * PERIOD
+        driver.append((t, "send", SYNC_ID, 1, 0.0))
+        hub.append((t + 50 * US, "relay", SYNC_ID, 1, t + 60 * US))
+        if sim_waits:
+            sim.append((t + 20 * US, "wait", 0, 0, 0.0))
+        sim.append((t + 90 * US, "recv", SYNC_ID, 1, 0.0))
+        if not answered(k):
+            continue
+        out = t + (90 + answer_us) * US
+        sim.append((out, "send", 0x181, 5, 0.0))
+        hub.append((out + 10 * US, "relay", 0x181, 5, out + 20 * US))
+        driver.append((out + 50 * US, "recv", 0x181, 5, 0.0))
+        driver.append((out + 350 * US, "send", 0x201, 3, 0.0))
+        sim.append((out + 370 * US, "recv", 0x201, 3, 0.0))
+    return [
+        {"pid": 1, "argv": ["/venv/bin/titan", "driver", "--sim"], "events": driver},
+        {"pid": 2, "argv": ["/src/titan_driver/apps/cli/main.py", "sim", "--bus"], "events": sim},
+        {"pid": 3, "argv": ["/src/titan_driver/transport/hub.py", "--unix"], "events": hub},
+    ]
+
+
+def test_each_cycle_is_cut_into_the_parts_of_its_path() -> None:
+    result = cycle_parts(_traces(20), skip_fraction=0.0)
+    assert result["cycles"] == 19  # the last SYNC has no next one to bound it
+    expected = [50, 10, 30, 60, 50, 300, 500]  # us, in the order of PARTS; the whole path is their sum
+    assert len(expected) == len(PARTS)
+    assert np.allclose(result["parts"] / US, expected)
+    assert result["sim_waiting"] == 1.0
+    assert summary(result)["SYNC -> commands"]["p99"] == pytest.approx(500.0)
+
+
+def test_the_first_part_of_a_run_is_left_out_and_unanswered_syncs_are_not_cycles() -> None:
+    result = cycle_parts(_traces(40, answered=lambda k: k % 4 != 0, sim_waits=False), skip_fraction=0.5)
+    assert result["cycles"] == 14  # SYNCs 20..38 (each bounded by the next), less the five unanswered
+    assert result["sim_waiting"] == 0.0
+    slow = cycle_parts(_traces(10, answer_us=400.0), skip_fraction=0.0)
+    assert np.allclose(slow["parts"][:, 3] / US, 400.0)  # a slow answer lengthens that part, and the whole
+    assert np.allclose(slow["parts"][:, 6] / US, 840.0)
+
+
+def test_a_missing_process_is_named() -> None:
+    traces = _traces(5)[:2]
+    with pytest.raises(ValueError, match="no trace of the hub"):
+        cycle_parts(traces)

@@ -1,0 +1,82 @@
+"""The bus trace (TITAN_BUS_TRACE): real hub process, real clients; each message stamped where it went by.
+
+The parts of a cycle are cut from the traces by ``benchmarks.bus_trace`` (tests/benchmarks/test_bus_trace.py).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from titan_driver.transport import trace
+from titan_driver.transport.hub import spawn_hub
+
+
+@pytest.fixture
+def fresh_recorder(monkeypatch: pytest.MonkeyPatch):
+    """The process's recorder made again from the environment (it is made once per process)."""
+    monkeypatch.setattr(trace, "_checked", False)
+    monkeypatch.setattr(trace, "_trace", None)
+    yield monkeypatch
+
+
+def _frames(n: int, first: int = 0x181) -> list[can.Message]:
+    return [can.Message(arbitration_id=first + i, data=bytes([i] * 8), is_extended_id=False) for i in range(n)]
+
+
+def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(tmp_path: Path, fresh_recorder) -> None:
+    directory = tmp_path / "trace"
+    fresh_recorder.setenv(trace.ENV, str(directory))
+    hub, bus = spawn_hub(env={**os.environ, trace.ENV: str(directory)})
+    channel = bus.split(":", 1)[1]
+    a = can.Bus(interface="unix", channel=channel)
+    b = can.Bus(interface="unix", channel=channel)
+    try:
+        time.sleep(0.1)
+        a.send_many(_frames(3))  # one hub message of three frames
+        got = [b.recv(2.0) for _ in range(3)]
+        assert [m.arbitration_id for m in got if m is not None] == [0x181, 0x182, 0x183]
+    finally:
+        a.shutdown()
+        b.shutdown()
+        hub.terminate()
+        hub.wait(5)
+    mine = trace.recorder()
+    assert mine is not None and mine.write() == directory / f"{os.getpid()}.json"
+    traces = {t["pid"]: t["events"] for t in trace.load(directory)}
+    assert set(traces) == {os.getpid(), hub.pid}
+    client = traces[os.getpid()]
+    (sent,) = [e for e in client if e[1] == "send"]
+    (received,) = [e for e in client if e[1] == "recv"]
+    assert sent[2:4] == (0x181, 3) and received[2:4] == (0x181, 3)
+    assert any(e[1] == "wait" and e[0] < received[0] for e in client)  # b waited for it, then took it in
+    (relay,) = [e for e in traces[hub.pid] if e[1] == "relay"]
+    assert relay[2:4] == (0x181, 3)
+    assert sent[0] <= relay[0] <= relay[4] <= received[0]  # one clock: sent, taken in, handed on, received
+
+
+def test_without_the_variable_nothing_is_recorded(tmp_path: Path, fresh_recorder) -> None:
+    fresh_recorder.delenv(trace.ENV, raising=False)
+    hub, bus = spawn_hub()
+    channel = bus.split(":", 1)[1]
+    a = can.Bus(interface="unix", channel=channel)
+    try:
+        a.send(_frames(1)[0])
+        assert trace.recorder() is None and a._trace is None
+    finally:
+        a.shutdown()
+        hub.terminate()
+        hub.wait(5)
+
+
+def test_a_trace_keeps_at_most_its_limit(tmp_path: Path, fresh_recorder) -> None:
+    fresh_recorder.setattr(trace, "MAX_EVENTS", 5)
+    t = trace.BusTrace(tmp_path)
+    for _ in range(8):
+        t.add("send", 0x80, 1)
+    assert len(t.events) == 5
+    assert t.write() is not None and t.write() is None  # written once
