@@ -7,7 +7,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-NAMES = ("sim_speed", "cycle_cost", "bus_rtt", "recorder", "call_cost", "receive_path", "startup")
+NAMES = ("sim_speed", "cycle_cost", "cycle_instructions", "bus_rtt", "recorder", "call_cost", "receive_path", "startup")
 
 
 def main(argv: list[str]) -> int:
