@@ -220,10 +220,10 @@ class SimServoNode:
     ) -> None:
         """Build the answer to the next SYNC now, from these values, so that the SYNC only sends it.
 
-        In real time the simulator prepares after its last physics chunk before a SYNC is due: the 70-100 us
-        of frame building (counters, CRCs) then lie off the loop's path. :meth:`on_sync` sends it only if it
-        gets the same value lists and nothing this node answers with has changed since (its state, mode, fault,
-        counters): a real servo processor latches its inputs at the SYNC, and so does this one."""
+        In real time the simulator prepares after each physics chunk that a SYNC may follow: the frame building
+        (counters, CRCs) then lies off the loop's path. :meth:`on_sync` sends it only if it gets the same value
+        lists and nothing this node answers with has changed since (its state, mode, fault, counters): the
+        answer is the one it would build at the SYNC, as a real servo processor latches its inputs there."""
         values = (positions, velocities, efforts, at_limit)
         self._prepared = (values, self._answer_key(), self._answer(*values))
 
@@ -237,26 +237,26 @@ class SimServoNode:
         """Answer a SYNC with this node's TPDOs (only when operational, as CANopen PDOs are); True if the frames
         were the ones :meth:`prepare` built."""
         prepared, self._prepared = self._prepared, None
-        if (
+        from_prepared = (
             prepared is not None
             and prepared[0][0] is positions
             and prepared[0][1] is velocities
             and prepared[0][2] is efforts
             and prepared[0][3] is at_limit
             and prepared[1] == self._answer_key()
-        ):
-            frames, used = prepared[2]
+        )
+        if from_prepared:
+            frames, used = prepared[2]  # type: ignore[index]
             self.prepared_answers += 1
         else:
             frames, used = self._answer(positions, velocities, efforts, at_limit)
-            prepared = None
         for frame in frames:
             self.send(*frame)
         if used is not None:
             for name in used:
                 self._next(name)
             self._sync_count += 1
-        return prepared is not None
+        return from_prepared
 
 
 def _any(previous: Sequence[float], values: Sequence[float], frames: int, elapsed: float) -> bool:

@@ -237,9 +237,9 @@ class SimulatedStation:
         return self._values[1]
 
     def prepare_answer(self) -> None:
-        """Build every node's answer to the next SYNC now, from the physics as it stands (real time, after the
-        last chunk before a SYNC is due): the SYNC then only sends it. A node whose state changed meanwhile (a
-        command, an NMT transition) builds its answer at the SYNC instead, as before."""
+        """Build every node's answer to the next SYNC now, from the physics as it stands (real time: after each
+        chunk a SYNC may follow, and after a SYNC that came late): the SYNC then only sends it. A node whose state
+        changed meanwhile (a command, an NMT transition, more physics) builds its answer at the SYNC instead."""
         values = self._feedback_values()
         for node in self.nodes:
             node.prepare(*values)
