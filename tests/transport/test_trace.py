@@ -6,6 +6,7 @@ The parts of a cycle are cut from the traces by ``benchmarks.bus_trace`` (tests/
 from __future__ import annotations
 
 import os
+import socket
 import time
 from pathlib import Path
 
@@ -36,7 +37,8 @@ def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(tmp_pat
     a = can.Bus(interface="unix", channel=channel)
     b = can.Bus(interface="unix", channel=channel)
     try:
-        time.sleep(0.1)
+        time.sleep(0.1)  # the hub has taken both clients in
+        assert b.recv(0.05) is None  # b waits, and nothing comes
         a.send_many(_frames(3))  # one hub message of three frames
         got = [b.recv(2.0) for _ in range(3)]
         assert [m.arbitration_id for m in got if m is not None] == [0x181, 0x182, 0x183]
@@ -53,7 +55,7 @@ def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(tmp_pat
     (sent,) = [e for e in client if e[1] == "send"]
     (received,) = [e for e in client if e[1] == "recv"]
     assert sent[2:4] == (0x181, 3) and received[2:4] == (0x181, 3)
-    assert any(e[1] == "wait" and e[0] < received[0] for e in client)  # b waited for it, then took it in
+    assert any(e[1] == "wait" and e[0] < sent[0] for e in client)  # b waited (before a sent anything)
     (relay,) = [e for e in traces[hub.pid] if e[1] == "relay"]
     assert relay[2:4] == (0x181, 3)
     assert sent[0] <= relay[0] <= relay[4] <= received[0]  # one clock: sent, taken in, handed on, received
@@ -80,3 +82,27 @@ def test_a_trace_keeps_at_most_its_limit(tmp_path: Path, fresh_recorder) -> None
         t.add("send", 0x80, 1)
     assert len(t.events) == 5
     assert t.write() is not None and t.write() is None  # written once
+
+
+def test_garbage_shorter_than_a_frame_is_traced_and_relayed_and_kills_nobody(tmp_path: Path, fresh_recorder) -> None:
+    directory = tmp_path / "trace"
+    fresh_recorder.setenv(trace.ENV, str(directory))
+    hub, bus = spawn_hub(env={**os.environ, trace.ENV: str(directory)})
+    channel = bus.split(":", 1)[1]
+    b = can.Bus(interface="unix", channel=channel)
+    raw = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
+    try:
+        raw.connect(channel)
+        time.sleep(0.1)
+        raw.send(b"\x01\x02")  # two bytes: no frame at all
+        raw.send(bytes(16))  # then a whole frame (ID 0)
+        got = b.recv(2.0)
+        assert got is not None and got.arbitration_id == 0 and b.malformed == 1
+        assert hub.poll() is None, "the hub lives on"
+    finally:
+        raw.close()
+        b.shutdown()
+        hub.terminate()
+        hub.wait(5)
+    relays = [e for t in trace.load(directory) if t["pid"] == hub.pid for e in t["events"] if e[1] == "relay"]
+    assert [r[2:4] for r in relays] == [(0, 0), (0, 1)]

@@ -293,7 +293,7 @@ class CartesianController:
         q = driver.q
         if self.torque is not None:
             pose, jac = self.kinematics.forward_jacobian(q)
-        else:  # position based: the inverse kinematics needs no Jacobian, and nothing reads xdot (20-25 us saved)
+        else:  # position based: the inverse kinematics needs no Jacobian and nothing reads xdot (5 % of the cycle)
             pose, jac = self.kinematics.forward(q), None
         self.pose = pose
         # [p, r] with r of R R_0^T (np.dot: less overhead than @), written once

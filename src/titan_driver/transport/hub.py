@@ -40,7 +40,7 @@ from titan_driver.errors import BusError
 from titan_driver.heap import freeze_startup_heap
 from titan_driver.stop import StopFlag, die_with_parent
 from titan_driver.transport.trace import recorder
-from titan_driver.transport.unixbus import CAN_EFF_MASK, FIRST_ID, FRAME, MAX_MESSAGE
+from titan_driver.transport.unixbus import FRAME, MAX_MESSAGE, first_id
 
 HOST = "127.0.0.1"
 
@@ -141,8 +141,7 @@ def serve_unix(path: str, stop: threading.Event | StopFlag | None = None) -> dic
                             pid = pids.get(other, 0)
                             dropped_to[pid] = dropped_to.get(pid, 0) + 1
                 if trace is not None:
-                    first = FIRST_ID.unpack_from(data)[0] & CAN_EFF_MASK
-                    trace.add("relay", first, len(data) // FRAME.size, clock(), at=taken)
+                    trace.add("relay", first_id(data), len(data) // FRAME.size, clock(), at=taken)
     finally:
         for c in clients:
             c.close()

@@ -32,8 +32,6 @@ import can
 from titan_driver.transport.trace import recorder
 
 FRAME = struct.Struct("<IB3x8s")
-FIRST_ID = struct.Struct("<I")
-"""The ID word (with its flags) of a message's first frame."""
 CAN_EFF_FLAG = 0x80000000
 CAN_RTR_FLAG = 0x40000000
 CAN_ERR_FLAG = 0x20000000
@@ -41,6 +39,11 @@ CAN_EFF_MASK = 0x1FFFFFFF
 MAX_FRAMES = 64
 """Frames in one hub message at most (1 KiB)."""
 MAX_MESSAGE = MAX_FRAMES * FRAME.size
+
+
+def first_id(data: bytes) -> int:
+    """The ID of a message's first frame (0 for a message too short to hold one: it is garbage, not a frame)."""
+    return int.from_bytes(data[:4], "little") & CAN_EFF_MASK if len(data) >= 4 else 0
 
 
 def pack(msg: can.Message) -> bytes:
@@ -120,7 +123,7 @@ class UnixBus(can.BusABC):
             if not data:
                 raise can.CanOperationError(f"the CAN hub {self.channel} closed the connection")
             if self._trace is not None:
-                self._trace.add("recv", FIRST_ID.unpack_from(data)[0] & CAN_EFF_MASK, len(data) // FRAME.size)
+                self._trace.add("recv", first_id(data), len(data) // FRAME.size)
             size = FRAME.size
             if len(data) % size:
                 self.malformed += 1  # not whole frames (not from a UnixBus): dropped, never half-read
