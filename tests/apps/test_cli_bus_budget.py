@@ -87,7 +87,8 @@ def test_non_positive_rate_or_bitrate(args: list[str], capsys: pytest.CaptureFix
     ("rate", "position", "torque", "verdict"),
     [
         (50.0, "6%", "7%", "within the 60% budget"),
-        (500.0, "57%", "73%", "OVER the 60% budget for one approach"),
+        (500.0, "57%", "73%", "OVER the 60% budget torque based: little room"),
+        (600.0, "69%", "87%", "OVER the 60% budget position based and torque based"),
         (1000.0, "114%", "146%", "OVER: more than a real bus at this bit rate can carry"),
     ],
 )

@@ -83,7 +83,8 @@ def budget_summary(config: TitanConfig, rate: float, bitrate: int) -> str:
     if worst > 1.0:
         verdict = "OVER: more than a real bus at this bit rate can carry (only a virtual bus, vcan or a hub, keeps up)"
     elif worst > BUDGET_FRACTION:
-        verdict = f"OVER the {BUDGET_FRACTION:.0%} budget for one approach: little room for anything else on the bus"
+        over = " and ".join(f"{a} based" for a, load in loads.items() if load > BUDGET_FRACTION)
+        verdict = f"OVER the {BUDGET_FRACTION:.0%} budget {over}: little room for anything else on the bus"
     else:
         verdict = f"within the {BUDGET_FRACTION:.0%} budget"
     return (
