@@ -20,20 +20,28 @@ from titan_driver.transport.hub import spawn_hub
 @pytest.fixture
 def fresh_recorder(monkeypatch: pytest.MonkeyPatch):
     """The process's recorder made again from the environment (it is made once per process)."""
-    monkeypatch.setattr(trace, "_checked", False)
-    monkeypatch.setattr(trace, "_trace", None)
+    trace.recorder.cache_clear()
     yield monkeypatch
+    trace.recorder.cache_clear()
+
+
+@pytest.fixture
+def traced_hub(tmp_path: Path, fresh_recorder):
+    """A hub process and this process, both tracing into one directory: (hub, channel, directory)."""
+    directory = tmp_path / "trace"
+    fresh_recorder.setenv(trace.ENV, str(directory))
+    hub, bus = spawn_hub(env={**os.environ, trace.ENV: str(directory)})
+    yield hub, bus.split(":", 1)[1], directory
+    hub.terminate()
+    hub.wait(5)
 
 
 def _frames(n: int, first: int = 0x181) -> list[can.Message]:
     return [can.Message(arbitration_id=first + i, data=bytes([i] * 8), is_extended_id=False) for i in range(n)]
 
 
-def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(tmp_path: Path, fresh_recorder) -> None:
-    directory = tmp_path / "trace"
-    fresh_recorder.setenv(trace.ENV, str(directory))
-    hub, bus = spawn_hub(env={**os.environ, trace.ENV: str(directory)})
-    channel = bus.split(":", 1)[1]
+def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(traced_hub) -> None:
+    hub, channel, directory = traced_hub
     a = can.Bus(interface="unix", channel=channel)
     b = can.Bus(interface="unix", channel=channel)
     try:
@@ -45,8 +53,8 @@ def test_every_message_is_stamped_by_its_sender_the_hub_and_its_receiver(tmp_pat
     finally:
         a.shutdown()
         b.shutdown()
-        hub.terminate()
-        hub.wait(5)
+    hub.terminate()
+    hub.wait(5)  # the hub writes its trace as it exits
     mine = trace.recorder()
     assert mine is not None and mine.write() == directory / f"{os.getpid()}.json"
     traces = {t["pid"]: t["events"] for t in trace.load(directory)}
@@ -84,11 +92,8 @@ def test_a_trace_keeps_at_most_its_limit(tmp_path: Path, fresh_recorder) -> None
     assert t.write() is not None and t.write() is None  # written once
 
 
-def test_garbage_shorter_than_a_frame_is_traced_and_relayed_and_kills_nobody(tmp_path: Path, fresh_recorder) -> None:
-    directory = tmp_path / "trace"
-    fresh_recorder.setenv(trace.ENV, str(directory))
-    hub, bus = spawn_hub(env={**os.environ, trace.ENV: str(directory)})
-    channel = bus.split(":", 1)[1]
+def test_garbage_shorter_than_a_frame_is_traced_and_relayed_and_kills_nobody(traced_hub) -> None:
+    hub, channel, directory = traced_hub
     b = can.Bus(interface="unix", channel=channel)
     raw = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     try:
@@ -102,7 +107,7 @@ def test_garbage_shorter_than_a_frame_is_traced_and_relayed_and_kills_nobody(tmp
     finally:
         raw.close()
         b.shutdown()
-        hub.terminate()
-        hub.wait(5)
+    hub.terminate()
+    hub.wait(5)  # the hub writes its trace as it exits
     relays = [e for t in trace.load(directory) if t["pid"] == hub.pid for e in t["events"] if e[1] == "relay"]
     assert [r[2:4] for r in relays] == [(0, 0), (0, 1)]

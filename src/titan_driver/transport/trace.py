@@ -13,6 +13,7 @@ Unset (the default), nothing is recorded: each message costs one test of a modul
 from __future__ import annotations
 
 import atexit
+import functools
 import json
 import logging
 import os
@@ -63,18 +64,11 @@ class BusTrace:
         return path
 
 
-_trace: BusTrace | None = None
-_checked = False
-
-
+@functools.cache
 def recorder() -> BusTrace | None:
     """This process's trace if ``TITAN_BUS_TRACE`` is set (one per process, made at the first call), else None."""
-    global _trace, _checked
-    if not _checked:
-        _checked = True
-        directory = os.environ.get(ENV)
-        _trace = BusTrace(directory) if directory else None
-    return _trace
+    directory = os.environ.get(ENV)
+    return BusTrace(directory) if directory else None
 
 
 def load(directory: str | os.PathLike[str]) -> list[dict[str, object]]:

@@ -142,13 +142,13 @@ class UnixBus(can.BusABC):
 
     def send_many(self, msgs: Iterable[can.Message]) -> None:
         """Send frames of one instant as one hub message (:data:`MAX_FRAMES` per message), in order."""
-        msgs = list(msgs)
         packed = [pack(m) for m in msgs]
         for start in range(0, len(packed), MAX_FRAMES):
+            message = b"".join(packed[start : start + MAX_FRAMES])
             if self._trace is not None:
-                self._trace.add("send", msgs[start].arbitration_id, len(packed[start : start + MAX_FRAMES]))
+                self._trace.add("send", first_id(message), len(message) // FRAME.size)
             try:
-                self._sock.send(b"".join(packed[start : start + MAX_FRAMES]), socket.MSG_DONTWAIT)
+                self._sock.send(message, socket.MSG_DONTWAIT)
             except BlockingIOError as exc:
                 raise can.CanOperationError("the CAN hub is not keeping up: frames dropped") from exc
 
