@@ -8,7 +8,9 @@ message on CLOCK_MONOTONIC), then follows each SYNC through the processes:
     its answer -> driver takes the answer in -> driver sends its commands
 
 and prints each part's p50 / p90 / p99 / p99.9 (us) over the cycles of the second half of the run (the first
-is start-up), with how often the simulator was already waiting in ``select`` when the hub took the SYNC in.
+is start-up), with how often the simulator was already waiting in ``select`` when the hub took the SYNC in, how
+often it was computing a physics chunk when the hub handed the SYNC on (the SYNC waits for it), and how many
+SYNCs are left out because their answer or the commands came only after the next SYNC.
 
 Run: ``python -m benchmarks bus_trace [--rate HZ] [--duration S] [--keep DIR]``.
 """
@@ -72,30 +74,39 @@ def cycle_parts(traces: list[dict[str, Any]], skip_fraction: float = 0.5) -> dic
     sim_sends = [e[0] for e in sim if e[1] == "send"]
     sim_times = [e[0] for e in sim]
     relay_in = [e[0] for e in relays]
-    rows, waiting = [], 0
+    chunks = sorted((e[0], e[4]) for e in sim if e[1] == "chunk")
+    chunk_starts = [c[0] for c in chunks]
+    rows, waiting, in_chunk, left_out = [], 0, 0, 0
     start = int(len(syncs) * skip_fraction)
     for t0, t_next in zip(syncs[start:], syncs[start + 1 :], strict=False):
         r = bisect.bisect_left(relay_in, t0)
         s_in = bisect.bisect_left(sim_syncs, t0)
         if r >= len(relays) or s_in >= len(sim_syncs) or sim_syncs[s_in] > t_next:
+            left_out += 1
             continue  # the SYNC did not reach the simulator within its period
         taken, handed = relays[r][0], relays[r][4]
         got = sim_syncs[s_in]
         k = bisect.bisect_left(sim_sends, got)
         if k >= len(sim_sends) or sim_sends[k] > t_next:
+            left_out += 1
             continue  # no answer within the period
         answered = sim_sends[k]
         m = bisect.bisect_left(driver_in, answered)
         c = bisect.bisect_left(commands, driver_in[m]) if m < len(driver_in) else len(commands)
         if m >= len(driver_in) or c >= len(commands) or commands[c] > t_next:
+            left_out += 1
             continue  # the answer or the commands only after the next SYNC (a missed reply)
         last = bisect.bisect_right(sim_times, taken) - 1
         waiting += last >= 0 and sim[last][1] == "wait"
+        j = bisect.bisect_right(chunk_starts, handed) - 1
+        in_chunk += j >= 0 and chunks[j][1] > handed
         took_answer, sent = driver_in[m], commands[c]
         rows.append((taken - t0, handed - taken, got - handed, answered - got, took_answer - answered,
                      sent - took_answer, sent - t0))  # fmt: skip
     parts = np.array(rows) if rows else np.zeros((0, len(PARTS)))
-    return {"cycles": len(rows), "parts": parts, "sim_waiting": waiting / len(rows) if rows else float("nan")}
+    share = (lambda n: n / len(rows)) if rows else (lambda n: float("nan"))
+    return {"cycles": len(rows), "parts": parts, "sim_waiting": share(waiting), "sim_in_chunk": share(in_chunk),
+            "chunks_traced": len(chunks), "left_out": left_out}  # fmt: skip
 
 
 def summary(result: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -136,7 +147,9 @@ def main(argv: list[str] | None = None) -> None:
         f"bus_trace: titan driver --sim at {args.rate:g} Hz, cartesian mode, {args.duration:g} s on a unix hub; "
         f"{result['cycles']} cycles of the second half traced; missed periods {result['missed_periods']} of "
         f"{result['driver_cycles']}; the simulator was waiting when the hub took the SYNC in: "
-        f"{result['sim_waiting']:.1%}"
+        f"{result['sim_waiting']:.1%}; computing a physics chunk when it was handed the SYNC: "
+        f"{result['sim_in_chunk']:.1%} ({result['chunks_traced']} chunks traced); SYNCs left out (answer or "
+        f"commands after the next SYNC): {result['left_out']}"
     )
     for (name, meaning), q in zip(PARTS, summary(result).values(), strict=True):
         figures = "  ".join(f"{k} {v:7.1f}" for k, v in q.items())

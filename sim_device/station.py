@@ -28,6 +28,7 @@ from titan_driver.arm import READY_Q, from_arm_config
 from titan_driver.config.models import TitanConfig
 from titan_driver.protocol.ids import NMT_ID, SYNC_ID, Function, Jr3Op
 from titan_driver.transport.network import BusNetwork
+from titan_driver.transport.trace import recorder
 
 FeedbackValues = tuple[list[float], list[float], list[float], list[bool]]
 """What the servo nodes answer a SYNC with: joint positions (rad), velocities (rad/s), efforts (N m) and whether
@@ -284,6 +285,7 @@ class SimulatedStation:
         sim0 = self.time
         chunk = self._chunk
         last_sync: float | None = None
+        trace = recorder()  # TITAN_BUS_TRACE: the physics chunks too, beside the bus messages
         try:
             while (duration is None or self.time < duration) and not (stop is not None and stop.is_set()):  # type: ignore[attr-defined]
                 if self.lockstep:
@@ -298,10 +300,13 @@ class SimulatedStation:
                         shift = phase_shift(due - self._sync_at, chunk)
                         wall0 += shift
                         due += shift
-                    if time.monotonic() >= due:
+                    chunk_start = time.monotonic()
+                    if chunk_start >= due:
                         self.advance(chunk)
                         if last_sync is not None and due + chunk > last_sync + self.period - chunk:
                             self.prepare_answer()  # the next SYNC may come before the next chunk
+                        if trace is not None:
+                            trace.add("chunk", extra=time.monotonic(), at=chunk_start)
                         behind = time.monotonic() - (wall0 + (self.time - sim0))
                         if behind > 0.05:
                             self.stats.slip += behind

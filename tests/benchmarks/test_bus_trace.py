@@ -12,12 +12,16 @@ US = 1e-6
 PERIOD = 1000 * US
 
 
-def _traces(cycles: int, answer_us: float = 60.0, sim_waits: bool = True, answered=lambda k: True) -> list[dict]:
+def _traces(
+    cycles: int, answer_us: float = 60.0, sim_waits: bool = True, answered=lambda k: True, chunk_at=lambda k: 400.0
+) -> list[dict]:
     """Synthetic traces of ``cycles`` periods: SYNC at 0, hub in at 50 and out at 60 us, simulator in at 90,
-    answer out at 90 + ``answer_us``, driver in 50 us later, commands 300 us after that (relayed too)."""
+    answer out at 90 + ``answer_us``, driver in 50 us later, commands 300 us after that (relayed too); a physics
+    chunk of 200 us in the simulator from ``chunk_at(k)`` us."""
     driver, sim, hub = [], [], []
     for k in range(cycles):
         t = k * PERIOD
+        sim.append((t + chunk_at(k) * US, "chunk", 0, 0, t + (chunk_at(k) + 200) * US))
         driver.append((t, "send", SYNC_ID, 1, 0.0))
         hub.append((t + 50 * US, "relay", SYNC_ID, 1, t + 60 * US))
         if sim_waits:
@@ -45,12 +49,14 @@ def test_each_cycle_is_cut_into_the_parts_of_its_path() -> None:
     assert len(expected) == len(PARTS)
     assert np.allclose(result["parts"] / US, expected)
     assert result["sim_waiting"] == 1.0
+    assert result["sim_in_chunk"] == 0.0 and result["chunks_traced"] == 20 and result["left_out"] == 0
     assert summary(result)["SYNC -> commands"]["p99"] == pytest.approx(500.0)
 
 
 def test_the_first_part_of_a_run_is_left_out_and_unanswered_syncs_are_not_cycles() -> None:
     result = cycle_parts(_traces(40, answered=lambda k: k % 4 != 0, sim_waits=False), skip_fraction=0.5)
     assert result["cycles"] == 14  # SYNCs 20..38 (each bounded by the next), less the five unanswered
+    assert result["left_out"] == 5
     assert result["sim_waiting"] == 0.0
     slow = cycle_parts(_traces(10, answer_us=400.0), skip_fraction=0.0)
     assert np.allclose(slow["parts"][:, 3] / US, 400.0)  # a slow answer lengthens that part, and the whole
@@ -61,3 +67,10 @@ def test_a_missing_process_is_named() -> None:
     traces = _traces(5)[:2]
     with pytest.raises(ValueError, match="no trace of the hub"):
         cycle_parts(traces)
+
+
+def test_a_sync_handed_on_during_a_physics_chunk_is_counted() -> None:
+    # every fourth chunk starts 10 us before the hub hands the SYNC on (at 60 us) and lasts past it
+    result = cycle_parts(_traces(40, chunk_at=lambda k: 50.0 if k % 4 == 0 else 400.0), skip_fraction=0.0)
+    assert result["cycles"] == 39
+    assert result["sim_in_chunk"] == pytest.approx(10 / 39)

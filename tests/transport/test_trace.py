@@ -5,6 +5,7 @@ The parts of a cycle are cut from the traces by ``benchmarks.bus_trace`` (tests/
 
 from __future__ import annotations
 
+import gc
 import os
 import socket
 import time
@@ -111,3 +112,20 @@ def test_garbage_shorter_than_a_frame_is_traced_and_relayed_and_kills_nobody(tra
     hub.wait(5)  # the hub writes its trace as it exits
     relays = [e for t in trace.load(directory) if t["pid"] == hub.pid for e in t["events"] if e[1] == "relay"]
     assert [r[2:4] for r in relays] == [(0, 0), (0, 1)]
+
+
+def test_tracing_makes_no_object_the_collector_tracks(tmp_path: Path) -> None:
+    # A traced message that made a tracked object (a tuple per event) brought young-generation passes of the
+    # collector into the very path the trace measures: ten times as many in the simulator.
+    t = trace.BusTrace(tmp_path)
+    gc.disable()
+    try:
+        gc.collect(0)
+        before = gc.get_count()[0]
+        for i in range(1000):
+            t.add("recv", 0x181, 6, at=float(i))
+        made = gc.get_count()[0] - before
+    finally:
+        gc.enable()
+    assert made < 10, f"{made} tracked objects for 1000 events"
+    assert t.events[-1] == (999.0, "recv", 0x181, 6, 0.0)

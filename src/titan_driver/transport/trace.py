@@ -8,10 +8,15 @@ machine, so the records of the processes line up. At exit each process writes ``
 ``python -m benchmarks bus_trace`` runs a station so and prints the parts of its cycles.
 
 Unset (the default), nothing is recorded: each message costs one test of a module attribute.
+
+Set, the events go into typed arrays, one column per field: a tuple per event is an object the garbage collector
+tracks, and the simulator's young-generation passes (0.1-0.3 ms each, some of them between a SYNC and its answer)
+came ten times as often as without the trace, which then measured its own cost.
 """
 
 from __future__ import annotations
 
+import array
 import atexit
 import functools
 import json
@@ -31,23 +36,46 @@ KINDS = {
     "recv": "a client took a hub message in (the same fields)",
     "wait": "a client started to wait for the next message (select)",
     "relay": "the hub took a message in at t and had handed it to every other client at extra (s)",
+    "chunk": "the simulator advanced its physics (and prepared its next answer) from t until extra (s)",
 }
 
 Event = tuple[float, str, int, int, float]
+_KIND_NAMES = tuple(KINDS)
+_KIND_CODES = {name: code for code, name in enumerate(_KIND_NAMES)}
 
 
 class BusTrace:
-    """The events of this process, written to ``directory`` at exit (or by :meth:`write`)."""
+    """The events of this process, written to ``directory`` at exit (or by :meth:`write`).
+
+    Kept in five typed arrays (time, kind, CAN ID, frames, extra): appending to them makes no object that the
+    garbage collector tracks, so tracing does not bring the collector's passes into the path it measures."""
 
     def __init__(self, directory: str | os.PathLike[str]) -> None:
         self.directory = Path(directory)
-        self.events: list[Event] = []
+        self._t = array.array("d")
+        self._kind = array.array("B")
+        self._can_id = array.array("l")
+        self._frames = array.array("l")
+        self._extra = array.array("d")
         self._written = False
         atexit.register(self.write)
 
     def add(self, kind: str, can_id: int = 0, frames: int = 0, extra: float = 0.0, at: float | None = None) -> None:
-        if len(self.events) < MAX_EVENTS:
-            self.events.append((time.monotonic() if at is None else at, kind, can_id, frames, extra))
+        if len(self._t) < MAX_EVENTS:
+            self._t.append(time.monotonic() if at is None else at)
+            self._kind.append(_KIND_CODES[kind])
+            self._can_id.append(can_id)
+            self._frames.append(frames)
+            self._extra.append(extra)
+
+    @property
+    def events(self) -> list[Event]:
+        """The events so far, as tuples (built on demand: at exit, or by a test)."""
+        names = _KIND_NAMES
+        return [
+            (t, names[k], c, f, e)
+            for t, k, c, f, e in zip(self._t, self._kind, self._can_id, self._frames, self._extra, strict=True)
+        ]
 
     def write(self) -> Path | None:
         """Write the events once (at exit); returns the file, None if it could not be written."""
