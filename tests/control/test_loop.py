@@ -88,14 +88,33 @@ def test_the_wakeup_latency_request_writes_the_microseconds_and_says_where_it_ca
     monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
     device = tmp_path / "cpu_dma_latency"
     device.write_bytes(b"")
-    line = request_wakeup_latency(0, str(device))
-    assert "at most 0 us requested" in line
+    cpuidle = tmp_path / "current_driver"
+    cpuidle.write_text("acpi_idle\n")
+    line = request_wakeup_latency(0, str(device), str(cpuidle))
+    assert "at most 0 us requested" in line and "cpuidle acpi_idle: idle CPUs poll" in line
     assert struct.unpack("i", device.read_bytes()) == (0,)
     assert "already requested" in request_wakeup_latency(0, str(device))
     loop._LATENCY_REQUEST[0].close()
     monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
     line = request_wakeup_latency(0, str(tmp_path / "missing"))
     assert "not available" in line and "may halt" in line
+
+
+def test_a_wakeup_latency_request_without_a_cpuidle_driver_says_it_does_nothing(tmp_path, monkeypatch) -> None:
+    # Without a cpuidle driver the kernel idles with hlt whatever PM QoS asks: the start-up line must not claim
+    # that idle CPUs poll (it did, on the firecracker VMs where every measurement of issue 10 was made).
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    for content in ("none\n", None):
+        monkeypatch.setattr(loop, "_LATENCY_REQUEST", [])
+        cpuidle = tmp_path / "current_driver"
+        if content is None:
+            cpuidle.unlink()
+        else:
+            cpuidle.write_text(content)
+        line = request_wakeup_latency(0, str(device), str(cpuidle))
+        assert "to no effect" in line and "no cpuidle driver" in line and "poll instead" not in line
+        loop._LATENCY_REQUEST[0].close()
 
 
 def test_helpers_are_placed_beside_and_away_from_the_loop_every_thread_of_them() -> None:

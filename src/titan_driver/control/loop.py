@@ -20,6 +20,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 log = logging.getLogger(__name__)
@@ -229,8 +230,10 @@ class RealtimeSettings:
     cpu_dma_latency: int | None = 0
     """us of wake-up latency the loop's process asks the kernel's PM QoS for, through /dev/cpu_dma_latency,
     while it runs (as cyclictest does); None: leave the idle states alone. With 0 an idle CPU polls instead of
-    halting: on this virtual machine a halted vCPU took a few hundred us to wake for the nodes' replies, and
-    at 1 kHz 10 % of the cycles missed; with the request held, 0.7 %."""
+    halting, where the kernel has a cpuidle driver to act on the request: a halted vCPU can take a few hundred
+    us to wake for the nodes' replies. Without one (``/sys/devices/system/cpu/cpuidle/current_driver`` is
+    ``none``, as on the firecracker VMs measured on 2026-12-25) idle CPUs halt whatever is asked, and the
+    start-up line says so (:func:`request_wakeup_latency`)."""
 
     @classmethod
     def off(cls) -> RealtimeSettings:
@@ -249,8 +252,24 @@ _LATENCY_REQUEST: list[Any] = []
 """The open /dev/cpu_dma_latency: the request holds while the file is open (for the process's life)."""
 
 
-def request_wakeup_latency(microseconds: int, device: str = "/dev/cpu_dma_latency") -> str:
-    """Ask the kernel's PM QoS for at most ``microseconds`` of CPU wake-up latency; says what it got."""
+CPUIDLE_DRIVER = "/sys/devices/system/cpu/cpuidle/current_driver"
+
+
+def cpuidle_driver(path: str = CPUIDLE_DRIVER) -> str | None:
+    """The kernel's cpuidle driver (``intel_idle``, ``acpi_idle``, ``haltpoll``...), None where there is none: then
+    an idle CPU runs the architecture's default idle (``hlt`` on x86), and no PM QoS request changes that."""
+    try:
+        name = Path(path).read_text().strip()
+    except OSError:
+        return None
+    return None if name in ("", "none") else name
+
+
+def request_wakeup_latency(
+    microseconds: int, device: str = "/dev/cpu_dma_latency", cpuidle: str = CPUIDLE_DRIVER
+) -> str:
+    """Ask the kernel's PM QoS for at most ``microseconds`` of CPU wake-up latency; says what it got (and when the
+    kernel has no cpuidle driver to act on it)."""
     if _LATENCY_REQUEST:
         return f"wake-up latency: {microseconds} us already requested"
     try:
@@ -264,7 +283,17 @@ def request_wakeup_latency(microseconds: int, device: str = "/dev/cpu_dma_latenc
         f.close()
         return f"wake-up latency: request of {microseconds} us refused ({exc.strerror})"
     _LATENCY_REQUEST.append(f)
-    return f"wake-up latency: at most {microseconds} us requested ({device}; idle CPUs poll instead of halting)"
+    driver = cpuidle_driver(cpuidle)
+    if driver is None:
+        return (
+            f"wake-up latency: at most {microseconds} us requested ({device}), to no effect: this kernel has no "
+            "cpuidle driver, so idle CPUs halt whatever is asked (idle=poll on its command line would keep them "
+            "polling)"
+        )
+    return (
+        f"wake-up latency: at most {microseconds} us requested ({device}; cpuidle {driver}: idle CPUs poll "
+        "instead of halting)"
+    )
 
 
 def preemption_model(version: str, cmdline: str, debugfs: str | None, config: str | None) -> str:
