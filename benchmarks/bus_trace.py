@@ -10,7 +10,9 @@ message on CLOCK_MONOTONIC), then follows each SYNC through the processes:
 and prints each part's p50 / p90 / p99 / p99.9 (us) over the cycles of the second half of the run (the first
 is start-up), with how often the simulator was already waiting in ``select`` when the hub took the SYNC in, how
 often it was computing a physics chunk when the hub handed the SYNC on (the SYNC waits for it), and how many
-SYNCs are left out because their answer or the commands came only after the next SYNC.
+SYNCs are left out because their answer or the commands came only after the next SYNC. The answers that reached the
+driver late (:data:`LATE_ANSWER`), the left-out cycles' among them, are counted against the part of their path
+that took longest.
 
 Run: ``python -m benchmarks bus_trace [--rate HZ] [--duration S] [--keep DIR]``.
 """
@@ -56,8 +58,20 @@ def _role(argv: list[str], events: list[tuple[Any, ...]]) -> str:
     return "other"
 
 
+LATE_ANSWER = 0.45
+"""Fraction of a period after its SYNC past which the answer's arrival in the driver counts as late (its reply
+timeout is 0.6 of a period, and the driver's own work needs most of the rest)."""
+ANSWER_PARTS = PARTS[:5]
+"""The parts of the path from the SYNC sent to its answer taken in by the driver (a late answer is blamed on the
+largest)."""
+
+
 def cycle_parts(traces: list[dict[str, Any]], skip_fraction: float = 0.5) -> dict[str, Any]:
-    """Each traced cycle's parts (s), from the traces of the driver, the simulator and the hub (see PARTS)."""
+    """Each traced cycle's parts (s), from the traces of the driver, the simulator and the hub (see PARTS).
+
+    Also the late answers (:data:`LATE_ANSWER`), those of cycles left out included, each counted against the largest
+    of its parts (:data:`ANSWER_PARTS`): ``late``, ``late_by_part``, and ``late_in_chunk`` (of them, SYNCs that
+    reached the simulator while it computed a physics chunk)."""
     by_role: dict[str, list[tuple[Any, ...]]] = {}
     for t in traces:
         by_role.setdefault(_role(t["argv"], t["events"]), []).extend(t["events"])
@@ -76,7 +90,10 @@ def cycle_parts(traces: list[dict[str, Any]], skip_fraction: float = 0.5) -> dic
     relay_in = [e[0] for e in relays]
     chunks = sorted((e[0], e[4]) for e in sim if e[1] == "chunk")
     chunk_starts = [c[0] for c in chunks]
+    period = float(np.median(np.diff(syncs))) if len(syncs) > 1 else math.inf
     rows, waiting, in_chunk, left_out = [], 0, 0, 0
+    late_by_part = {name: 0 for name, _ in ANSWER_PARTS}
+    late_in_chunk = 0
     start = int(len(syncs) * skip_fraction)
     for t0, t_next in zip(syncs[start:], syncs[start + 1 :], strict=False):
         r = bisect.bisect_left(relay_in, t0)
@@ -86,27 +103,33 @@ def cycle_parts(traces: list[dict[str, Any]], skip_fraction: float = 0.5) -> dic
             continue  # the SYNC did not reach the simulator within its period
         taken, handed = relays[r][0], relays[r][4]
         got = sim_syncs[s_in]
+        j = bisect.bisect_right(chunk_starts, handed) - 1
+        during_chunk = j >= 0 and chunks[j][1] > handed
         k = bisect.bisect_left(sim_sends, got)
+        m = bisect.bisect_left(driver_in, sim_sends[k]) if k < len(sim_sends) else len(driver_in)
+        if m < len(driver_in) and driver_in[m] - t0 > LATE_ANSWER * period:
+            answer = (taken - t0, handed - taken, got - handed, sim_sends[k] - got, driver_in[m] - sim_sends[k])
+            late_by_part[ANSWER_PARTS[answer.index(max(answer))][0]] += 1
+            late_in_chunk += during_chunk
         if k >= len(sim_sends) or sim_sends[k] > t_next:
             left_out += 1
             continue  # no answer within the period
         answered = sim_sends[k]
-        m = bisect.bisect_left(driver_in, answered)
         c = bisect.bisect_left(commands, driver_in[m]) if m < len(driver_in) else len(commands)
         if m >= len(driver_in) or c >= len(commands) or commands[c] > t_next:
             left_out += 1
             continue  # the answer or the commands only after the next SYNC (a missed reply)
         last = bisect.bisect_right(sim_times, taken) - 1
         waiting += last >= 0 and sim[last][1] == "wait"
-        j = bisect.bisect_right(chunk_starts, handed) - 1
-        in_chunk += j >= 0 and chunks[j][1] > handed
+        in_chunk += during_chunk
         took_answer, sent = driver_in[m], commands[c]
         rows.append((taken - t0, handed - taken, got - handed, answered - got, took_answer - answered,
                      sent - took_answer, sent - t0))  # fmt: skip
     parts = np.array(rows) if rows else np.zeros((0, len(PARTS)))
     share = (lambda n: n / len(rows)) if rows else (lambda n: float("nan"))
     return {"cycles": len(rows), "parts": parts, "sim_waiting": share(waiting), "sim_in_chunk": share(in_chunk),
-            "chunks_traced": len(chunks), "left_out": left_out}  # fmt: skip
+            "chunks_traced": len(chunks), "left_out": left_out, "late": sum(late_by_part.values()),
+            "late_by_part": late_by_part, "late_in_chunk": late_in_chunk}  # fmt: skip
 
 
 def summary(result: dict[str, Any]) -> dict[str, dict[str, float]]:
@@ -154,6 +177,11 @@ def main(argv: list[str] | None = None) -> None:
     for (name, meaning), q in zip(PARTS, summary(result).values(), strict=True):
         figures = "  ".join(f"{k} {v:7.1f}" for k, v in q.items())
         print(f"  {name:20} {figures} us  ({meaning})")
+    blamed = ", ".join(f"{name} {n}" for name, n in result["late_by_part"].items())
+    print(
+        f"  answers later than {LATE_ANSWER:.0%} of a period after their SYNC: {result['late']}, each against its "
+        f"largest part: {blamed}; of them {result['late_in_chunk']} came while the simulator computed a chunk"
+    )
 
 
 if __name__ == "__main__":

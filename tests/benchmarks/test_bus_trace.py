@@ -13,11 +13,16 @@ PERIOD = 1000 * US
 
 
 def _traces(
-    cycles: int, answer_us: float = 60.0, sim_waits: bool = True, answered=lambda k: True, chunk_at=lambda k: 400.0
+    cycles: int,
+    answer_us: float = 60.0,
+    sim_waits: bool = True,
+    answered=lambda k: True,
+    chunk_at=lambda k: 400.0,
+    answer_of=None,
 ) -> list[dict]:
     """Synthetic traces of ``cycles`` periods: SYNC at 0, hub in at 50 and out at 60 us, simulator in at 90,
-    answer out at 90 + ``answer_us``, driver in 50 us later, commands 300 us after that (relayed too); a physics
-    chunk of 200 us in the simulator from ``chunk_at(k)`` us."""
+    answer out at 90 + ``answer_us`` (or ``answer_of(k)``), driver in 50 us later, commands 300 us after that
+    (relayed too); a physics chunk of 200 us in the simulator from ``chunk_at(k)`` us."""
     driver, sim, hub = [], [], []
     for k in range(cycles):
         t = k * PERIOD
@@ -29,7 +34,7 @@ def _traces(
         sim.append((t + 90 * US, "recv", SYNC_ID, 1, 0.0))
         if not answered(k):
             continue
-        out = t + (90 + answer_us) * US
+        out = t + (90 + (answer_us if answer_of is None else answer_of(k))) * US
         sim.append((out, "send", 0x181, 5, 0.0))
         hub.append((out + 10 * US, "relay", 0x181, 5, out + 20 * US))
         driver.append((out + 50 * US, "recv", 0x181, 5, 0.0))
@@ -74,3 +79,22 @@ def test_a_sync_handed_on_during_a_physics_chunk_is_counted() -> None:
     result = cycle_parts(_traces(40, chunk_at=lambda k: 50.0 if k % 4 == 0 else 400.0), skip_fraction=0.0)
     assert result["cycles"] == 39
     assert result["sim_in_chunk"] == pytest.approx(10 / 39)
+
+
+def test_late_answers_are_blamed_on_their_largest_part_even_when_their_cycle_is_left_out() -> None:
+    # the simulator's answer takes 400 us in every fifth cycle (SYNC -> driver 540 us: late, the cycle still traced)
+    # and 900 us in every tenth (the commands after the next SYNC: left out of the parts, still a late answer), when
+    # the SYNC came during a physics chunk
+    traces = _traces(
+        40,
+        answer_of=lambda k: 900.0 if k % 10 == 5 else 400.0 if k % 5 == 0 else 60.0,
+        chunk_at=lambda k: 50.0 if k % 10 == 5 else 400.0,
+    )
+    result = cycle_parts(traces, skip_fraction=0.0)
+    assert result["left_out"] == 4  # k = 5, 15, 25, 35: the commands 1.39 ms after their SYNC
+    assert result["cycles"] == 35
+    assert result["late"] == 8  # k = 0, 10, 20, 30 (400 us) and the four left out (900 us)
+    assert result["late_by_part"] == {name: 8 if name == "simulator's answer" else 0 for name, _ in PARTS[:5]}
+    assert result["late_in_chunk"] == 4
+    on_time = cycle_parts(_traces(20), skip_fraction=0.0)
+    assert on_time["late"] == 0  # SYNC -> driver 200 us of a 1 ms period
