@@ -11,7 +11,7 @@ Unset (the default), nothing is recorded: each message costs one test of a modul
 
 Set, the events go into typed arrays, one column per field: a tuple per event is an object the garbage collector
 tracks, and the simulator's young-generation passes (0.1-0.3 ms each, some of them between a SYNC and its answer)
-came ten times as often as without the trace, which then measured its own cost.
+came more than ten times as often as without the trace, which then measured its own cost.
 """
 
 from __future__ import annotations
