@@ -600,3 +600,41 @@ def test_a_garbled_jr3_full_scale_acknowledge_freezes_and_only_the_operators_rel
         r.cycles(20)
         assert d.mode == Mode.HOLD
         assert_hold_on_wire(r, d.q_command, enabled=True)
+
+
+def test_a_loop_that_did_not_run_past_the_command_timeout_says_so_and_the_servo_fault_names_it() -> None:
+    # Seen on this VM (realtime benchmark, 2026-12-25 14:39): the hypervisor did not run the loop's CPU for 100 ms,
+    # the servo processors held on their command timeout and the driver went to FAULT with only "EMCY command
+    # timeout" to go by. Here the driver's clock jumps 120 ms while the simulated servo processors go on.
+    with rig() as r:
+        d = r.driver
+        r.cycles(20)
+        assert "loop_stalled" not in kinds(d) and d.loop_stalls == 0  # periods of 20 ms: far below the limit
+        ticks = round(0.12 / d.period)
+        for _ in range(ticks):
+            d.clock.tick()
+        r.sim.advance(ticks * d.period)  # the servo processors' own time: their command timeout runs out
+        r.until(lambda d: d.mode == Mode.FAULT, 5)
+        stall = next(e for e in d.events if e.kind == "loop_stalled")
+        assert stall.info["silent_for"] == pytest.approx(0.12, abs=1e-9)
+        assert stall.info["command_timeout"] == pytest.approx(0.1)
+        assert "did not run for 120.0 ms" in stall.info["reason"]
+        assert d.loop_stalls == 1
+        assert d.fault_reason.startswith(f"servo node {d.nodes[0].node_id}: EMCY command timeout")
+        assert d.fault_reason.endswith("(after the control loop did not run for 120.0 ms)")
+        _, enabled = r.wire()
+        assert not any(enabled)  # the hold with valves closed, as for any servo fault
+        r.cycles(60)  # the loop runs again: no second stall, and a later fault would not name this one
+        assert d.loop_stalls == 1
+        assert d._stall_note() == ""
+
+
+def test_a_gap_below_half_the_command_timeout_is_no_stall() -> None:
+    with rig() as r:
+        d = r.driver
+        for _ in range(2):  # 40 ms at 50 Hz
+            d.clock.tick()
+        r.sim.advance(2 * d.period)
+        r.cycles(10)
+        assert d.loop_stalls == 0 and "loop_stalled" not in kinds(d)
+        assert d.mode == Mode.HOLD

@@ -100,6 +100,11 @@ class SetpointError(ControlError):
 
 
 REST_MOTION = 1e-3  # rad: the arm is at rest once no joint moved more than this for TARE_WINDOW
+LOOP_STALL = 0.5
+"""Fraction of the servo processors' command timeout between two cycles' commands past which the loop is said to
+have stalled (``loop_stalled``): the computer did not run it, and the servo processors may hold on their timeout."""
+STALL_REMEMBERED = 1.0
+"""s after a stall during which a servo fault's reason names it (the command timeout it caused comes soon after)."""
 
 
 class Mode(Enum):
@@ -168,6 +173,7 @@ class ArmDriver:
         self.sync_sent = time.monotonic()
         """Monotonic time at which the last cycle's SYNC left (its ``send`` returned): the cycle's stamp."""
         self.reply_timeout = reply_timeout if reply_timeout is not None else (2.0 if lockstep else 0.6 * self.period)
+        self._stall_limit = LOOP_STALL * config.arm.command_timeout
         self.stats = LoopStats(self.period, config.control.deadline_slack)
         self.on_feedback: Callable[[ArmDriver], None] | None = None
         """Called in each cycle once the nodes' feedback is read (``q``, ``qd``, ``effort``), before the control
@@ -226,6 +232,11 @@ class ArmDriver:
         self._have_feedback = False
         self._replies_ok = True
         self.missed_replies = 0
+        self.loop_stalls = 0
+        """Cycles whose commands left more than LOOP_STALL of the command timeout after the last cycle's."""
+        self._commands_at: float | None = None
+        self._last_stall: tuple[float, float] | None = None
+        """(clock time, s without commands) of the last stall."""
         self.late_replies = 0
         """Cycles that began with feedback already waiting: an answer to an earlier SYNC, come after that cycle
         stopped waiting for it. It is served before the SYNC goes out, so it never passes for this SYNC's."""
@@ -669,7 +680,11 @@ class ArmDriver:
                 )
             reason = getattr(node, "fault_reason", None)
             if reason:
-                self._fault(f"servo node {node.node_id}: {reason}", kind="servo_fault_latched", node=node.node_id)
+                self._fault(
+                    f"servo node {node.node_id}: {reason}{self._stall_note()}",
+                    kind="servo_fault_latched",
+                    node=node.node_id,
+                )
             in_a_row = getattr(node, "rejected_in_a_row", 0)
             if in_a_row > limit:
                 self._freeze_for_rejected(node, in_a_row, limit)
@@ -784,6 +799,26 @@ class ArmDriver:
         except Exception as exc:  # the last line of defence: never leave the arm to the command timeout
             self._cycle_failed(exc)
 
+    def _loop_stalled(self, silent: float) -> None:
+        """The loop did not run for ``silent`` s: say so (an operator reading the servo fault that may follow would
+        otherwise look for it on the bus or in the arm)."""
+        self.loop_stalls += 1
+        self._last_stall = (self.clock.now(), silent)
+        timeout = self.config.arm.command_timeout
+        self.emit(
+            "loop_stalled",
+            silent_for=round(silent, 6),
+            command_timeout=timeout,
+            reason=f"the control loop did not run for {silent * 1e3:.1f} ms: no command left in that time (the "
+            f"servo processors hold after {timeout * 1e3:.0f} ms without one)",
+        )
+
+    def _stall_note(self) -> str:
+        """`` (after ...)`` naming a recent stall of the loop, for a servo fault's reason; else empty."""
+        if self._last_stall is None or self.clock.now() - self._last_stall[0] > STALL_REMEMBERED:
+            return ""
+        return f" (after the control loop did not run for {self._last_stall[1] * 1e3:.1f} ms)"
+
     def _cycle_failed(self, exc: BaseException) -> None:
         self.cycle_errors += 1
         log.exception("control cycle failed")
@@ -793,6 +828,7 @@ class ArmDriver:
                 node.send_positions([float(hold[i]) for i in node.joint_indices], False)
             except Exception:
                 log.exception("hold of servo node %s failed", node.node_id)
+        self._commands_at = self.clock.now()  # the hold went out: a cycle that fails has not stalled
         reason = f"exception in the control cycle: {exc!r}"
         try:
             self._fault(reason, kind="cycle_error", error=repr(exc))
@@ -828,6 +864,10 @@ class ArmDriver:
 
     def _cycle(self) -> None:
         start = time.monotonic()
+        if self._commands_at is not None:
+            silent = self.clock.now() - self._commands_at
+            if silent > self._stall_limit:
+                self._loop_stalled(silent)
         # Whatever came in since the last cycle answered an earlier SYNC: served now, before this SYNC, so that
         # only frames that follow it count as this cycle's feedback. Counted after the SYNC, a late answer would
         # pass for this one and the next answer would come late in turn: the loop would run a period behind its
@@ -855,6 +895,7 @@ class ArmDriver:
         elif self.mode == Mode.FAULT and self._fault_recoverable and self.devices_healthy() and self._have_feedback:
             self._recover()
         self._compute_and_send()
+        self._commands_at = self.clock.now()
         end = time.monotonic()
         self.stats.record(start, end - work_start, end, lockstep=self.lockstep)
         bits = self.network.bits_sent + self.network.bits_received - bits0

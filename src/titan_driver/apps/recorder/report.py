@@ -18,7 +18,7 @@ from titan_driver.apps.recorder.reading import Recording
 
 AXES = ("x", "y", "z")
 DOFS = ("x", "y", "z", "roll", "pitch", "yaw")
-FAULT_EVENTS = ("heartbeat_lost", "servo_fault", "emcy", "jr3_stale", "jr3_saturated", "node_boot")
+FAULT_EVENTS = ("heartbeat_lost", "servo_fault", "emcy", "jr3_stale", "jr3_saturated", "node_boot", "loop_stalled")
 
 
 def _t(stamp: dict[str, Any] | None) -> float | None:
