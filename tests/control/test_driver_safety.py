@@ -619,7 +619,7 @@ def test_a_loop_that_did_not_run_past_the_command_timeout_says_so_and_the_servo_
         assert stall.info["silent_for"] == pytest.approx(0.12, abs=1e-9)
         assert stall.info["command_timeout"] == pytest.approx(0.1)
         assert "did not run for 120.0 ms" in stall.info["reason"]
-        assert d.loop_stalls == 1
+        assert d.loop_stalls == 1 and d.status()["loop"]["loop_stalls"] == 1
         assert d.fault_reason.startswith(f"servo node {d.nodes[0].node_id}: EMCY command timeout")
         assert d.fault_reason.endswith("(after the control loop did not run for 120.0 ms)")
         _, enabled = r.wire()

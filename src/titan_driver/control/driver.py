@@ -1116,6 +1116,7 @@ class ArmDriver:
                 "rate_hz": self.rate,
                 "cycles": self.stats.cycles,
                 "deadline_misses": self.stats.deadline_misses,
+                "loop_stalls": self.loop_stalls,
                 "worst_work_s": self.stats.worst_work,
                 "work_median_s": pct["median"],
                 "work_p99_s": pct["p99"],
