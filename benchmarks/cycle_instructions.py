@@ -4,8 +4,9 @@
 the floor by 10 % or so: too much to see a change of a few per cent. This counts instead. The same replay as
 ``cycle_cost`` (a recorded contact, then ``ArmDriver.cycle()`` on the recorded frames), each approach run twice
 under ``valgrind --tool=callgrind``: with :data:`REPLAYED` cycles after a warm-up, and with none. The difference
-over :data:`REPLAYED` is one cycle's instructions, the interpreter's included. It is the same for the same code,
-inputs and environment, whatever else the machine does (``PYTHONHASHSEED`` fixed). Needs valgrind (Debian's
+over :data:`REPLAYED` is one cycle's instructions, the interpreter's included. For the same code, inputs and
+environment it moves by at most about 0.5 % from run to run (``PYTHONHASHSEED`` fixed; 2026-12-25: 846 706 and
+842 607 position based), whatever else the machine does. Needs valgrind (Debian's
 package); about two minutes per approach, the two runs side by side.
 
 Run: ``python -m benchmarks cycle_instructions``.
